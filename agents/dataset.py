@@ -12,12 +12,21 @@ Arrays (T transitions in E episodes): ``obs`` (T, N_OBS) float32, ``actions`` (T
 offsets, ``dp_kj`` (E,) the DP's energy per episode, ``final_obs`` (E, N_OBS) the
 observation after each episode's last step.
 
+Action values (``q_kj``, (T, N) float32 [kJ]): for the stage of each transition, the DP's
+value of applying level j in it, Q_k(j) = R_k(j) + V_{k+1}(j) (stage reward plus the optimal
+value of what follows, from the DP's last evaluation); ``Q_UNREACHABLE_KJ`` where the cell is
+unreachable from the initial level. The regret of any action, max Q - Q, is what
+cost-sensitive BC weighs (``agents.policy``): it tells which actions are as good as the DP's
+(ties), not only which one the DP happened to pick.
+
 Off-path labels (``aug_obs``, ``aug_actions``, ``aug_masks``; A rows, not transitions): the
 DP's decision table knows the optimal next level from *every* previous level, not only the
 plan's. For each stage, ``AUGMENT_PER_STAGE`` reachable previous levels are drawn, the
 stage's observation is given that level (the rest of the state barely depends on the split)
 and labelled with the table's decision. Behaviour cloning on them teaches the policy to
 recover when it is off the DP's path (the DAgger idea, with the labels for free).
+``aug_rows`` (A,) int64 is the transition (same episode and stage) whose ``q_kj`` row holds
+their action values.
 """
 
 from __future__ import annotations
@@ -34,20 +43,24 @@ from typing import Any
 
 import numpy as np
 
-from dp_expert.dp import DPSolver
+from dp_expert.dp import INFEASIBLE_J, DPSolver
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write
 from regen_env.env import OBSERVATION_NAMES, RegenBrakingEnv
 from regen_env.profiles import Profile, random_profiles
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Bumped whenever the arrays or their meaning change; loading another version fails."""
 
 ARRAY_KEYS = ("obs", "actions", "rewards", "terminations", "truncations", "masks",
-              "episode_starts", "dp_kj", "final_obs", "aug_obs", "aug_actions", "aug_masks")
+              "episode_starts", "dp_kj", "final_obs", "q_kj", "aug_obs", "aug_actions", "aug_masks",
+              "aug_rows")
 
 AUGMENT_PER_STAGE = 8
 """Off-path states labelled per stage from the DP's decision table (see the module doc)."""
+
+Q_UNREACHABLE_KJ = -1e9
+"""``q_kj`` of a cell the DP cannot reach [kJ]: finite, far below any real value."""
 
 
 @dataclass(frozen=True)
@@ -63,9 +76,11 @@ class Demonstrations:
     episode_starts: np.ndarray
     dp_kj: np.ndarray
     final_obs: np.ndarray
+    q_kj: np.ndarray
     aug_obs: np.ndarray
     aug_actions: np.ndarray
     aug_masks: np.ndarray
+    aug_rows: np.ndarray
     env_kwargs: dict[str, Any]
     """Keyword arguments of the env that produced it."""
 
@@ -93,6 +108,7 @@ def record_episode(env: RegenBrakingEnv, profile: Profile,
     """
     result = DPSolver(env.model).solve(profile)
     plan = result.plan
+    q_kj = action_values_kj(result.stage_rewards_j, result.value_j)
     obs, _ = env.reset(options={"profile": profile})
     aug = OffPathLabels(env, result.decision, seed)
     rec: dict[str, list] = {k: [] for k in ("obs", "actions", "rewards", "terminations",
@@ -109,7 +125,17 @@ def record_episode(env: RegenBrakingEnv, profile: Profile,
             break
     out = {k: np.asarray(v) for k, v in rec.items()}
     out["final_obs"] = obs
+    out["q_kj"] = q_kj[:out["actions"].size]
     return out | aug.arrays()
+
+
+def action_values_kj(stage_rewards_j: np.ndarray, value_j: np.ndarray) -> np.ndarray:
+    """The DP's action values Q_k(j) = R_k(j) + V_{k+1}(j) in kJ (eq. 29's maximand).
+
+    Unreachable cells get ``Q_UNREACHABLE_KJ``. Shape: (K, N), float32.
+    """
+    q = (stage_rewards_j + value_j[1:]) * 1e-3
+    return np.where(stage_rewards_j <= INFEASIBLE_J / 2, Q_UNREACHABLE_KJ, q).astype(np.float32)
 
 
 @dataclass
@@ -122,6 +148,7 @@ class OffPathLabels:
     obs: list = field(default_factory=list)
     actions: list = field(default_factory=list)
     masks: list = field(default_factory=list)
+    stages: list = field(default_factory=list)
 
     def add(self, k: int, obs: np.ndarray) -> None:
         """Label AUGMENT_PER_STAGE reachable previous levels at stage k."""
@@ -133,6 +160,7 @@ class OffPathLabels:
             o[K.OBS_LEVEL] = i / (n - 1)
             self.obs.append(o)
             self.actions.append(int(self.decision[k, i]))
+            self.stages.append(k)
             self.masks.append(np.ones(n, bool) if d is None
                               else np.abs(np.arange(n) - i) <= d)
 
@@ -141,7 +169,8 @@ class OffPathLabels:
         n_obs = len(OBSERVATION_NAMES)
         return {"aug_obs": np.asarray(self.obs, np.float32).reshape(-1, n_obs),
                 "aug_actions": np.asarray(self.actions, np.int64),
-                "aug_masks": np.asarray(self.masks, bool).reshape(-1, self.env.n_levels)}
+                "aug_masks": np.asarray(self.masks, bool).reshape(-1, self.env.n_levels),
+                "aug_stages": np.asarray(self.stages, np.int64)}
 
 
 def _record_chunk(args: tuple[dict[str, Any], list[tuple[int, dict]]]
@@ -183,6 +212,7 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
                  env_kwargs: dict[str, Any]) -> Path:
     """Write episodes atomically with a checksummed header; return the path."""
     lengths = [ep["actions"].size for ep in episodes]
+    starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     arrays: dict[str, np.ndarray] = {
         "obs": np.concatenate([ep["obs"] for ep in episodes]).astype(np.float32),
         "actions": np.concatenate([ep["actions"] for ep in episodes]).astype(np.int64),
@@ -190,13 +220,17 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
         "terminations": np.concatenate([ep["terminations"] for ep in episodes]).astype(bool),
         "truncations": np.concatenate([ep["truncations"] for ep in episodes]).astype(bool),
         "masks": np.concatenate([ep["masks"] for ep in episodes]).astype(bool),
-        "episode_starts": np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        "episode_starts": starts,
         "dp_kj": np.array([float(ep["rewards"].sum()) for ep in episodes]),
         "final_obs": np.stack([ep["final_obs"] for ep in episodes]).astype(np.float32),
+        "q_kj": np.concatenate([ep["q_kj"] for ep in episodes]).astype(np.float32),
         "aug_obs": np.concatenate([ep["aug_obs"] for ep in episodes]).astype(np.float32),
         "aug_actions": np.concatenate([ep["aug_actions"] for ep in episodes]).astype(
             np.int64),
         "aug_masks": np.concatenate([ep["aug_masks"] for ep in episodes]).astype(bool),
+        "aug_rows": np.concatenate([
+            start + ep["aug_stages"] for start, ep in zip(starts, episodes, strict=False)
+        ]).astype(np.int64),
     }
     header = {"format": "regen-demonstrations", "version": FORMAT_VERSION,
               "env_kwargs": env_kwargs, "observation_names": list(OBSERVATION_NAMES),

@@ -3,8 +3,20 @@
 BC trains the very ``MaskableActorCriticPolicy`` that PPO fine-tunes, through
 ``policy.evaluate_actions`` (log-likelihood of the DP's actions under the rate-limit masks,
 plus the value head fitted to the demonstrations' discounted returns), so nothing is
-converted between the two. Observations are scaled to [-1, 1] by the env's own bounds inside
-the policy (:class:`BoundsScaler`), so checkpoints take raw env observations.
+converted between the two.
+
+Cost-sensitive targets (``BCConfig.q_temperature_kj``, the default): instead of the one level
+the DP picked, the target is a distribution over every feasible action, softmax(-regret / tau)
+with regret = max Q - Q from the DP's action values (``Demonstrations.q_kj``). This is
+imitation with the expert's cost-to-go (AggreVaTe, Ross & Bagnell 2014). It matters because
+the policy is causal: one observation stands for many futures. With the pedal still at 0 the
+DP's label is level 0 when nothing follows (every level ties) and full front torque when an
+emergency press follows within the interval; hard labels average those into level 0 and lose
+a third of the press's energy, while the regrets say that full torque costs nothing in the
+first case, so the cloned policy learns to be ready.
+
+Observations are scaled to [-1, 1] by the env's own bounds inside the policy
+(:class:`BoundsScaler`), so checkpoints take raw env observations.
 
 Checkpoint format (``save_policy``/``load_policy``): ``policy.pt`` (a state dict, loaded
 with ``torch.load(..., weights_only=True)``: no pickle is executed) and ``policy.json``
@@ -27,7 +39,7 @@ import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from agents.dataset import Demonstrations
+from agents.dataset import Q_UNREACHABLE_KJ, Demonstrations
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.env import OBSERVATION_NAMES, build_model, observation_bounds
@@ -91,13 +103,14 @@ class ActionCoding:
     """Act on level changes when there is a rate limit (False: absolute levels, masked)."""
 
     @property
-    def _relative(self) -> bool:
+    def relative(self) -> bool:
+        """Whether actions are level changes (a rate limit and delta coding)."""
         return self.delta and self.max_step is not None
 
     @property
     def n_actions(self) -> int:
         """Size of the policy's action space."""
-        return 2 * self.max_step + 1 if self._relative else self.n_levels  # type: ignore
+        return 2 * self.max_step + 1 if self.relative else self.n_levels  # type: ignore
 
     def previous(self, obs: np.ndarray) -> np.ndarray:
         """Applied level in the observation(s)."""
@@ -106,13 +119,13 @@ class ActionCoding:
 
     def to_level(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Env level(s) of policy action(s)."""
-        if not self._relative:
+        if not self.relative:
             return np.asarray(action, np.int64)
         return self.previous(obs) + np.asarray(action, np.int64) - self.max_step
 
     def encode(self, levels: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """Policy action(s) that command the given rate-feasible level(s)."""
-        if not self._relative:
+        if not self.relative:
             return np.asarray(levels, np.int64)
         return np.asarray(levels, np.int64) - self.previous(obs) + self.max_step
 
@@ -159,6 +172,11 @@ class BCConfig:
     """Weight of the value-head regression (returns scaled by REWARD_SCALE)."""
     gamma: float = 0.99
     """Discount of the value targets (PPO's, so the critic starts calibrated)."""
+    q_temperature_kj: float | None = 0.3
+    """Temperature tau [kJ] of the cost-sensitive targets softmax(-regret / tau) (module
+    docstring); None clones the DP's chosen actions (hard labels). 0.3 kJ: below the regret
+    of missing an emergency press (several kJ), above the spread of near-equivalent splits,
+    which then share the target; 0.1-1 kJ scored within 0.3 % of each other on validation."""
     off_path_weight: float = 0.125
     """Loss weight of each off-path label relative to a transition (1/AUGMENT_PER_STAGE: a
     stage's off-path labels weigh as much as its on-path transition); 0 ignores them."""
@@ -170,11 +188,14 @@ class BCConfig:
 
 def train_bc(demos: Demonstrations, config: BCConfig,
              log: Any = None) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
-    """Fit the policy to the DP's actions (masked log-likelihood) and its value head.
+    """Fit the policy to the DP (hard or cost-sensitive targets) and its value head.
 
     Returns:
-        (policy, metrics with the final training accuracy and losses).
+        (policy, metrics with the final training accuracy, mean regret and losses).
     """
+    if config.q_temperature_kj is not None and not config.q_temperature_kj > 0:
+        raise ValueError(f"bc.q_temperature_kj: must be > 0 or None, "
+                         f"got {config.q_temperature_kj!r}")
     torch.manual_seed(config.seed)
     policy = make_policy(demos.env_kwargs, config.policy)
     opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
@@ -186,6 +207,11 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     obs = torch.as_tensor(obs_np)
     acts = torch.as_tensor(coding.encode(levels, obs_np))
     masks = torch.as_tensor(coding.masks(obs_np))
+    soft = None
+    if config.q_temperature_kj is not None:
+        rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
+        soft = torch.as_tensor(soft_targets(demos.q_kj, rows, obs_np, coding,
+                                            config.q_temperature_kj))
     n_traj = demos.obs.shape[0]
     target_v = torch.zeros(obs.shape[0])
     target_v[:n_traj] = torch.as_tensor(demos.returns_to_go(config.gamma) * REWARD_SCALE,
@@ -201,6 +227,10 @@ def train_bc(demos: Demonstrations, config: BCConfig,
             idx = perm[start:start + config.batch_size]
             values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
                                                           action_masks=masks[idx])
+            if soft is not None:  # cross-entropy to the soft targets, masked actions 0
+                dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
+                log_all = torch.clamp(dist.distribution.logits, min=-1e4)  # type: ignore
+                log_prob = (soft[idx] * log_all).sum(dim=1)
             loss_pi = -(weight[idx] * log_prob).sum() / weight[idx].sum()
             sel = has_v[idx]
             loss_v = (torch.nn.functional.mse_loss(values.flatten()[sel], target_v[idx][sel])
@@ -211,10 +241,61 @@ def train_bc(demos: Demonstrations, config: BCConfig,
             opt.step()
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),
-                   "accuracy": bc_accuracy(policy, demos, coding)}
+                   "accuracy": bc_accuracy(policy, demos, coding),
+                   "regret_kj": bc_regret_kj(policy, demos, coding)}
         if log is not None:
             log(metrics)
     return policy, metrics
+
+
+def coded_action_values(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                        coding: ActionCoding) -> tuple[np.ndarray, np.ndarray]:
+    """The DP's action values of each row's policy actions, and which actions are feasible.
+
+    Args:
+        q_kj: ``Demonstrations.q_kj``, shape (T, N).
+        rows: the ``q_kj`` row of each sample, shape (S,).
+        obs: the samples' observations (their applied level sets the feasible actions).
+        coding: the policy's action coding.
+
+    Returns:
+        (values [kJ], feasible), both of shape (S, coding.n_actions).
+    """
+    feasible = coding.masks(obs)
+    if not coding.relative:
+        values = q_kj[rows]
+    else:
+        level = coding.to_level(np.arange(coding.n_actions)[None, :], obs[:, None, :])
+        values = np.take_along_axis(q_kj[rows], np.clip(level, 0, coding.n_levels - 1),
+                                    axis=1)
+    feasible = feasible & (values > Q_UNREACHABLE_KJ / 2)
+    return values, feasible
+
+
+def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: ActionCoding,
+                 temperature_kj: float) -> np.ndarray:
+    """softmax(-regret / temperature) over each sample's feasible actions. Shape (S, A)."""
+    values, feasible = coded_action_values(q_kj, rows, obs, coding)
+    values = np.where(feasible, values.astype(np.float64), -np.inf)
+    logits = (values - values.max(axis=1, keepdims=True)) / temperature_kj
+    p = np.exp(logits)
+    return (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                 coding: ActionCoding) -> float:
+    """Mean one-step regret [kJ] of the policy's greedy action on the DP's transitions.
+
+    Regret is max Q - Q(action) with the DP's action values: 0 when the policy always picks
+    an action as good as the DP's.
+    """
+    with torch.no_grad():
+        actions, _ = policy.predict(demos.obs, deterministic=True,
+                                    action_masks=coding.masks(demos.obs))
+    rows = np.arange(demos.obs.shape[0])
+    values, feasible = coded_action_values(demos.q_kj, rows, demos.obs, coding)
+    best = np.where(feasible, values, -np.inf).max(axis=1)
+    return float(np.mean(best - values[rows, np.asarray(actions, np.int64)]))
 
 
 def bc_accuracy(policy: MaskableActorCriticPolicy, demos: Demonstrations,

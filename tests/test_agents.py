@@ -14,6 +14,8 @@ import pytest
 from agents.base import AGENT_NAMES, make_agent, run_episode
 from agents.dataset import (
     FORMAT_VERSION,
+    Q_UNREACHABLE_KJ,
+    Demonstrations,
     build_dataset,
     load_dataset,
     record_episode,
@@ -26,6 +28,7 @@ from agents.policy import (
     coding_for,
     load_policy,
     save_policy,
+    soft_targets,
     train_bc,
 )
 from dp_expert.dp import DPSolver
@@ -83,6 +86,19 @@ def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
     stages = np.repeat(np.arange(res.plan.size), per_stage)[:levels.size]
     np.testing.assert_array_equal(ep["aug_actions"], res.decision[stages, levels])
     np.testing.assert_array_equal(demos.aug_actions[:levels.size], ep["aug_actions"])
+    # action values: Q_k(j) = R_k(j) + V_{k+1}(j); the DP's own choice maximises Q among the
+    # rate-feasible levels, and off-path rows point at their own stage's Q row
+    n = ep["actions"].size
+    q = (res.stage_rewards_j[:n] + res.value_j[1:n + 1]) * 1e-3
+    reach = res.stage_rewards_j[:n] > -1e17
+    np.testing.assert_allclose(ep["q_kj"][reach], q[reach], rtol=1e-6)
+    assert (ep["q_kj"][~reach] == Q_UNREACHABLE_KJ).all()
+    np.testing.assert_allclose(demos.q_kj[:n], ep["q_kj"])
+    best = np.where(ep["masks"], ep["q_kj"], -np.inf).max(axis=1)
+    np.testing.assert_allclose(ep["q_kj"][np.arange(n), ep["actions"]], best, rtol=1e-6)
+    np.testing.assert_array_equal(demos.aug_rows[:levels.size], stages)
+    aug_best = np.where(ep["aug_masks"], demos.q_kj[stages], -np.inf).max(axis=1)
+    np.testing.assert_allclose(demos.q_kj[stages, ep["aug_actions"]], aug_best, rtol=1e-6)
 
 
 def test_interrupted_or_altered_dataset_does_not_load(dataset: Path, tmp_path: Path,
@@ -95,8 +111,9 @@ def test_interrupted_or_altered_dataset_does_not_load(dataset: Path, tmp_path: P
     episodes = [{"obs": demos.obs[:3], "actions": demos.actions[:3],
                  "rewards": demos.rewards[:3], "terminations": demos.terminations[:3],
                  "truncations": demos.truncations[:3], "masks": demos.masks[:3],
-                 "final_obs": demos.obs[3], "aug_obs": demos.aug_obs[:2],
-                 "aug_actions": demos.aug_actions[:2], "aug_masks": demos.aug_masks[:2]}]
+                 "final_obs": demos.obs[3], "q_kj": demos.q_kj[:3],
+                 "aug_obs": demos.aug_obs[:2], "aug_actions": demos.aug_actions[:2],
+                 "aug_masks": demos.aug_masks[:2], "aug_stages": np.zeros(2, np.int64)}]
     target = tmp_path / "interrupted.npz"
 
     def crash(*args: object, **kwargs: object) -> None:
@@ -170,6 +187,57 @@ def test_action_coding_round_trip_and_masks(max_step: int | None, delta: bool) -
             obs[row:row + 1], levels.size, 0)), feasible)
     if max_step is not None and delta:  # "ramp as fast as allowed" is one constant action
         assert np.all(coding.to_level(np.full(50, 2 * max_step), obs) == prev + max_step)
+
+
+@pytest.mark.parametrize("delta", [True, False])
+def test_soft_targets_by_hand(delta: bool) -> None:
+    coding = ActionCoding(6, 1, delta)
+    q = np.array([[0.0, 1.0, 1.0, 0.9, Q_UNREACHABLE_KJ, 0.0]], np.float32)
+    obs = np.zeros((2, 14), np.float32)
+    obs[:, 5] = [2 / 5, 4 / 5]  # previous levels 2 and 4
+    p = soft_targets(q, np.array([0, 0]), obs, coding, 0.1)
+    e = np.exp(-1.0)  # regret 0.1 kJ at temperature 0.1 kJ
+    # from level 2: levels 1, 2, 3 feasible with values 1, 1, 0.9
+    row0 = np.array([1, 1, e]) / (2 + e)
+    # from level 4: levels 3 (0.9), 4 (unreachable), 5 (0.0)
+    row1 = np.array([1, 0, np.exp(-9.0)]) / (1 + np.exp(-9.0))
+    if delta:
+        np.testing.assert_allclose(p, [row0, row1], rtol=1e-5)
+    else:
+        expect = np.zeros((2, 6))
+        expect[0, 1:4], expect[1, 3:6] = row0, row1
+        np.testing.assert_allclose(p, expect, rtol=1e-5, atol=1e-12)
+
+
+def _aliased_demos() -> Demonstrations:
+    """Two futures behind one observation: one wants level 4, the other ties everywhere
+    (and its DP label is 0, twice as often)."""
+    obs = np.zeros((3, 14), np.float32)
+    obs[:, 0] = 20.0
+    q = np.array([[0.0, 1.0, 2.0, 3.0, 6.0], [1.0] * 5, [1.0] * 5], np.float32)
+    empty = np.zeros((0, 14), np.float32)
+    return Demonstrations(
+        obs=obs, actions=np.array([4, 0, 0]), rewards=np.ones(3, np.float32),
+        terminations=np.array([True] * 3), truncations=np.array([False] * 3),
+        masks=np.ones((3, 5), bool), episode_starts=np.arange(4), dp_kj=np.ones(3),
+        final_obs=obs, q_kj=q, aug_obs=empty, aug_actions=np.zeros(0, np.int64),
+        aug_masks=np.zeros((0, 5), bool), aug_rows=np.zeros(0, np.int64),
+        env_kwargs={"n_levels": 5, "max_level_step": None})
+
+
+def test_cost_sensitive_bc_picks_what_is_good_in_every_future() -> None:
+    demos = _aliased_demos()
+    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    picks = {}
+    for tau in (None, 0.3):
+        policy, metrics = train_bc(demos, BCConfig(epochs=300, q_temperature_kj=tau))
+        picks[tau] = int(policy.predict(demos.obs[:1], deterministic=True,
+                                        action_masks=coding.masks(demos.obs[:1]))[0][0])
+        # regret of the greedy action, averaged over the three rows
+        assert metrics["regret_kj"] == pytest.approx(6.0 / 3 if picks[tau] == 0 else 0.0)
+    assert picks == {None: 0, 0.3: 4}  # hard labels follow the majority, regrets do not
+    with pytest.raises(ValueError, match="q_temperature_kj"):
+        train_bc(demos, BCConfig(q_temperature_kj=0.0))
 
 
 

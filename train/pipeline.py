@@ -15,6 +15,7 @@ best PPO checkpoint; held-out test profiles for ``regen evaluate`` are written b
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import time
 from collections.abc import Callable
@@ -64,9 +65,13 @@ class TrainConfig:
     """Budget of the PPO-from-scratch baseline (0: skip it)."""
     scratch_learning_rate: float = 3e-4
     """Adam step size of PPO from scratch (SB3's default; with clip 0.2 and no target KL)."""
-    bc_off_path_weights: tuple[float, ...] = (0.0, 0.125)
-    """BC is trained once per off-path label weight and (under a rate limit) per action
-    coding, level changes or levels; the best on the validation split is kept."""
+    bc_off_path_weights: tuple[float, ...] = (0.125,)
+    """BC is trained once per off-path label weight, per target temperature and (under a
+    rate limit) per action coding, level changes or levels; the best on the validation
+    split is kept."""
+    bc_q_temperatures_kj: tuple[float | None, ...] = (0.3, 1.0)
+    """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
+    None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -85,7 +90,7 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
 
 def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
-    """BC for each action coding and off-path weight; the best on the validation split wins.
+    """BC for each coding, target temperature and off-path weight; the best on validation wins.
 
     Returns:
         (policy, its PolicyConfig, metrics with every candidate's validation score).
@@ -99,17 +104,23 @@ def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
     scores = {}
     for delta in codings:
         pconf = dataclasses.replace(config.policy, delta_actions=delta)
-        for weight in config.bc_off_path_weights:
-            bc_cfg = dataclasses.replace(config.bc, policy=pconf, off_path_weight=weight)
+        for tau, weight in itertools.product(config.bc_q_temperatures_kj,
+                                             config.bc_off_path_weights):
+            bc_cfg = dataclasses.replace(config.bc, policy=pconf, off_path_weight=weight,
+                                         q_temperature_kj=tau)
             policy, metrics = train_bc(demos, bc_cfg)
             score = evaluate_policy_kj(policy, coding_for(config.env_kwargs, pconf), env,
                                        validation)
-            tag = f"{'delta' if delta else 'absolute'} actions, off-path weight {weight}"
+            tag = (f"{'delta' if delta else 'absolute'} actions, "
+                   f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
+                   f"off-path weight {weight}")
             scores[tag] = score
-            log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, validation {score:.2f} kJ")
+            log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, regret "
+                f"{metrics['regret_kj']:.3f} kJ, validation {score:.2f} kJ")
             if best is None or score > best[0]:
-                best = (score, policy, pconf, metrics | {"off_path_weight": weight,
-                                                         "delta_actions": delta})
+                best = (score, policy, pconf, metrics | {
+                    "off_path_weight": weight, "delta_actions": delta,
+                    "q_temperature_kj": tau})
     assert best is not None
     return best[1], best[2], best[3] | {"validation_kj": scores}
 
