@@ -235,7 +235,7 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
     header = {"format": "regen-demonstrations", "version": FORMAT_VERSION,
               "env_kwargs": env_kwargs, "observation_names": list(OBSERVATION_NAMES),
               "sha256": _digest(arrays)}
-    return atomic_write(path, lambda fh: np.savez(
+    return atomic_write(path, lambda fh: np.savez_compressed(
         fh, header=np.array(json.dumps(header)), **arrays))  # type: ignore[arg-type]
 
 

@@ -58,6 +58,10 @@ class PPOConfig:
     """First steps with the actor frozen, so the critic adapts before the actor moves."""
     eval_every: int = 16384
     """Steps between evaluations on the validation split."""
+    min_gain: float = 0.001
+    """A checkpoint replaces the kept policy (BC's to begin with) only if it scores more than
+    this fraction above it on validation: smaller gains are within the noise of a 32-profile
+    split and did not hold on the test split (README)."""
     checkpoint_every: int = 32768
     """Steps between SB3 checkpoints (for ``resume``)."""
     seed: int = 0
@@ -128,10 +132,11 @@ class KeepBest(BaseCallback):
 
     def __init__(self, env: RegenBrakingEnv, coding: ActionCoding, profiles: list[Profile],
                  every: int, best_kj: float, best_state: dict | None,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, min_gain: float = 0.0) -> None:
         """Start from a known best (the BC policy's score and weights)."""
         super().__init__()
         self.env, self.coding, self.profiles, self.every = env, coding, profiles, every
+        self.min_gain = min_gain
         self.best_kj, self.best_state = best_kj, best_state
         self.history: list[tuple[int, float]] = []
         self._next = every
@@ -151,7 +156,7 @@ class KeepBest(BaseCallback):
         self.history.append((self.num_timesteps, score))
         if getattr(self.model, "_logger", None) is not None:  # none before any learn()
             self.logger.record("eval/validation_battery_kj", score)
-        if score > self.best_kj:
+        if score > self.best_kj * (1.0 + self.min_gain):
             self.best_kj, self.best_state = score, copy.deepcopy(policy.state_dict())
         if self._log:
             self._log(f"step {self.num_timesteps}: validation {score:.2f} kJ "
@@ -196,7 +201,7 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     model.policy.set_training_mode(False)
     start_kj = evaluate_policy_kj(model.policy, coding, eval_env, validation)
     keep = KeepBest(eval_env, coding, validation, config.eval_every, start_kj, start_policy,
-                    log)
+                    log, config.min_gain if init_state is not None else 0.0)
     every_call = max(config.checkpoint_every // config.n_envs, 1)  # SB3 counts env.step calls
     callbacks = CallbackList([keep, CheckpointCallback(every_call, str(ckpt_dir),
                                                        name_prefix="ppo")])

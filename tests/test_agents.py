@@ -25,6 +25,8 @@ from agents.policy import (
     ActionCoding,
     BCConfig,
     bc_accuracy,
+    bc_regret_kj,
+    coded_action_values,
     coding_for,
     load_policy,
     save_policy,
@@ -244,12 +246,21 @@ def test_cost_sensitive_bc_picks_what_is_good_in_every_future() -> None:
 def test_bc_fits_the_dp_and_beats_a_random_policy(dataset: Path, bc) -> None:
     policy, metrics, _ = bc
     demos = load_dataset(dataset)
+    coding = coding_for(ENV_KWARGS, BCConfig().policy)
     # Many DP decisions are ties (a level above what the front axle can use changes
-    # nothing), so exact-match accuracy is bounded well below 1; 0.55 is far above chance
-    # (1/7 under the D = 3 mask).
-    assert metrics["accuracy"] >= 0.55
-    assert bc_accuracy(policy, demos, coding_for(ENV_KWARGS, BCConfig().policy)) == \
-        metrics["accuracy"]
+    # nothing), and the cost-sensitive targets spread over them, so exact-match accuracy is
+    # bounded well below 1; 0.45 is far above chance (1/7 under the D = 3 mask).
+    assert metrics["accuracy"] >= 0.45
+    assert bc_accuracy(policy, demos, coding) == metrics["accuracy"]
+    # What the targets optimise: the one-step regret under the DP's action values, far
+    # below that of a uniformly random feasible action.
+    values, feasible = coded_action_values(demos.q_kj, np.arange(demos.obs.shape[0]),
+                                           demos.obs, coding)
+    best = np.where(feasible, values, -np.inf).max(axis=1, keepdims=True)
+    random_regret = float(np.mean(np.where(feasible, best - values, 0.0).sum(axis=1)
+                                  / feasible.sum(axis=1)))
+    assert metrics["regret_kj"] == pytest.approx(bc_regret_kj(policy, demos, coding))
+    assert metrics["regret_kj"] < 0.25 * random_regret
     env = RegenBrakingEnv(**ENV_KWARGS)
     profiles = random_profiles(24, 11)[:8]
     agent = make_agent("bc", Path(bc[2]).parent)
@@ -390,3 +401,21 @@ def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path)
     proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "bc", "--out",
                     str(tmp_path / "o"), "--no-rate-limit", "--models", str(tiny_training))
     assert proc.returncode == 2 and "max_level_step" in proc.stderr
+
+
+def test_summary_table_by_hand() -> None:
+    from train.evaluate import summary_table
+    from train.reproduce import summarize
+
+    def agent(kj: float) -> dict:
+        return {"battery_kj": kj, "friction_kj": 0.0, "ledger": {}, "levels": [0]}
+
+    profiles = [{"name": "a", "agents": {"dp": agent(10.0), "fixed_beta": agent(8.0),
+                                         "x": agent(9.0)}},
+                {"name": "b", "agents": {"dp": agent(20.0), "fixed_beta": agent(18.0),
+                                         "x": agent(17.0)}}]
+    table = summary_table({"profiles": profiles, "summary": summarize(profiles)})
+    row = next(line.split() for line in table.splitlines() if line.split()[0] == "x")
+    # mean 13 kJ; 90 % and 85 % of DP; (26 - 26) / (30 - 26) = 0 % of the DP's gain; one
+    # profile below fixed beta
+    assert row == ["x", "13.00", "87.50", "85.00", "0.0", "1"]

@@ -48,9 +48,11 @@ def _bc(args: argparse.Namespace) -> None:
     from agents.policy import BCConfig, save_policy, train_bc
 
     demos = load_dataset(args.dataset)
-    config = BCConfig(epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight)
+    config = BCConfig(epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
+                      q_temperature_kj=None if args.hard_labels else args.temperature_kj)
     policy, metrics = train_bc(demos, config, log=lambda m: print(
-        f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}"))
+        f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}, "
+        f"regret {m['regret_kj']:.3f} kJ"))
     save_policy(policy, args.out, demos.env_kwargs, config.policy, {"metrics": metrics})
     print(f"saved the BC policy to {args.out}")
 
@@ -127,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
-    p.add_argument("--episodes", type=int, default=400, help="number of episodes")
+    p.add_argument("--episodes", type=int, default=1200, help="number of episodes")
     p.add_argument("--seed", type=int, default=1000, help="profile seed (training split)")
     p.add_argument("--workers", type=int, default=2, help="DP processes")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
@@ -140,13 +142,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="torch seed")
     p.add_argument("--off-path-weight", type=float, default=0.125,
                    help="loss weight of the DP's off-path labels (0: plain BC)")
+    p.add_argument("--temperature-kj", type=float, default=0.3,
+                   help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ")
+    p.add_argument("--hard-labels", action="store_true",
+                   help="clone the DP's chosen actions instead of the cost-sensitive targets")
     p.set_defaults(func=_bc)
     p = sub.add_parser("ppo", help="PPO fine-tuning of a saved policy")
     p.add_argument("--init", required=True, help="policy directory to start from")
     p.add_argument("--out", required=True, help="policy directory to write")
     p.add_argument("--timesteps", type=int, default=200_000, help="environment steps")
     p.add_argument("--seed", type=int, default=0, help="seed")
-    p.add_argument("--validation-episodes", type=int, default=32, help="validation size")
+    p.add_argument("--validation-episodes", type=int, default=64, help="validation size")
     p.add_argument("--validation-seed", type=int, default=2000, help="validation seed")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.set_defaults(func=_ppo)

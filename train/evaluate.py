@@ -65,19 +65,31 @@ def _check_models(agents: list[Any], max_level_step: int | None, n_levels: int,
 
 
 def summary_table(results: dict[str, Any]) -> str:
-    """Mean energy, % of DP (mean, worst) and DP gain captured, per agent."""
+    """Mean energy, % of DP (mean, worst), DP gain captured and profiles below fixed beta."""
     summary = results["summary"]
     rows = [["agent", "battery kJ (mean)", "% of DP (mean)", "% of DP (worst)",
-             "DP gain captured %"]]
+             "DP gain captured %", "profiles below fixed_beta"]]
     gain = _gain_captured(results)
+    below = _below_fixed_beta(results)
     for name, s in summary.items():
         rows.append([name, f"{s['battery_kj_mean']:.2f}",
                      f"{s.get('pct_of_dp_mean', float('nan')):.2f}",
                      f"{s.get('pct_of_dp_min', float('nan')):.2f}",
-                     f"{gain.get(name, float('nan')):.1f}"])
+                     f"{gain.get(name, float('nan')):.1f}",
+                     str(below[name]) if name in below else "-"])
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True))
                      for r in rows)
+
+
+def _below_fixed_beta(results: dict[str, Any]) -> dict[str, int]:
+    """Per agent, the profiles where it stores less energy than fixed beta."""
+    profs = results["profiles"]
+    if not all("fixed_beta" in p["agents"] for p in profs):
+        return {}
+    names = set.intersection(*(set(p["agents"]) for p in profs))
+    return {n: sum(p["agents"][n]["battery_kj"] < p["agents"]["fixed_beta"]["battery_kj"]
+                   for p in profs) for n in names}
 
 
 def _gain_captured(results: dict[str, Any]) -> dict[str, float]:

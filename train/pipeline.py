@@ -45,12 +45,13 @@ class TrainConfig:
     """Rate limit D of the env the agents are trained for (None: no limit)."""
     n_levels: int = 225
     """Front torque levels N."""
-    dataset_episodes: int = 400
-    """DP-labelled random profiles in the demonstration dataset."""
+    dataset_episodes: int = 1200
+    """DP-labelled random profiles in the demonstration dataset (1200 against 400 lifted
+    the D = 3 BC from 99.2 % to 99.4 % of the DP on validation)."""
     train_seed: int = 1000
     """Seed of the dataset's profiles."""
-    validation_episodes: int = 32
-    """Held-out profiles that choose the best PPO checkpoint."""
+    validation_episodes: int = 64
+    """Held-out profiles that choose the BC variant and the best PPO checkpoint."""
     validation_seed: int = 2000
     """Seed of the validation profiles."""
     workers: int = 2
@@ -69,7 +70,7 @@ class TrainConfig:
     """BC is trained once per off-path label weight, per target temperature and (under a
     rate limit) per action coding, level changes or levels; the best on the validation
     split is kept."""
-    bc_q_temperatures_kj: tuple[float | None, ...] = (0.3, 1.0)
+    bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
 
