@@ -225,12 +225,14 @@ def train_bc(demos: Demonstrations, config: BCConfig,
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
             idx = perm[start:start + config.batch_size]
-            values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
-                                                          action_masks=masks[idx])
-            if soft is not None:  # cross-entropy to the soft targets, masked actions 0
+            if soft is None:
+                values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
+                                                              action_masks=masks[idx])
+            else:  # cross-entropy to the soft targets (masked actions have target 0)
                 dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
                 log_all = torch.clamp(dist.distribution.logits, min=-1e4)  # type: ignore
                 log_prob = (soft[idx] * log_all).sum(dim=1)
+                values = policy.predict_values(obs[idx])
             loss_pi = -(weight[idx] * log_prob).sum() / weight[idx].sum()
             sel = has_v[idx]
             loss_v = (torch.nn.functional.mse_loss(values.flatten()[sel], target_v[idx][sel])
@@ -241,8 +243,7 @@ def train_bc(demos: Demonstrations, config: BCConfig,
             opt.step()
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),
-                   "accuracy": bc_accuracy(policy, demos, coding),
-                   "regret_kj": bc_regret_kj(policy, demos, coding)}
+                   **_scores(policy, demos, coding)}
         if log is not None:
             log(metrics)
     return policy, metrics
@@ -282,6 +283,27 @@ def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: Ac
     return (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
 
 
+def _greedy_actions(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                    coding: ActionCoding) -> np.ndarray:
+    """The policy's deterministic, masked actions on the DP's transitions."""
+    with torch.no_grad():
+        actions, _ = policy.predict(demos.obs, deterministic=True,
+                                    action_masks=coding.masks(demos.obs))
+    return np.asarray(actions, np.int64)
+
+
+def bc_accuracy(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                coding: ActionCoding, tolerance: int = 0) -> float:
+    """Share of transitions where the greedy masked level is within ``tolerance`` levels."""
+    return _accuracy(_greedy_actions(policy, demos, coding), demos, coding, tolerance)
+
+
+def _accuracy(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding,
+              tolerance: int = 0) -> float:
+    return float(np.mean(np.abs(coding.to_level(actions, demos.obs) - demos.actions)
+                         <= tolerance))
+
+
 def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
                  coding: ActionCoding) -> float:
     """Mean one-step regret [kJ] of the policy's greedy action on the DP's transitions.
@@ -289,23 +311,22 @@ def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
     Regret is max Q - Q(action) with the DP's action values: 0 when the policy always picks
     an action as good as the DP's.
     """
-    with torch.no_grad():
-        actions, _ = policy.predict(demos.obs, deterministic=True,
-                                    action_masks=coding.masks(demos.obs))
+    return _regret_kj(_greedy_actions(policy, demos, coding), demos, coding)
+
+
+def _regret_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> float:
     rows = np.arange(demos.obs.shape[0])
     values, feasible = coded_action_values(demos.q_kj, rows, demos.obs, coding)
     best = np.where(feasible, values, -np.inf).max(axis=1)
-    return float(np.mean(best - values[rows, np.asarray(actions, np.int64)]))
+    return float(np.mean(best - values[rows, actions]))
 
 
-def bc_accuracy(policy: MaskableActorCriticPolicy, demos: Demonstrations,
-                coding: ActionCoding, tolerance: int = 0) -> float:
-    """Share of transitions where the greedy masked level is within ``tolerance`` levels."""
-    with torch.no_grad():
-        actions, _ = policy.predict(demos.obs, deterministic=True,
-                                    action_masks=coding.masks(demos.obs))
-    return float(np.mean(np.abs(coding.to_level(actions, demos.obs) - demos.actions)
-                         <= tolerance))
+def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+            coding: ActionCoding) -> dict[str, float]:
+    """Accuracy and regret from one prediction pass."""
+    actions = _greedy_actions(policy, demos, coding)
+    return {"accuracy": _accuracy(actions, demos, coding),
+            "regret_kj": _regret_kj(actions, demos, coding)}
 
 
 def save_policy(policy: MaskableActorCriticPolicy, directory: str | os.PathLike,

@@ -7,6 +7,7 @@ import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 
 def _rate_limit(args: argparse.Namespace) -> int | None:
@@ -27,15 +28,23 @@ def _profiles(args: argparse.Namespace) -> None:
     print(f"wrote {args.n} random profiles (seed {args.seed}) to {args.out}")
 
 
+def _given(**options: Any) -> dict[str, Any]:
+    """The options set on the command line; the rest keep their config class's default."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
 def _dataset(args: argparse.Namespace) -> None:
     from tqdm import tqdm
 
     from agents.dataset import build_dataset, export_minari, load_dataset
+    from train.pipeline import TrainConfig
 
+    cfg = dataclasses.replace(TrainConfig(), **_given(
+        dataset_episodes=args.episodes, train_seed=args.seed, workers=args.workers))
     kwargs = {"max_level_step": _rate_limit(args), "n_levels": args.n_levels}
-    with tqdm(total=args.episodes, desc="DP demonstrations", unit="ep") as bar:
-        path = build_dataset(args.out, args.episodes, args.seed, kwargs, args.workers,
-                             progress=bar.update)
+    with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
+        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed, kwargs,
+                             cfg.workers, progress=bar.update)
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:
@@ -48,8 +57,11 @@ def _bc(args: argparse.Namespace) -> None:
     from agents.policy import BCConfig, save_policy, train_bc
 
     demos = load_dataset(args.dataset)
-    config = BCConfig(epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
-                      q_temperature_kj=None if args.hard_labels else args.temperature_kj)
+    config = dataclasses.replace(BCConfig(), **_given(
+        epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
+        q_temperature_kj=args.temperature_kj))
+    if args.hard_labels:
+        config = dataclasses.replace(config, q_temperature_kj=None)
     policy, metrics = train_bc(demos, config, log=lambda m: print(
         f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}, "
         f"regret {m['regret_kj']:.3f} kJ"))
@@ -60,16 +72,18 @@ def _bc(args: argparse.Namespace) -> None:
 def _ppo(args: argparse.Namespace) -> None:
     import json
 
-    from agents.policy import load_policy, make_policy, save_policy
+    from agents.policy import load_policy, make_policy, policy_config, save_policy
     from agents.ppo import PPOConfig, finetune
     from regen_env.profiles import random_profiles
+    from train.pipeline import TrainConfig
 
     init, meta = load_policy(args.init)
-    from agents.policy import policy_config
-
     pconf = policy_config(meta)
-    config = PPOConfig(total_timesteps=args.timesteps, seed=args.seed)
-    validation = random_profiles(args.validation_episodes, args.validation_seed)
+    config = dataclasses.replace(PPOConfig(), **_given(total_timesteps=args.timesteps,
+                                                       seed=args.seed))
+    split = dataclasses.replace(TrainConfig(), **_given(
+        validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
+    validation = random_profiles(split.validation_episodes, split.validation_seed)
     state, report = finetune(init.state_dict(), meta["env_kwargs"], pconf, config,
                              validation, Path(args.out) / "run", resume=args.resume, log=print)
     policy = make_policy(meta["env_kwargs"], pconf)
@@ -129,31 +143,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
-    p.add_argument("--episodes", type=int, default=1200, help="number of episodes")
-    p.add_argument("--seed", type=int, default=1000, help="profile seed (training split)")
-    p.add_argument("--workers", type=int, default=2, help="DP processes")
+    p.add_argument("--episodes", type=int,
+                   help="number of episodes (default: TrainConfig.dataset_episodes)")
+    p.add_argument("--seed", type=int,
+                   help="profile seed, training split (default: TrainConfig.train_seed)")
+    p.add_argument("--workers", type=int, help="DP processes (default: TrainConfig.workers)")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
     _env_args(p)
     p.set_defaults(func=_dataset)
     p = sub.add_parser("bc", help="behaviour cloning on a dataset")
     p.add_argument("--dataset", required=True, help="NPZ written by regen dataset")
     p.add_argument("--out", required=True, help="policy directory to write")
-    p.add_argument("--epochs", type=int, default=30, help="passes over the data")
-    p.add_argument("--seed", type=int, default=0, help="torch seed")
-    p.add_argument("--off-path-weight", type=float, default=0.125,
-                   help="loss weight of the DP's off-path labels (0: plain BC)")
-    p.add_argument("--temperature-kj", type=float, default=0.3,
-                   help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ")
+    p.add_argument("--epochs", type=int, help="passes over the data (default: BCConfig.epochs)")
+    p.add_argument("--seed", type=int, help="torch seed (default: BCConfig.seed)")
+    p.add_argument("--off-path-weight", type=float,
+                   help="loss weight of the DP's off-path labels, 0: plain BC "
+                        "(default: BCConfig.off_path_weight)")
+    p.add_argument("--temperature-kj", type=float,
+                   help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
+                        "(default: BCConfig.q_temperature_kj)")
     p.add_argument("--hard-labels", action="store_true",
                    help="clone the DP's chosen actions instead of the cost-sensitive targets")
     p.set_defaults(func=_bc)
     p = sub.add_parser("ppo", help="PPO fine-tuning of a saved policy")
     p.add_argument("--init", required=True, help="policy directory to start from")
     p.add_argument("--out", required=True, help="policy directory to write")
-    p.add_argument("--timesteps", type=int, default=200_000, help="environment steps")
-    p.add_argument("--seed", type=int, default=0, help="seed")
-    p.add_argument("--validation-episodes", type=int, default=64, help="validation size")
-    p.add_argument("--validation-seed", type=int, default=2000, help="validation seed")
+    p.add_argument("--timesteps", type=int,
+                   help="environment steps (default: PPOConfig.total_timesteps)")
+    p.add_argument("--seed", type=int, help="seed (default: PPOConfig.seed)")
+    p.add_argument("--validation-episodes", type=int,
+                   help="validation size (default: TrainConfig.validation_episodes)")
+    p.add_argument("--validation-seed", type=int,
+                   help="validation seed (default: TrainConfig.validation_seed)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.set_defaults(func=_ppo)
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")

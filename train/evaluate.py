@@ -82,12 +82,17 @@ def summary_table(results: dict[str, Any]) -> str:
                      for r in rows)
 
 
+def _common_agents(profs: list[dict[str, Any]]) -> set[str]:
+    """Agents evaluated on every profile."""
+    return set.intersection(*(set(p["agents"]) for p in profs))
+
+
 def _below_fixed_beta(results: dict[str, Any]) -> dict[str, int]:
     """Per agent, the profiles where it stores less energy than fixed beta."""
     profs = results["profiles"]
     if not all("fixed_beta" in p["agents"] for p in profs):
         return {}
-    names = set.intersection(*(set(p["agents"]) for p in profs))
+    names = _common_agents(profs)
     return {n: sum(p["agents"][n]["battery_kj"] < p["agents"]["fixed_beta"]["battery_kj"]
                    for p in profs) for n in names}
 
@@ -101,6 +106,6 @@ def _gain_captured(results: dict[str, Any]) -> dict[str, float]:
     fb = sum(p["agents"]["fixed_beta"]["battery_kj"] for p in profs)
     if dp - fb <= 0:
         return {}
-    names = set.intersection(*(set(p["agents"]) for p in profs))
+    names = _common_agents(profs)
     return {n: 100 * (sum(p["agents"][n]["battery_kj"] for p in profs) - fb) / (dp - fb)
             for n in names}
