@@ -15,6 +15,14 @@ emergency press follows within the interval; hard labels average those into leve
 a third of the press's energy, while the regrets say that full torque costs nothing in the
 first case, so the cloned policy learns to be ready.
 
+How the policy meets those targets matters for the same reason (``BCConfig.target_loss``).
+Cross-entropy to them makes the greedy action the one that is most *often* near-best over
+the futures an observation stands for; the default, KL(pi || targets) = E_pi[regret] / tau -
+H(pi) + const, makes it the one with the least *expected* regret. Under the D = 3 rate
+limit a pedal easing off during a press is followed by more braking about half the time:
+stepping the level down is the better call slightly more often, but costs ten times more
+when it is wrong (README, "Learned agents").
+
 Observations are scaled to [-1, 1] by the env's own bounds inside the policy
 (:class:`BoundsScaler`), so checkpoints take raw env observations.
 
@@ -158,6 +166,10 @@ def make_policy(env_kwargs: dict[str, Any], config: PolicyConfig) -> MaskableAct
                                      lambda _: 3e-4, **policy_kwargs(config))
 
 
+TARGET_LOSSES = ("expected_regret", "cross_entropy")
+"""Values of ``BCConfig.target_loss``."""
+
+
 @dataclass(frozen=True)
 class BCConfig:
     """Behaviour-cloning hyperparameters."""
@@ -177,6 +189,13 @@ class BCConfig:
     docstring); None clones the DP's chosen actions (hard labels). 0.3 kJ: below the regret
     of missing an emergency press (several kJ), above the spread of near-equivalent splits,
     which then share the target; 0.1-1 kJ scored within 0.3 % of each other on validation."""
+    target_loss: str = "expected_regret"
+    """How the policy meets the cost-sensitive targets q = softmax(-regret / tau).
+    ``"expected_regret"``: minimise KL(pi || q) = E_pi[regret] / tau - H(pi) + const. Where
+    one observation stands for several futures its minimiser is softmax(-E[regret | obs] /
+    tau): the greedy action is the one with the least expected regret. ``"cross_entropy"``:
+    minimise CE(q, pi), whose minimiser E[q | obs] makes the greedy action the one most
+    often near-best, which can be a costly gamble (README, "Learned agents")."""
     off_path_weight: float = 0.125
     """Loss weight of each off-path label relative to a transition (1/AUGMENT_PER_STAGE: a
     stage's off-path labels weigh as much as its on-path transition); 0 ignores them."""
@@ -193,6 +212,9 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     Returns:
         (policy, metrics with the final training accuracy, mean regret and losses).
     """
+    if config.target_loss not in TARGET_LOSSES:
+        raise ValueError(f"bc.target_loss: must be one of {TARGET_LOSSES}, "
+                         f"got {config.target_loss!r}")
     if config.q_temperature_kj is not None and not config.q_temperature_kj > 0:
         raise ValueError(f"bc.q_temperature_kj: must be > 0 or None, "
                          f"got {config.q_temperature_kj!r}")
@@ -207,11 +229,11 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     obs = torch.as_tensor(obs_np)
     acts = torch.as_tensor(coding.encode(levels, obs_np))
     masks = torch.as_tensor(coding.masks(obs_np))
-    soft = None
+    log_q = None
     if config.q_temperature_kj is not None:
         rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
-        soft = torch.as_tensor(soft_targets(demos.q_kj, rows, obs_np, coding,
-                                            config.q_temperature_kj))
+        log_q = torch.as_tensor(log_soft_targets(demos.q_kj, rows, obs_np, coding,
+                                                 config.q_temperature_kj))
     n_traj = demos.obs.shape[0]
     target_v = torch.zeros(obs.shape[0])
     target_v[:n_traj] = torch.as_tensor(demos.returns_to_go(config.gamma) * REWARD_SCALE,
@@ -225,13 +247,13 @@ def train_bc(demos: Demonstrations, config: BCConfig,
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
             idx = perm[start:start + config.batch_size]
-            if soft is None:
+            if log_q is None:
                 values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
                                                               action_masks=masks[idx])
-            else:  # cross-entropy to the soft targets (masked actions have target 0)
+            else:
                 dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
-                log_all = torch.clamp(dist.distribution.logits, min=-1e4)  # type: ignore
-                log_prob = (soft[idx] * log_all).sum(dim=1)
+                log_prob = -_soft_target_loss(dist.distribution.logits,  # type: ignore
+                                              log_q[idx], config.target_loss)
                 values = policy.predict_values(obs[idx])
             loss_pi = -(weight[idx] * log_prob).sum() / weight[idx].sum()
             sel = has_v[idx]
@@ -273,14 +295,36 @@ def coded_action_values(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
     return values, feasible
 
 
-def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: ActionCoding,
-                 temperature_kj: float) -> np.ndarray:
-    """softmax(-regret / temperature) over each sample's feasible actions. Shape (S, A)."""
+def log_soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                     coding: ActionCoding, temperature_kj: float) -> np.ndarray:
+    """The log targets: log softmax(-regret / tau) on feasible actions, -inf elsewhere; (S, A)."""
     values, feasible = coded_action_values(q_kj, rows, obs, coding)
     values = np.where(feasible, values.astype(np.float64), -np.inf)
     logits = (values - values.max(axis=1, keepdims=True)) / temperature_kj
-    p = np.exp(logits)
-    return (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
+    log_z = np.log(np.exp(logits).sum(axis=1, keepdims=True))
+    return (logits - log_z).astype(np.float32)
+
+
+def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: ActionCoding,
+                 temperature_kj: float) -> np.ndarray:
+    """softmax(-regret / temperature) over each sample's feasible actions. Shape (S, A)."""
+    return np.exp(log_soft_targets(q_kj, rows, obs, coding, temperature_kj))
+
+
+def _soft_target_loss(logits: torch.Tensor, log_q: torch.Tensor, kind: str) -> torch.Tensor:
+    """Per-sample loss of masked policy logits against log targets (``BCConfig.target_loss``).
+
+    Infeasible actions have log_q = -inf and (masked) probability 0: they contribute 0.
+    """
+    log_pi = torch.log_softmax(logits, dim=1)
+    feasible = torch.isfinite(log_q)
+    # finite stand-ins where infeasible, so that no inf * 0 reaches the gradient
+    log_pi, log_q = torch.where(feasible, log_pi, 0.0), torch.where(feasible, log_q, 0.0)
+    if kind == "cross_entropy":
+        terms = torch.exp(log_q) * log_pi
+        return -torch.where(feasible, terms, 0.0).sum(dim=1)
+    terms = torch.exp(log_pi) * (log_pi - log_q)  # KL(pi || q)
+    return torch.where(feasible, terms, 0.0).sum(dim=1)
 
 
 def _greedy_actions(policy: MaskableActorCriticPolicy, demos: Demonstrations,
@@ -314,19 +358,33 @@ def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
     return _regret_kj(_greedy_actions(policy, demos, coding), demos, coding)
 
 
-def _regret_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> float:
+OPTIMAL_TOL_KJ = 0.01
+"""An action within this of the best action value counts as optimal (``optimal_rate``)."""
+
+
+def _regrets_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> np.ndarray:
     rows = np.arange(demos.obs.shape[0])
     values, feasible = coded_action_values(demos.q_kj, rows, demos.obs, coding)
     best = np.where(feasible, values, -np.inf).max(axis=1)
-    return float(np.mean(best - values[rows, actions]))
+    return best - values[rows, actions]
+
+
+def _regret_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> float:
+    return float(np.mean(_regrets_kj(actions, demos, coding)))
 
 
 def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations,
             coding: ActionCoding) -> dict[str, float]:
-    """Accuracy and regret from one prediction pass."""
+    """Accuracy, optimal rate and mean regret from one prediction pass.
+
+    Accuracy: the DP's very action; optimal rate: an action as good as the DP's (ties count,
+    within OPTIMAL_TOL_KJ).
+    """
     actions = _greedy_actions(policy, demos, coding)
+    regrets = _regrets_kj(actions, demos, coding)
     return {"accuracy": _accuracy(actions, demos, coding),
-            "regret_kj": _regret_kj(actions, demos, coding)}
+            "optimal_rate": float(np.mean(regrets <= OPTIMAL_TOL_KJ)),
+            "regret_kj": float(np.mean(regrets))}
 
 
 def save_policy(policy: MaskableActorCriticPolicy, directory: str | os.PathLike,

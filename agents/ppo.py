@@ -18,10 +18,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper
+from torch.nn import functional as F
 
 from agents.base import PolicyAgent, run_episode
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
@@ -54,6 +57,11 @@ class PPOConfig:
     """Entropy bonus (none: BC already gives a spread)."""
     gamma: float = 0.99
     """Discount (the BC value head was fitted with the same)."""
+    anchor_coef: float = 1.0
+    """Weight of KL(pi_BC || pi) in the PPO loss (``AnchoredPPO``; 0: plain MaskablePPO).
+    Only when fine-tuning; PPO from scratch has no anchor. With 1, validation stayed within
+    0.03 % of BC over 200 000 steps in both settings; without it, a BC policy trained with
+    cross-entropy targets drifted 2.6 % down (README)."""
     value_warmup_steps: int = 8192
     """First steps with the actor frozen, so the critic adapts before the actor moves."""
     eval_every: int = 16384
@@ -66,6 +74,95 @@ class PPOConfig:
     """Steps between SB3 checkpoints (for ``resume``)."""
     seed: int = 0
     """Seed of the policy, PPO and the training profiles' generators."""
+
+
+def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:
+    """The masked log pi(a | obs) of every action, shape (batch, actions)."""
+    dist = policy.get_distribution(obs, action_masks=masks).distribution
+    return th.log_softmax(dist.logits, dim=1)
+
+
+class AnchoredPPO(MaskablePPO):
+    """MaskablePPO whose loss adds ``anchor_coef`` * KL(pi_anchor || pi) on each minibatch.
+
+    The anchor is the frozen BC policy: the term keeps the fine-tuned policy near the
+    demonstrations' behaviour wherever the PPO gradient is noise (the known collapse of BC
+    policies under PPO). With ``anchor`` None or ``anchor_coef`` 0 this is MaskablePPO.
+    ``train`` is sb3-contrib 2.9.2's ``MaskablePPO.train`` (MIT licence), pinned in
+    ``constraints.txt``, with the anchor term added and the value-function clipping and
+    verbose printing (unused here) left out.
+    """
+
+    anchor: MaskableActorCriticPolicy | None = None
+    anchor_coef: float = 0.0
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "anchor"]  # not pickled into checkpoints
+
+    def anchor_kl(self, obs: th.Tensor, masks: Any) -> th.Tensor:
+        """Mean KL(pi_anchor || pi) over the observations (feasible actions only)."""
+        assert self.anchor is not None
+        with th.no_grad():
+            log_ref = _log_probs(self.anchor, obs, masks)
+        p_ref = th.exp(log_ref)  # masked actions: exactly 0
+        terms = p_ref * (log_ref - _log_probs(self.policy, obs, masks))
+        return th.where(p_ref > 0, terms, 0.0).sum(dim=1).mean()
+
+    def train(self) -> None:
+        """One PPO update on the rollout buffer (see the class docstring)."""
+        if self.anchor is None or self.anchor_coef == 0.0:
+            return super().train()
+        assert self.clip_range_vf is None, "value clipping is not supported here"
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        logs: dict[str, list[float]] = {k: [] for k in (
+            "entropy_loss", "policy_gradient_loss", "value_loss", "clip_fraction", "anchor_kl")}
+        approx_kl_divs: list[float] = []
+        continue_training = True
+        for _ in range(self.n_epochs):
+            approx_kl_divs = []
+            for data in self.rollout_buffer.get(self.batch_size):
+                actions = data.actions.long().flatten()
+                values, log_prob, entropy = self.policy.evaluate_actions(
+                    data.observations, actions, action_masks=data.action_masks)
+                advantages = data.advantages
+                if self.normalize_advantage:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+                ratio = th.exp(log_prob - data.old_log_prob)
+                policy_loss = -th.min(advantages * ratio, advantages * th.clamp(
+                    ratio, 1 - clip_range, 1 + clip_range)).mean()
+                value_loss = F.mse_loss(data.returns, values.flatten())
+                entropy_loss = -th.mean(entropy) if entropy is not None else th.mean(log_prob)
+                kl_anchor = self.anchor_kl(data.observations, data.action_masks)
+                loss = (policy_loss + self.ent_coef * entropy_loss
+                        + self.vf_coef * value_loss + self.anchor_coef * kl_anchor)
+                for key, val in (("entropy_loss", entropy_loss), ("value_loss", value_loss),
+                                 ("policy_gradient_loss", policy_loss),
+                                 ("anchor_kl", kl_anchor)):
+                    logs[key].append(val.item())
+                logs["clip_fraction"].append(
+                    th.mean((th.abs(ratio - 1) > clip_range).float()).item())
+                with th.no_grad():  # Schulman's approximate KL to the rollout policy
+                    log_ratio = log_prob - data.old_log_prob
+                    approx_kl_divs.append(th.mean(th.exp(log_ratio) - 1 - log_ratio).item())
+                if self.target_kl is not None and approx_kl_divs[-1] > 1.5 * self.target_kl:
+                    continue_training = False
+                    break
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+            self._n_updates += 1
+            if not continue_training:
+                break
+        for key, vals in logs.items():
+            self.logger.record(f"train/{key}", float(np.mean(vals)) if vals else 0.0)
+        self.logger.record("train/approx_kl", float(np.mean(approx_kl_divs)))
+        self.logger.record("train/explained_variance", explained_variance(
+            self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten()))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
 
 
 class ScaleReward(VecEnvWrapper):
@@ -178,6 +275,8 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     Returns:
         (best state dict, report with the validation history and the BC baseline score).
     """
+    if not config.anchor_coef >= 0:
+        raise ValueError(f"ppo.anchor_coef: must be >= 0, got {config.anchor_coef!r}")
     out = Path(out_dir)
     coding = coding_for(env_kwargs, policy_config)
     venv = CodedActions(ScaleReward(RegenBrakingSB3VecEnv(
@@ -186,9 +285,9 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if resume else None
     if latest is not None:
-        model = MaskablePPO.load(latest, env=venv, tensorboard_log=str(out / "tb"))
+        model = AnchoredPPO.load(latest, env=venv, tensorboard_log=str(out / "tb"))
     else:
-        model = MaskablePPO(
+        model = AnchoredPPO(
             MaskableActorCriticPolicy, venv, learning_rate=config.learning_rate,
             n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.n_epochs,
             gamma=config.gamma, clip_range=config.clip_range, target_kl=config.target_kl,
@@ -196,6 +295,11 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
             seed=config.seed, tensorboard_log=str(out / "tb"), verbose=0)
         if init_state is not None:
             model.policy.load_state_dict(init_state)
+    if init_state is not None and config.anchor_coef > 0:
+        model.anchor = copy.deepcopy(model.policy)
+        model.anchor.load_state_dict(init_state)  # BC's weights, also after a resume
+        model.anchor.set_training_mode(False)
+        model.anchor_coef = config.anchor_coef
     eval_env = RegenBrakingEnv(**env_kwargs)
     start_policy = copy.deepcopy(model.policy.state_dict())
     model.policy.set_training_mode(False)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import json
 import os
 import subprocess
@@ -10,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from agents.base import AGENT_NAMES, make_agent, run_episode
 from agents.dataset import (
@@ -24,15 +27,18 @@ from agents.dataset import (
 from agents.policy import (
     ActionCoding,
     BCConfig,
+    _soft_target_loss,
     bc_accuracy,
     bc_regret_kj,
     coded_action_values,
     coding_for,
     load_policy,
+    make_policy,
     save_policy,
     soft_targets,
     train_bc,
 )
+from agents.ppo import AnchoredPPO, PPOConfig, finetune
 from dp_expert.dp import DPSolver
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import random_profiles, save_profiles
@@ -242,15 +248,55 @@ def test_cost_sensitive_bc_picks_what_is_good_in_every_future() -> None:
         train_bc(demos, BCConfig(q_temperature_kj=0.0))
 
 
+def test_soft_target_losses_by_hand() -> None:
+    # pi = (1/4, 3/4, 0) with the third action masked; targets (1/2, 1/2, 0)
+    logits = torch.tensor([[0.0, float(np.log(3.0)), -1e8]], requires_grad=True)
+    log_q = torch.log(torch.tensor([[0.5, 0.5, 0.0]]))
+    kl = _soft_target_loss(logits, log_q, "expected_regret")
+    ce = _soft_target_loss(logits, log_q, "cross_entropy")
+    assert kl.item() == pytest.approx(0.25 * np.log(0.5) + 0.75 * np.log(1.5), rel=1e-5)
+    assert ce.item() == pytest.approx(-0.5 * (np.log(0.25) + np.log(0.75)), rel=1e-5)
+    (kl + ce).sum().backward()
+    assert logits.grad is not None and bool(torch.isfinite(logits.grad).all())
+
+
+def test_expected_regret_loss_avoids_the_costly_gamble() -> None:
+    """One observation, two futures: in 3 of 5 level 0 is best and level 1 costs 1 kJ; in
+    2 of 5 level 1 is best and level 0 costs 3 kJ. Level 0 is near-best more often (what
+    cross-entropy to the soft targets rewards); level 1 has the lower expected regret
+    (0.6 kJ against 1.2 kJ), which is what a causal policy should pick."""
+    obs = np.zeros((5, 14), np.float32)
+    obs[:, 0] = 20.0
+    q = np.array([[5.0, 4.0, -5.0, -5.0, -5.0]] * 3 + [[2.0, 5.0, -5.0, -5.0, -5.0]] * 2,
+                 np.float32)
+    demos = dataclasses.replace(
+        _aliased_demos(), obs=obs, actions=np.array([0, 0, 0, 1, 1]), rewards=np.ones(5),
+        terminations=np.array([True] * 5), truncations=np.array([False] * 5),
+        masks=np.ones((5, 5), bool), episode_starts=np.arange(6), dp_kj=np.ones(5),
+        final_obs=obs, q_kj=q)
+    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    picks = {}
+    for loss in ("cross_entropy", "expected_regret"):
+        policy, metrics = train_bc(demos, BCConfig(epochs=300, target_loss=loss))
+        picks[loss] = int(policy.predict(obs[:1], deterministic=True,
+                                         action_masks=coding.masks(obs[:1]))[0][0])
+        assert metrics["regret_kj"] == pytest.approx({0: 6.0 / 5, 1: 3.0 / 5}[picks[loss]])
+    assert picks == {"cross_entropy": 0, "expected_regret": 1}
+    with pytest.raises(ValueError, match="target_loss"):
+        train_bc(demos, BCConfig(target_loss="mse"))
+
 
 def test_bc_fits_the_dp_and_beats_a_random_policy(dataset: Path, bc) -> None:
     policy, metrics, _ = bc
     demos = load_dataset(dataset)
     coding = coding_for(ENV_KWARGS, BCConfig().policy)
     # Many DP decisions are ties (a level above what the front axle can use changes
-    # nothing), and the cost-sensitive targets spread over them, so exact-match accuracy is
-    # bounded well below 1; 0.45 is far above chance (1/7 under the D = 3 mask).
-    assert metrics["accuracy"] >= 0.45
+    # nothing). Cloning the DP's labels reaches 0.6 exact accuracy (chance: 1/7 under the
+    # D = 3 mask); the cost-sensitive default spreads over the ties, so it is held to picking
+    # an action as good as the DP's (optimal rate) and to its regret.
+    _, hard = train_bc(demos, BCConfig(epochs=25, q_temperature_kj=None))
+    assert hard["accuracy"] >= 0.6
+    assert metrics["optimal_rate"] >= 0.6 and metrics["accuracy"] >= 0.3
     assert bc_accuracy(policy, demos, coding) == metrics["accuracy"]
     # What the targets optimise: the one-step regret under the DP's action values, far
     # below that of a uniformly random feasible action.
@@ -350,6 +396,41 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
     assert report["ppo"]["best_validation_kj"] >= report["ppo"]["start_validation_kj"]
     assert list((tiny_training / "ppo_run" / "checkpoints").glob("ppo_*_steps.zip"))
     assert list((tiny_training / "ppo_run" / "tb").iterdir())  # TensorBoard logs
+
+
+def _kl_to(reference, policy, obs: np.ndarray, masks: np.ndarray) -> float:
+    with torch.no_grad():
+        p = reference.get_distribution(torch.as_tensor(obs), action_masks=masks).distribution
+        q = policy.get_distribution(torch.as_tensor(obs), action_masks=masks).distribution
+        log_ratio = torch.log_softmax(p.logits, 1) - torch.log_softmax(q.logits, 1)
+        return float(torch.where(p.probs > 0, p.probs * log_ratio, 0.0).sum(1).mean())
+
+
+def test_anchor_term_keeps_ppo_near_bc(dataset: Path, bc, tmp_path: Path) -> None:
+    """Same aggressive PPO run with and without the KL term to the frozen BC policy: the
+    anchored one ends much closer to BC; the term is 0 at the start and is not saved."""
+    policy, _, _ = bc
+    demos = load_dataset(dataset)
+    pconf = BCConfig().policy
+    masks = coding_for(ENV_KWARGS, pconf).masks(demos.obs)
+    kl = {}
+    for coef in (0.0, 30.0):
+        cfg = PPOConfig(total_timesteps=4096, n_envs=8, n_steps=64, batch_size=128,
+                        n_epochs=4, learning_rate=3e-3, clip_range=0.3, target_kl=None,
+                        value_warmup_steps=0, eval_every=10**9, checkpoint_every=10**9,
+                        anchor_coef=coef, min_gain=-1.0)  # -1: return the final policy
+        state, _ = finetune(policy.state_dict(), ENV_KWARGS, pconf, cfg,
+                            random_profiles(1, 7), tmp_path / str(coef), progress_bar=False)
+        tuned = make_policy(ENV_KWARGS, pconf)
+        tuned.load_state_dict(state)
+        kl[coef] = _kl_to(policy, tuned, demos.obs, masks)
+    assert kl[30.0] < 0.5 * kl[0.0], kl
+    ckpt = next((tmp_path / "30.0" / "checkpoints").glob("ppo_*_steps.zip"))
+    model = AnchoredPPO.load(ckpt)
+    assert model.anchor is None  # the checkpoint does not carry the anchor
+    model.anchor = copy.deepcopy(model.policy)
+    obs = torch.as_tensor(demos.obs[:64])
+    assert model.anchor_kl(obs, torch.as_tensor(masks[:64])).item() == pytest.approx(0, abs=1e-6)
 
 
 def test_ppo_resume_continues_from_the_checkpoint(tiny_training: Path, tmp_path: Path) -> None:

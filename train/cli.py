@@ -59,11 +59,12 @@ def _bc(args: argparse.Namespace) -> None:
     demos = load_dataset(args.dataset)
     config = dataclasses.replace(BCConfig(), **_given(
         epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
-        q_temperature_kj=args.temperature_kj))
+        q_temperature_kj=args.temperature_kj, target_loss=args.target_loss))
     if args.hard_labels:
         config = dataclasses.replace(config, q_temperature_kj=None)
     policy, metrics = train_bc(demos, config, log=lambda m: print(
         f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}, "
+        f"optimal {m['optimal_rate']:.3f}, "
         f"regret {m['regret_kj']:.3f} kJ"))
     save_policy(policy, args.out, demos.env_kwargs, config.policy, {"metrics": metrics})
     print(f"saved the BC policy to {args.out}")
@@ -79,8 +80,8 @@ def _ppo(args: argparse.Namespace) -> None:
 
     init, meta = load_policy(args.init)
     pconf = policy_config(meta)
-    config = dataclasses.replace(PPOConfig(), **_given(total_timesteps=args.timesteps,
-                                                       seed=args.seed))
+    config = dataclasses.replace(PPOConfig(), **_given(
+        total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef))
     split = dataclasses.replace(TrainConfig(), **_given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
     validation = random_profiles(split.validation_episodes, split.validation_seed)
@@ -162,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperature-kj", type=float,
                    help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
                         "(default: BCConfig.q_temperature_kj)")
+    p.add_argument("--target-loss", choices=("expected_regret", "cross_entropy"),
+                   help="how the policy meets the cost-sensitive targets "
+                        "(default: BCConfig.target_loss)")
     p.add_argument("--hard-labels", action="store_true",
                    help="clone the DP's chosen actions instead of the cost-sensitive targets")
     p.set_defaults(func=_bc)
@@ -171,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int,
                    help="environment steps (default: PPOConfig.total_timesteps)")
     p.add_argument("--seed", type=int, help="seed (default: PPOConfig.seed)")
+    p.add_argument("--anchor-coef", type=float,
+                   help="weight of KL(BC || policy) in the loss, 0: none "
+                        "(default: PPOConfig.anchor_coef)")
     p.add_argument("--validation-episodes", type=int,
                    help="validation size (default: TrainConfig.validation_episodes)")
     p.add_argument("--validation-seed", type=int,

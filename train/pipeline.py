@@ -116,7 +116,8 @@ def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
                    f"off-path weight {weight}")
             scores[tag] = score
-            log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, regret "
+            log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, optimal "
+                f"{metrics['optimal_rate']:.3f}, regret "
                 f"{metrics['regret_kj']:.3f} kJ, validation {score:.2f} kJ")
             if best is None or score > best[0]:
                 best = (score, policy, pconf, metrics | {
