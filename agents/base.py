@@ -29,7 +29,7 @@ from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 
 PLANNERS = ("dp", "greedy", "best_fixed_beta")
-CONTROLLERS = ("fixed_beta", "fixed_beta_free", "ideal_beta")
+CONTROLLERS = ("fixed_beta", "fixed_beta_free", "ideal_beta", "max_front")
 LEARNED = ("bc", "ppo", "ppo_scratch")
 AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED
 """Every agent name ``regen evaluate`` accepts."""
@@ -128,6 +128,16 @@ class BestFixedBetaAgent(PlanAgent):
         self._k, self.extra = 0, {"beta": beta}
 
 
+def _max_front(model: VehicleModel) -> Callable[[np.ndarray], int]:
+    """Always the top level: under a rate limit, ramp up as fast as it allows.
+
+    A reference for learned agents: with D = 3 the DP mostly ramps, and this trivial causal
+    rule gets within 0.3 % of it on average (README, "Learned agents").
+    """
+    top = model.n_levels - 1
+    return lambda obs: top
+
+
 def _dp(model: VehicleModel, profile: Profile) -> np.ndarray:
     return DPSolver(model).solve(profile).plan
 
@@ -148,6 +158,8 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
         return ControllerAgent(name, FixedBeta, rate_limited=name == "fixed_beta")
     if name == "ideal_beta":
         return ControllerAgent(name, IdealBeta)
+    if name == "max_front":
+        return ControllerAgent(name, _max_front)
     if name in LEARNED:
         if models_dir is None:
             raise ValueError(f"agent {name!r}: needs --models DIR (written by regen train)")

@@ -376,6 +376,15 @@ def test_every_baseline_agent_runs_and_dp_is_best() -> None:
         make_agent("nope")
 
 
+def test_max_front_ramps_as_fast_as_the_limit_allows() -> None:
+    prof = random_profiles(3, 5)[2]
+    agent = make_agent("max_front")
+    limited = run_episode(RegenBrakingEnv(**ENV_KWARGS), prof, agent)[0]["levels"]
+    assert limited == [min(3 * (k + 1), 224) for k in range(len(limited))]
+    free = run_episode(RegenBrakingEnv(max_level_step=None), prof, agent)[0]["levels"]
+    assert free == [224] * len(free)
+
+
 def _run_cli(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "train.cli", *args], capture_output=True,
                           text=True, timeout=timeout, check=False)
@@ -442,8 +451,12 @@ def test_ppo_resume_continues_from_the_checkpoint(tiny_training: Path, tmp_path:
     again = _run_cli("ppo", "--init", str(tiny_training / "bc"), "--out", str(out),
                      "--timesteps", "4096", "--validation-episodes", "2", "--resume")
     assert again.returncode == 0, again.stderr[-3000:]
-    steps_2 = json.loads((out / "policy.json").read_text())["report"]["timesteps"]
+    report_2 = json.loads((out / "policy.json").read_text())["report"]
+    steps_2 = report_2["timesteps"]
     assert steps_1 >= 2048 and steps_2 >= 4096
+    # the fallback after a resume is still the BC policy, not the resumed checkpoint
+    bc_kj = json.loads(first.stdout.strip().splitlines()[-1])["start_validation_kj"]
+    assert report_2["start_validation_kj"] == pytest.approx(bc_kj, rel=1e-12)
     # resumed: the last checkpoint of the first run is still the oldest one there
     ckpts = sorted(int(p.stem.split("_")[-2]) for p in (out / "run" / "checkpoints").glob(
         "ppo_*_steps.zip"))

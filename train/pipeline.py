@@ -199,8 +199,10 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
         if init is None:  # from scratch: SB3's usual step sizes, not fine-tuning's
             ppo_cfg = dataclasses.replace(ppo_cfg, learning_rate=config.scratch_learning_rate,
                                           clip_range=0.2, target_kl=None)
+        known = max(bc_metrics["validation_kj"].values()) if init is not None else None
         state, ppo_report = finetune(init, env_kwargs, pconf, ppo_cfg, validation,
-                                     out / f"{name}_run", resume=resume, log=log)
+                                     out / f"{name}_run", resume=resume, log=log,
+                                     start_kj=known)
         policy = make_policy(env_kwargs, pconf)
         policy.load_state_dict(state)
         save_policy(policy, out / name, env_kwargs, pconf, {"report": ppo_report})
