@@ -42,6 +42,7 @@ from agents.ppo import AnchoredPPO, PPOConfig, finetune
 from dp_expert.dp import DPSolver
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import random_profiles, save_profiles
+from train.figures import trace_profiles
 from train.schema import validate_results
 
 ENV_KWARGS = {"max_level_step": 3, "n_levels": 225}
@@ -463,6 +464,18 @@ def test_ppo_resume_continues_from_the_checkpoint(tiny_training: Path, tmp_path:
     assert ckpts[0] <= steps_1 < ckpts[-1]
 
 
+def test_trace_profiles_are_the_first_and_the_learned_agents_worst() -> None:
+    def prof(name: str, bc_kj: float) -> dict:
+        return {"name": name, "agents": {"dp": {"battery_kj": 10.0},
+                                         "bc": {"battery_kj": bc_kj}}}
+
+    results = {"profiles": [prof("a", 9.0), prof("b", 9.9), prof("c", 5.0), prof("d", 8.0)]}
+    assert trace_profiles(results, 3) == ["a", "c", "d"]
+    for p in results["profiles"]:
+        del p["agents"]["bc"]
+    assert trace_profiles(results, 3) == ["a", "b", "c"]  # no learned agent: the first ones
+
+
 def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path) -> None:
     profiles = tmp_path / "two.json"
     save_profiles(profiles, random_profiles(2, 3000))
@@ -477,7 +490,8 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
     assert set(data["summary"]) == {"dp", "fixed_beta", "fixed_beta_free", "greedy", "bc",
                                     "ppo"}
     assert data["summary"]["dp"]["pct_of_dp_min"] == pytest.approx(100.0)
-    assert (out / "energy_pct_of_dp.png").exists()
+    assert (out / "energy_pct_of_dp.png").exists() and (out / "energy_kj.png").exists()
+    assert len(list(out.glob("*_levels.png"))) == 2
     assert "DP gain captured" in proc.stdout
 
 

@@ -172,6 +172,41 @@ def energy_per_profile(results: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def energy_kj_per_profile(results: dict[str, Any], path: Path) -> None:
+    """Battery energy [kJ] of each agent on every profile, profiles sorted by the DP's."""
+    profs = results["profiles"]
+    agents = list(profs[0]["agents"])
+    order = np.argsort([p["agents"].get("dp", p["agents"][agents[0]])["battery_kj"]
+                        for p in profs])
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for agent in agents:
+        label, colour, style = AGENT_STYLE.get(agent, (agent, None, "-"))
+        kj = [profs[i]["agents"][agent]["battery_kj"] for i in order]
+        ax.plot(range(len(kj)), kj, color=colour, ls=style, marker=".", ms=4, lw=0.8,
+                label=label)
+    ax.set_xlabel("profile (sorted by the DP's energy)" if "dp" in agents else "profile")
+    ax.set_ylabel("battery energy [kJ]")
+    ax.set_title(f"{len(profs)} profiles")
+    ax.legend(fontsize=7, ncol=2)
+    _save(fig, path)
+
+
+def trace_profiles(results: dict[str, Any], n: int) -> list[str]:
+    """Profiles worth a level trace: the first one, then the learned agent's worst.
+
+    The learned agent is ``ppo`` or else ``bc``; worst by % of the DP. Without both a
+    learned agent and the DP, the first ``n`` profiles.
+    """
+    profs = results["profiles"]
+    names = [p["name"] for p in profs]
+    learned = next((a for a in ("ppo", "bc") if all(a in p["agents"] for p in profs)), None)
+    if learned is None or not all("dp" in p["agents"] for p in profs):
+        return names[:n]
+    pct = [p["agents"][learned]["battery_kj"] / p["agents"]["dp"]["battery_kj"] for p in profs]
+    worst = [names[i] for i in np.argsort(pct, kind="stable") if i != 0]
+    return (names[:1] + worst)[:n]
+
+
 def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
     """Applied front level against time for DP, BC and PPO on one profile."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -196,8 +231,11 @@ def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]
         path = out / "energy_pct_of_dp.png"
         energy_per_profile(results, path)
         written.append(path)
-    for entry in results["profiles"][:n_traces]:
-        path = out / f"{entry['name']}_levels.png"
-        level_traces(entry["name"], traces[entry["name"]], path)
+    path = out / "energy_kj.png"
+    energy_kj_per_profile(results, path)
+    written.append(path)
+    for name in trace_profiles(results, n_traces):
+        path = out / f"{name}_levels.png"
+        level_traces(name, traces[name], path)
         written.append(path)
     return written
