@@ -19,9 +19,9 @@ How the policy meets those targets matters for the same reason (``BCConfig.targe
 Cross-entropy to them makes the greedy action the one that is most *often* near-best over
 the futures an observation stands for; the default, KL(pi || targets) = E_pi[regret] / tau -
 H(pi) + const, makes it the one with the least *expected* regret. Under the D = 3 rate
-limit a pedal easing off during a press is followed by more braking about half the time:
-stepping the level down is the better call slightly more often, but costs ten times more
-when it is wrong (README, "Learned agents").
+limit, when the pedal eases off during a press, ramping on is not the DP's best action
+about half the time, but it costs 0.24 kJ on average there against 2.7 kJ for stepping
+down; cross-entropy stepped down, and lost 5 % on such a profile (README, "Learned agents").
 
 Observations are scaled to [-1, 1] by the env's own bounds inside the policy
 (:class:`BoundsScaler`), so checkpoints take raw env observations.
@@ -250,12 +250,13 @@ def train_bc(demos: Demonstrations, config: BCConfig,
             if log_q is None:
                 values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
                                                               action_masks=masks[idx])
+                fit = -log_prob
             else:
                 dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
-                log_prob = -_soft_target_loss(dist.distribution.logits,  # type: ignore
-                                              log_q[idx], config.target_loss)
+                fit = _soft_target_loss(dist.distribution.logits,  # type: ignore[union-attr]
+                                        log_q[idx], config.target_loss)
                 values = policy.predict_values(obs[idx])
-            loss_pi = -(weight[idx] * log_prob).sum() / weight[idx].sum()
+            loss_pi = (weight[idx] * fit).sum() / weight[idx].sum()
             sel = has_v[idx]
             loss_v = (torch.nn.functional.mse_loss(values.flatten()[sel], target_v[idx][sel])
                       if sel.any() else torch.zeros(()))
@@ -316,15 +317,14 @@ def _soft_target_loss(logits: torch.Tensor, log_q: torch.Tensor, kind: str) -> t
 
     Infeasible actions have log_q = -inf and (masked) probability 0: they contribute 0.
     """
-    log_pi = torch.log_softmax(logits, dim=1)
     feasible = torch.isfinite(log_q)
-    # finite stand-ins where infeasible, so that no inf * 0 reaches the gradient
-    log_pi, log_q = torch.where(feasible, log_pi, 0.0), torch.where(feasible, log_q, 0.0)
+    # 0 for both where infeasible: every term there is then 0, and no inf * 0 reaches the
+    # gradient
+    log_pi = torch.where(feasible, torch.log_softmax(logits, dim=1), 0.0)
+    log_q = torch.where(feasible, log_q, 0.0)
     if kind == "cross_entropy":
-        terms = torch.exp(log_q) * log_pi
-        return -torch.where(feasible, terms, 0.0).sum(dim=1)
-    terms = torch.exp(log_pi) * (log_pi - log_q)  # KL(pi || q)
-    return torch.where(feasible, terms, 0.0).sum(dim=1)
+        return -(torch.exp(log_q) * log_pi).sum(dim=1)
+    return (torch.exp(log_pi) * (log_pi - log_q)).sum(dim=1)  # KL(pi || q)
 
 
 def _greedy_actions(policy: MaskableActorCriticPolicy, demos: Demonstrations,
@@ -355,7 +355,7 @@ def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
     Regret is max Q - Q(action) with the DP's action values: 0 when the policy always picks
     an action as good as the DP's.
     """
-    return _regret_kj(_greedy_actions(policy, demos, coding), demos, coding)
+    return float(np.mean(_regrets_kj(_greedy_actions(policy, demos, coding), demos, coding)))
 
 
 OPTIMAL_TOL_KJ = 0.01
@@ -367,10 +367,6 @@ def _regrets_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding
     values, feasible = coded_action_values(demos.q_kj, rows, demos.obs, coding)
     best = np.where(feasible, values, -np.inf).max(axis=1)
     return best - values[rows, actions]
-
-
-def _regret_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> float:
-    return float(np.mean(_regrets_kj(actions, demos, coding)))
 
 
 def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations,

@@ -2,10 +2,12 @@
 
 Guards against the known collapse of BC policies under PPO: the critic is warmed up first
 with the actor frozen; a low learning rate, a small clip range and a target KL keep the
-updates small; the policy is evaluated on a held-out validation split during training and
-the best one is kept, the BC policy included, so fine-tuning never ends worse than BC on
-that split. TensorBoard logs, a progress bar, periodic checkpoints (SB3 zip files: trusted
-input, they may carry pickles) and ``resume`` after an interruption.
+updates small; KL(pi_BC || pi) to the frozen BC policy in the loss (:class:`AnchoredPPO`)
+keeps the policy near BC where the PPO gradient is noise; the policy is evaluated on a
+held-out validation split during training and the best one is kept, the BC policy
+included, so fine-tuning never ends worse than BC on that split. TensorBoard logs, a
+progress bar, periodic checkpoints (SB3 zip files: trusted input, they may carry pickles)
+and ``resume`` after an interruption.
 """
 
 from __future__ import annotations
