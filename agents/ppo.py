@@ -25,7 +25,7 @@ from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.utils import explained_variance
-from stable_baselines3.common.vec_env import VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
 from agents.base import PolicyAgent, run_episode
@@ -285,8 +285,9 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
         raise ValueError(f"ppo.anchor_coef: must be >= 0, got {config.anchor_coef!r}")
     out = Path(out_dir)
     coding = coding_for(env_kwargs, policy_config)
-    venv = CodedActions(ScaleReward(RegenBrakingSB3VecEnv(
-        config.n_envs, seed=config.seed, profile="random", **env_kwargs), REWARD_SCALE),
+    # VecMonitor inside the scaling: TensorBoard's rollout/ep_rew_mean is in kJ
+    venv = CodedActions(ScaleReward(VecMonitor(RegenBrakingSB3VecEnv(
+        config.n_envs, seed=config.seed, profile="random", **env_kwargs)), REWARD_SCALE),
         coding)
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if resume else None

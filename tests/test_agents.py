@@ -405,7 +405,13 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
         assert (tiny_training / name / "policy.pt").exists()
     assert report["ppo"]["best_validation_kj"] >= report["ppo"]["start_validation_kj"]
     assert list((tiny_training / "ppo_run" / "checkpoints").glob("ppo_*_steps.zip"))
-    assert list((tiny_training / "ppo_run" / "tb").iterdir())  # TensorBoard logs
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(next((tiny_training / "ppo_run" / "tb").iterdir())))
+    tags = set(events.Reload().Tags()["scalars"])
+    assert {"rollout/ep_rew_mean", "train/anchor_kl", "eval/validation_battery_kj"} <= tags
+    # episode returns are logged in kJ, not in the critic's scaled units
+    assert np.mean([e.value for e in events.Scalars("rollout/ep_rew_mean")]) > 20.0
 
 
 def _kl_to(reference, policy, obs: np.ndarray, masks: np.ndarray) -> float:
