@@ -188,7 +188,8 @@ class BCConfig:
     """Temperature tau [kJ] of the cost-sensitive targets softmax(-regret / tau) (module
     docstring); None clones the DP's chosen actions (hard labels). 0.3 kJ: below the regret
     of missing an emergency press (several kJ), above the spread of near-equivalent splits,
-    which then share the target; 0.1-1 kJ scored within 0.3 % of each other on validation."""
+    which then share the target; 0.1-1 kJ scored within 0.3 % of each other on validation
+    (with the cross-entropy loss)."""
     target_loss: str = "expected_regret"
     """How the policy meets the cost-sensitive targets q = softmax(-regret / tau).
     ``"expected_regret"``: minimise KL(pi || q) = E_pi[regret] / tau - H(pi) + const. Where
