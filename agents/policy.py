@@ -18,10 +18,9 @@ first case, so the cloned policy learns to be ready.
 How the policy meets those targets matters for the same reason (``BCConfig.target_loss``).
 Cross-entropy to them makes the greedy action the one that is most *often* near-best over
 the futures an observation stands for; the default, KL(pi || targets) = E_pi[regret] / tau -
-H(pi) + const, makes it the one with the least *expected* regret. Under the D = 3 rate
-limit, when the pedal eases off during a press, ramping on is not the DP's best action
-about half the time, but it costs 0.24 kJ on average there against 2.7 kJ for stepping
-down; cross-entropy stepped down, and lost 5 % on such a profile (README, "Learned agents").
+H(pi) + const, makes it the one with the least *expected* regret, which is what a causal
+policy should minimise. On the held-out split the two are within seed noise of each other
+(README, "Learned agents").
 
 Observations are scaled to [-1, 1] by the env's own bounds inside the policy
 (:class:`BoundsScaler`), so checkpoints take raw env observations.
@@ -196,7 +195,7 @@ class BCConfig:
     one observation stands for several futures its minimiser is softmax(-E[regret | obs] /
     tau): the greedy action is the one with the least expected regret. ``"cross_entropy"``:
     minimise CE(q, pi), whose minimiser E[q | obs] makes the greedy action the one most
-    often near-best, which can be a costly gamble (README, "Learned agents")."""
+    often near-best, which can be a costly gamble (the synthetic case in the tests)."""
     off_path_weight: float = 0.125
     """Loss weight of each off-path label relative to a transition (1/AUGMENT_PER_STAGE: a
     stage's off-path labels weigh as much as its on-path transition); 0 ignores them."""
