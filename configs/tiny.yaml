@@ -14,3 +14,4 @@ ppo:
   eval_every: 1024
   checkpoint_every: 1024
 ppo_scratch_timesteps: 1024
+bc_seeds: [0, 1]

@@ -70,6 +70,10 @@ class TrainConfig:
     """BC is trained once per off-path label weight, per target temperature and (under a
     rate limit) per action coding, level changes or levels; the best on the validation
     split is kept."""
+    bc_seeds: tuple[int, ...] = (0, 1, 2)
+    """BC is also trained once per seed (``BCConfig.seed``) and the best on validation kept:
+    the held-out worst profile moved by up to 6 points between seeds (README), and a bad
+    draw shows on validation too."""
     bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
@@ -91,7 +95,7 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
 
 def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
-    """BC for each coding, target temperature and off-path weight; the best on validation wins.
+    """BC for each coding, temperature, off-path weight and seed; the best on validation wins.
 
     Returns:
         (policy, its PolicyConfig, metrics with every candidate's validation score).
@@ -105,16 +109,17 @@ def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
     scores = {}
     for delta in codings:
         pconf = dataclasses.replace(config.policy, delta_actions=delta)
-        for tau, weight in itertools.product(config.bc_q_temperatures_kj,
-                                             config.bc_off_path_weights):
+        for tau, weight, seed in itertools.product(config.bc_q_temperatures_kj,
+                                                   config.bc_off_path_weights,
+                                                   config.bc_seeds):
             bc_cfg = dataclasses.replace(config.bc, policy=pconf, off_path_weight=weight,
-                                         q_temperature_kj=tau)
+                                         q_temperature_kj=tau, seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
             score = evaluate_policy_kj(policy, coding_for(config.env_kwargs, pconf), env,
                                        validation)
             tag = (f"{'delta' if delta else 'absolute'} actions, "
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
-                   f"off-path weight {weight}")
+                   f"off-path weight {weight}, seed {seed}")
             scores[tag] = score
             log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, optimal "
                 f"{metrics['optimal_rate']:.3f}, regret "
@@ -122,7 +127,7 @@ def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
             if best is None or score > best[0]:
                 best = (score, policy, pconf, metrics | {
                     "off_path_weight": weight, "delta_actions": delta,
-                    "q_temperature_kj": tau})
+                    "q_temperature_kj": tau, "seed": seed})
     assert best is not None
     return best[1], best[2], best[3] | {"validation_kj": scores}
 
