@@ -271,12 +271,8 @@ def _set_actor_trainable(policy: MaskableActorCriticPolicy, trainable: bool) -> 
 def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config: PolicyConfig,
              config: PPOConfig, validation: list[Profile], out_dir: str | Path,
              resume: bool = False, log: Callable[[str], None] | None = None,
-             progress_bar: bool = True,
-             start_kj: float | None = None) -> tuple[dict, dict[str, Any]]:
+             progress_bar: bool = True) -> tuple[dict, dict[str, Any]]:
     """Fine-tune from ``init_state`` (None: PPO from scratch); return the best state dict.
-
-    ``start_kj``: the starting policy's validation score if already known (``regen train``
-    has just scored BC on the same split); None evaluates it.
 
     Returns:
         (best state dict, report with the validation history and the BC baseline score).
@@ -311,11 +307,10 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     # The fallback is the starting policy (BC), also after a resume.
     start_policy = copy.deepcopy(init_state if init_state is not None
                                  else model.policy.state_dict())
-    if start_kj is None:
-        scorer = copy.deepcopy(model.policy)
-        scorer.load_state_dict(start_policy)
-        scorer.set_training_mode(False)
-        start_kj = evaluate_policy_kj(scorer, coding, eval_env, validation)
+    scorer = copy.deepcopy(model.policy)
+    scorer.load_state_dict(start_policy)
+    scorer.set_training_mode(False)
+    start_kj = evaluate_policy_kj(scorer, coding, eval_env, validation)
     keep = KeepBest(eval_env, coding, validation, config.eval_every, start_kj, start_policy,
                     log, config.min_gain if init_state is not None else 0.0)
     every_call = max(config.checkpoint_every // config.n_envs, 1)  # SB3 counts env.step calls

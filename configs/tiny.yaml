@@ -1,6 +1,7 @@
 # A minutes-long run for CI and smoke tests: every stage, tiny budgets.
 dataset_episodes: 16
 validation_episodes: 4
+selection_episodes: 4
 workers: 1
 bc:
   epochs: 3

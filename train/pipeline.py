@@ -51,7 +51,12 @@ class TrainConfig:
     train_seed: int = 1000
     """Seed of the dataset's profiles."""
     validation_episodes: int = 64
-    """Held-out profiles that choose the BC variant and the best PPO checkpoint."""
+    """Held-out profiles that choose the best PPO checkpoint (evaluated every
+    ``ppo.eval_every`` steps, so kept small)."""
+    selection_episodes: int = 256
+    """Held-out profiles that choose the BC variant: the first ``validation_episodes`` of
+    them and more (same seed). 64 could not separate the BC seeds; on 256 they differ in
+    their worst profiles and counts below fixed beta (README)."""
     validation_seed: int = 2000
     """Seed of the validation profiles."""
     workers: int = 2
@@ -93,12 +98,12 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
     return _merge(base or TrainConfig(), data, "config")
 
 
-def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
+def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
-    """BC for each coding, temperature, off-path weight and seed; the best on validation wins.
+    """BC for each coding, temperature, off-path weight and seed; the best on selection wins.
 
     Returns:
-        (policy, its PolicyConfig, metrics with every candidate's validation score).
+        (policy, its PolicyConfig, metrics with every candidate's selection-split score).
     """
     from agents.ppo import evaluate_policy_kj
     from regen_env.env import RegenBrakingEnv
@@ -116,20 +121,20 @@ def _best_bc(demos: Any, config: TrainConfig, validation: list[Any],
                                          q_temperature_kj=tau, seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
             score = evaluate_policy_kj(policy, coding_for(config.env_kwargs, pconf), env,
-                                       validation)
+                                       selection)
             tag = (f"{'delta' if delta else 'absolute'} actions, "
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
                    f"off-path weight {weight}, seed {seed}")
             scores[tag] = score
             log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, optimal "
                 f"{metrics['optimal_rate']:.3f}, regret "
-                f"{metrics['regret_kj']:.3f} kJ, validation {score:.2f} kJ")
+                f"{metrics['regret_kj']:.3f} kJ, selection split {score:.2f} kJ")
             if best is None or score > best[0]:
                 best = (score, policy, pconf, metrics | {
                     "off_path_weight": weight, "delta_actions": delta,
                     "q_temperature_kj": tau, "seed": seed})
     assert best is not None
-    return best[1], best[2], best[3] | {"validation_kj": scores}
+    return best[1], best[2], best[3] | {"selection_kj": scores}
 
 
 def _merge(obj: Any, data: dict[str, Any], where: str) -> Any:
@@ -187,7 +192,9 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     log(f"dataset: {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions")
     t1 = time.perf_counter()
     validation = random_profiles(config.validation_episodes, config.validation_seed)
-    bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, validation, log)
+    selection = random_profiles(max(config.selection_episodes, config.validation_episodes),
+                                config.validation_seed)
+    bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
     save_policy(bc_policy, out / "bc", env_kwargs, bc_pconf, {"metrics": bc_metrics})
     report["bc"] = bc_metrics | {
         "accuracy_within_1": bc_accuracy(bc_policy, demos, coding_for(env_kwargs, bc_pconf),
@@ -204,10 +211,8 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
         if init is None:  # from scratch: SB3's usual step sizes, not fine-tuning's
             ppo_cfg = dataclasses.replace(ppo_cfg, learning_rate=config.scratch_learning_rate,
                                           clip_range=0.2, target_kl=None)
-        known = max(bc_metrics["validation_kj"].values()) if init is not None else None
         state, ppo_report = finetune(init, env_kwargs, pconf, ppo_cfg, validation,
-                                     out / f"{name}_run", resume=resume, log=log,
-                                     start_kj=known)
+                                     out / f"{name}_run", resume=resume, log=log)
         policy = make_policy(env_kwargs, pconf)
         policy.load_state_dict(state)
         save_policy(policy, out / name, env_kwargs, pconf, {"report": ppo_report})
