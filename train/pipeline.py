@@ -55,8 +55,8 @@ class TrainConfig:
     ``ppo.eval_every`` steps, so kept small)."""
     selection_episodes: int = 256
     """Held-out profiles that choose the BC variant: the first ``validation_episodes`` of
-    them and more (same seed). 64 could not separate the BC seeds; on 256 they differ in
-    their worst profiles and counts below fixed beta (README)."""
+    them and more (same seed). 64 ranked the D = 3 seeds by 0.02 %, inside their noise; 256
+    cost about 10 s per candidate and hold more of the rare ambiguous profiles (README)."""
     validation_seed: int = 2000
     """Seed of the validation profiles."""
     workers: int = 2
