@@ -70,8 +70,8 @@ class PPOConfig:
     """Steps between evaluations on the validation split."""
     min_gain: float = 0.001
     """A checkpoint replaces the kept policy (BC's to begin with) only if it scores more than
-    this fraction above it on validation: smaller gains are within the noise of a 32-profile
-    split and did not hold on the test split (README)."""
+    this fraction above it on validation: smaller gains were within the validation split's
+    noise and did not hold on the test split (README)."""
     checkpoint_every: int = 32768
     """Steps between SB3 checkpoints (for ``resume``)."""
     seed: int = 0
@@ -298,19 +298,16 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
             seed=config.seed, tensorboard_log=str(out / "tb"), verbose=0)
         if init_state is not None:
             model.policy.load_state_dict(init_state)
-    if init_state is not None and config.anchor_coef > 0:
-        model.anchor = copy.deepcopy(model.policy)
-        model.anchor.load_state_dict(init_state)  # BC's weights, also after a resume
-        model.anchor.set_training_mode(False)
-        model.anchor_coef = config.anchor_coef
-    eval_env = RegenBrakingEnv(**env_kwargs)
-    # The fallback is the starting policy (BC), also after a resume.
+    # The starting policy (BC's weights, also after a resume) is the fallback, and the anchor
     start_policy = copy.deepcopy(init_state if init_state is not None
                                  else model.policy.state_dict())
-    scorer = copy.deepcopy(model.policy)
-    scorer.load_state_dict(start_policy)
-    scorer.set_training_mode(False)
-    start_kj = evaluate_policy_kj(scorer, coding, eval_env, validation)
+    frozen = copy.deepcopy(model.policy)
+    frozen.load_state_dict(start_policy)
+    frozen.set_training_mode(False)
+    if init_state is not None and config.anchor_coef > 0:
+        model.anchor, model.anchor_coef = frozen, config.anchor_coef
+    eval_env = RegenBrakingEnv(**env_kwargs)
+    start_kj = evaluate_policy_kj(frozen, coding, eval_env, validation)
     keep = KeepBest(eval_env, coding, validation, config.eval_every, start_kj, start_policy,
                     log, config.min_gain if init_state is not None else 0.0)
     every_call = max(config.checkpoint_every // config.n_envs, 1)  # SB3 counts env.step calls

@@ -73,12 +73,12 @@ class TrainConfig:
     """Adam step size of PPO from scratch (SB3's default; with clip 0.2 and no target KL)."""
     bc_off_path_weights: tuple[float, ...] = (0.125,)
     """BC is trained once per off-path label weight, per target temperature and (under a
-    rate limit) per action coding, level changes or levels; the best on the validation
+    rate limit) per action coding, level changes or levels; the best on the selection
     split is kept."""
     bc_seeds: tuple[int, ...] = (0, 1, 2)
-    """BC is also trained once per seed (``BCConfig.seed``) and the best on validation kept:
-    the held-out worst profile moved by up to 6 points between seeds (README), and a bad
-    draw shows on validation too."""
+    """BC is also trained once per seed (``BCConfig.seed``) and the best on the selection
+    split kept: the held-out worst profile moved by up to 6 points between seeds (README),
+    and a bad draw shows on the selection split too."""
     bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
