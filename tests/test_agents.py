@@ -501,6 +501,30 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
     assert "DP gain captured" in proc.stdout
 
 
+def test_evaluate_rerun_replaces_its_own_stale_figures_only(tmp_path: Path) -> None:
+    from train.evaluate import evaluate
+    from train.figures import FIGURES_MANIFEST
+
+    out = tmp_path / "eval"
+    first, second = tmp_path / "first.json", tmp_path / "second.json"
+    save_profiles(first, random_profiles(3, 3000))
+    save_profiles(second, random_profiles(2, 3100))
+    evaluate(first, ["dp", "fixed_beta"], out, log=lambda _: None)
+    old = {p.name for p in out.glob("*_levels.png")}
+    assert len(old) == 3
+    (out / "mine.png").write_bytes(b"a user's own file")
+    outside = tmp_path / "outside.png"
+    outside.write_bytes(b"x")
+    listed = json.loads((out / FIGURES_MANIFEST).read_text())
+    (out / FIGURES_MANIFEST).write_text(json.dumps([*listed, "../outside.png"]))
+    evaluate(second, ["dp", "fixed_beta"], out, log=lambda _: None)
+    new = {p.name for p in out.glob("*_levels.png")}
+    assert len(new) == 2 and not new & old  # the first run's traces are gone
+    assert (out / "mine.png").exists() and outside.exists()  # nothing it did not write
+    assert set(json.loads((out / FIGURES_MANIFEST).read_text())) == new | {
+        "energy_pct_of_dp.png", "energy_kj.png"}
+
+
 def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"name": "x", "t_s": [0, 1, 1], "pedal_mm": [0, 1, 2]}))

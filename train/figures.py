@@ -6,6 +6,7 @@ be redrawn without re-running the simulation.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ import matplotlib
 import numpy as np
 
 from regen_env import kernel as K
+from regen_env.atomic import atomic_write_text
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
@@ -36,6 +38,29 @@ def _step_t(tr: dict[str, list[float]]) -> list[float]:
 def _steps(tr: dict[str, list[float]], key: str) -> tuple[list[float], list[float]]:
     """Interval values as a post-step series over [0, t_1, ..., t_K]."""
     return _step_t(tr), [*tr[key], tr[key][-1]]
+
+
+FIGURES_MANIFEST = "figures.json"
+"""Names of the figures the last run wrote into its output directory (so a rerun into the
+same directory removes the stale ones, e.g. level traces of profiles no longer evaluated,
+and nothing else)."""
+
+
+def _forget_previous(out: Path) -> None:
+    """Delete the figures listed by an earlier run's manifest in ``out``."""
+    try:
+        names = json.loads((out / FIGURES_MANIFEST).read_text())
+    except (OSError, ValueError):
+        return  # no manifest (first run) or an unreadable one: delete nothing
+    for name in names if isinstance(names, list) else []:
+        # Only plain PNG names in this directory: a crafted manifest cannot reach elsewhere.
+        if isinstance(name, str) and name.endswith(".png") and Path(name).name == name:
+            (out / name).unlink(missing_ok=True)
+
+
+def _remember(out: Path, written: list[Path]) -> list[Path]:
+    atomic_write_text(out / FIGURES_MANIFEST, json.dumps([p.name for p in written], indent=1))
+    return written
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
@@ -133,8 +158,13 @@ def ledger_bars(profile_entry: dict[str, Any], path: Path) -> None:
 
 def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
                          out: Path) -> list[Path]:
-    """Every figure of ``regen reproduce``; returns the files written."""
+    """Every figure of ``regen reproduce``; returns the files written.
+
+    They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there
+    are deleted.
+    """
     out.mkdir(parents=True, exist_ok=True)
+    _forget_previous(out)
     written = []
     for entry in results["profiles"]:
         name = entry["name"]
@@ -149,7 +179,7 @@ def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, An
     path = out / "speed.png"
     speeds(traces, path)
     written.append(path)
-    return written
+    return _remember(out, written)
 
 
 def energy_per_profile(results: dict[str, Any], path: Path) -> None:
@@ -224,8 +254,13 @@ def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
 
 def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
                        out: Path, n_traces: int = 3) -> list[Path]:
-    """Figures of ``regen evaluate``; returns the files written."""
+    """Figures of ``regen evaluate``; returns the files written.
+
+    They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there
+    are deleted.
+    """
     out.mkdir(parents=True, exist_ok=True)
+    _forget_previous(out)
     written = []
     if all("dp" in p["agents"] for p in results["profiles"]):
         path = out / "energy_pct_of_dp.png"
@@ -238,4 +273,4 @@ def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]
         path = out / f"{name}_levels.png"
         level_traces(name, traces[name], path)
         written.append(path)
-    return written
+    return _remember(out, written)
