@@ -21,6 +21,7 @@ from agents.dataset import (
     Demonstrations,
     build_dataset,
     load_dataset,
+    neighbour_regrets,
     record_episode,
     save_dataset,
 )
@@ -40,6 +41,7 @@ from agents.policy import (
 )
 from agents.ppo import AnchoredPPO, PPOConfig, finetune
 from dp_expert.dp import DPSolver
+from regen_env import kernel as K
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import random_profiles, save_profiles
 from train.figures import trace_profiles
@@ -232,6 +234,30 @@ def _aliased_demos() -> Demonstrations:
         final_obs=obs, q_kj=q, aug_obs=empty, aug_actions=np.zeros(0, np.int64),
         aug_masks=np.zeros((0, 5), bool), aug_rows=np.zeros(0, np.int64),
         env_kwargs={"n_levels": 5, "max_level_step": None})
+
+
+def test_neighbour_regrets_by_hand() -> None:
+    demos = _aliased_demos()
+    obs = np.zeros((3, 14), np.float32)
+    obs[:, K.OBS_PEDAL] = [0.0, 10.0, 30.0]
+    q = np.array([[0, 1, 2, 3, 6], [1, 1, 1, 1, 1], [5, 0, 0, 0, 0]], np.float32)
+    aug = np.zeros((1, 14), np.float32)
+    aug[0, K.OBS_PEDAL] = 1.0
+    demos = dataclasses.replace(demos, obs=obs, q_kj=q, aug_obs=aug, aug_rows=np.array([2]))
+    query = aug[0]
+    # transitions only: the nearest two are 0.2 and 1.8 units away (5 mm a unit); regrets
+    # of levels 0 and 4: (6, 0) and (0, 0)
+    mean, far = neighbour_regrets(demos, query, [0, 4], k=2, off_path=False)
+    np.testing.assert_allclose(mean, [3.0, 0.0])
+    assert far == pytest.approx(1.8)
+    # with the off-path label (row 2's values, 0 away): (0, 5) and (6, 0)
+    mean, far = neighbour_regrets(demos, query, [0, 4], k=2)
+    np.testing.assert_allclose(mean, [3.0, 2.5])
+    assert far == pytest.approx(0.2)
+    # a rate limit of 1 from level 0: level 4 is out of reach, the best is over {0, 1}
+    limited = dataclasses.replace(demos, env_kwargs={"n_levels": 5, "max_level_step": 1})
+    mean, _ = neighbour_regrets(limited, query, [0, 1, 4], k=2)
+    np.testing.assert_allclose(mean, [(0 + 1) / 2, (5 + 0) / 2, np.nan])
 
 
 def test_cost_sensitive_bc_picks_what_is_good_in_every_future() -> None:
