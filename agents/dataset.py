@@ -83,11 +83,33 @@ class Demonstrations:
     aug_rows: np.ndarray
     env_kwargs: dict[str, Any]
     """Keyword arguments of the env that produced it."""
+    profile_seed: int | None = None
+    """Seed of ``random_profiles(n_episodes, profile_seed)``, the episodes' profiles in
+    order (None: not recorded, e.g. episodes saved from elsewhere)."""
 
     @property
     def n_episodes(self) -> int:
         """Number of episodes E."""
         return self.episode_starts.size - 1
+
+    def profiles(self) -> list[Profile]:
+        """The episodes' pedal profiles, regenerated from ``profile_seed``.
+
+        Raises:
+            ValueError: if the seed is not recorded, or the regenerated profiles do not
+                start where the episodes do (another generator version).
+        """
+        if self.profile_seed is None:
+            raise ValueError("dataset: its profiles are not recorded (no profile seed); "
+                             "rebuild it with regen dataset")
+        profiles = random_profiles(self.n_episodes, self.profile_seed)
+        first = self.obs[self.episode_starts[:-1]]
+        v0 = np.array([p.v0_mps for p in profiles], np.float32)
+        if not np.allclose(first[:, K.OBS_V], v0, rtol=1e-5):
+            raise ValueError(f"dataset: random_profiles({self.n_episodes}, "
+                             f"{self.profile_seed}) does not regenerate its profiles "
+                             "(another generator version); rebuild it with regen dataset")
+        return profiles
 
     def returns_to_go(self, gamma: float) -> np.ndarray:
         """Discounted return from each transition to its episode's end. Shape: (T,)."""
@@ -259,12 +281,16 @@ def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
             episodes += chunk
             if progress:
                 progress(len(chunk))
-    return save_dataset(path, episodes, env_kwargs)
+    return save_dataset(path, episodes, env_kwargs, profile_seed=seed)
 
 
 def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarray]],
-                 env_kwargs: dict[str, Any]) -> Path:
-    """Write episodes atomically with a checksummed header; return the path."""
+                 env_kwargs: dict[str, Any], profile_seed: int | None = None) -> Path:
+    """Write episodes atomically with a checksummed header; return the path.
+
+    ``profile_seed``: the episodes are ``random_profiles(len(episodes), profile_seed)`` in
+    order (``Demonstrations.profiles``; DAgger rollouts replay them).
+    """
     lengths = [ep["actions"].size for ep in episodes]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     arrays: dict[str, np.ndarray] = {
@@ -288,7 +314,7 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
     }
     header = {"format": "regen-demonstrations", "version": FORMAT_VERSION,
               "env_kwargs": env_kwargs, "observation_names": list(OBSERVATION_NAMES),
-              "sha256": _digest(arrays)}
+              "profile_seed": profile_seed, "sha256": _digest(arrays)}
     return atomic_write(path, lambda fh: np.savez_compressed(
         fh, header=np.array(json.dumps(header)), **arrays))  # type: ignore[arg-type]
 
@@ -326,7 +352,8 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
         raise ValueError(f"dataset {p}: recorded with another observation layout")
     if header.get("sha256") != _digest(arrays):
         raise ValueError(f"dataset {p}: checksum mismatch (incomplete or altered file)")
-    return Demonstrations(**arrays, env_kwargs=header["env_kwargs"])
+    return Demonstrations(**arrays, env_kwargs=header["env_kwargs"],
+                          profile_seed=header.get("profile_seed"))
 
 
 def export_minari(demos: Demonstrations, dataset_id: str) -> Any:

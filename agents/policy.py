@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +46,7 @@ import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from agents.dataset import Q_UNREACHABLE_KJ, Demonstrations
+from agents.dataset import AUGMENT_PER_STAGE, Q_UNREACHABLE_KJ, Demonstrations
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.env import OBSERVATION_NAMES, build_model, observation_bounds
@@ -196,18 +196,44 @@ class BCConfig:
     tau): the greedy action is the one with the least expected regret. ``"cross_entropy"``:
     minimise CE(q, pi), whose minimiser E[q | obs] makes the greedy action the one most
     often near-best, which can be a costly gamble (the synthetic case in the tests)."""
-    off_path_weight: float = 0.125
-    """Loss weight of each off-path label relative to a transition (1/AUGMENT_PER_STAGE: a
-    stage's off-path labels weigh as much as its on-path transition); 0 ignores them."""
+    off_path_weight: float | None = None
+    """Loss weight of each off-path label relative to a transition; 0 ignores them. None
+    (:meth:`resolved`): 1/AUGMENT_PER_STAGE without a rate limit (a stage's off-path labels
+    weigh as much as its on-path transition), 0 under one. Without a limit the applied
+    level changes nothing, but on the DP's paths it predicts the DP's next level, and BC on
+    the paths alone leans on it; the off-path labels show every level in the same state.
+    Under a limit they teach step-downs that cost on held-out profiles (README)."""
+    dagger_rounds: int | None = None
+    """Rounds of DAgger (:func:`visited_states`): label the states the fitted policy visits
+    on the dataset's profiles with the DP's action values and refit. Needs a dataset that
+    records its profile seed. None (:meth:`resolved`): 1 under a rate limit, where the
+    visited states replace the off-path labels, 0 without one (on top of the off-path
+    labels it added nothing there)."""
+    visited_weight: float = 1.0
+    """Loss weight of each visited state relative to a transition."""
     seed: int = 0
     """Torch seed (initial weights, minibatch order)."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network layout."""
 
+    def resolved(self, env_kwargs: dict[str, Any]) -> BCConfig:
+        """This config with its rate-limit-dependent defaults (the None fields) filled in."""
+        limited = env_kwargs.get("max_level_step", 3) is not None
+        weight = self.off_path_weight
+        rounds = self.dagger_rounds
+        return replace(self,
+                       off_path_weight=(0.0 if limited else 1.0 / AUGMENT_PER_STAGE)
+                       if weight is None else weight,
+                       dagger_rounds=(1 if limited else 0) if rounds is None else rounds)
+
 
 def train_bc(demos: Demonstrations, config: BCConfig,
              log: Any = None) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
     """Fit the policy to the DP (hard or cost-sensitive targets) and its value head.
+
+    With ``config.dagger_rounds`` > 0, each round replays the fitted policy on the dataset's
+    own profiles, labels the states it visits with the DP's action values of the same
+    stage (:func:`visited_states`), and refits from scratch on everything so far.
 
     Returns:
         (policy, metrics with the final training accuracy, mean regret and losses).
@@ -218,20 +244,54 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     if config.q_temperature_kj is not None and not config.q_temperature_kj > 0:
         raise ValueError(f"bc.q_temperature_kj: must be > 0 or None, "
                          f"got {config.q_temperature_kj!r}")
+    config = config.resolved(demos.env_kwargs)
+    assert config.dagger_rounds is not None and config.off_path_weight is not None
+    if config.dagger_rounds < 0:
+        raise ValueError(f"bc.dagger_rounds: must be >= 0, got {config.dagger_rounds!r}")
+    if config.off_path_weight < 0:
+        raise ValueError(f"bc.off_path_weight: must be >= 0, got {config.off_path_weight!r}")
+    coding = coding_for(demos.env_kwargs, config.policy)
+    n_aug = demos.aug_obs.shape[0] if config.off_path_weight > 0 else 0
+    # Trajectory transitions, then the off-path labels (no return: no value target).
+    obs = np.concatenate([demos.obs, demos.aug_obs[:n_aug]])
+    rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
+    levels = np.concatenate([demos.actions, demos.aug_actions[:n_aug]])
+    weight = np.concatenate([np.ones(demos.obs.shape[0]),
+                             np.full(n_aug, config.off_path_weight)])
+    profiles = demos.profiles() if config.dagger_rounds else []
+    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log)
+    for _ in range(config.dagger_rounds):
+        v_obs, v_rows = visited_states(policy, coding, demos, profiles)
+        obs, rows = np.concatenate([obs, v_obs]), np.concatenate([rows, v_rows])
+        levels = np.concatenate([levels, dp_best_levels(demos.q_kj, v_rows, v_obs, coding)])
+        weight = np.concatenate([weight, np.full(v_rows.size, config.visited_weight)])
+        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log)
+    return policy, metrics | {"off_path_weight": config.off_path_weight,
+                              "dagger_rounds": config.dagger_rounds}
+
+
+def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
+         states: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+         log: Any) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
+    """A fresh policy fitted to labelled states; the first T are the transitions.
+
+    Args:
+        demos: the dataset (action values, returns, the metrics' transitions).
+        config: BC settings.
+        coding: the policy's action coding.
+        states: per state, its observation (S, N_OBS), the ``q_kj`` row with its action
+            values (S,), its hard label (a level, S) and its loss weight (S,).
+        log: called with each epoch's metrics, if given.
+    """
+    obs_np, rows, levels, weight_np = states
     torch.manual_seed(config.seed)
     policy = make_policy(demos.env_kwargs, config.policy)
     opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    # Trajectory transitions, then the off-path labels (no return: no value target).
-    n_aug = demos.aug_obs.shape[0] if config.off_path_weight > 0 else 0
-    coding = coding_for(demos.env_kwargs, config.policy)
-    obs_np = np.concatenate([demos.obs, demos.aug_obs[:n_aug]])
-    levels = np.concatenate([demos.actions, demos.aug_actions[:n_aug]])
     obs = torch.as_tensor(obs_np)
     acts = torch.as_tensor(coding.encode(levels, obs_np))
     masks = torch.as_tensor(coding.masks(obs_np))
     log_q = None
     if config.q_temperature_kj is not None:
-        rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
         log_q = torch.as_tensor(log_soft_targets(demos.q_kj, rows, obs_np, coding,
                                                  config.q_temperature_kj))
     n_traj = demos.obs.shape[0]
@@ -239,7 +299,7 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     target_v[:n_traj] = torch.as_tensor(demos.returns_to_go(config.gamma) * REWARD_SCALE,
                                         dtype=torch.float32)
     has_v = torch.arange(obs.shape[0]) < n_traj
-    weight = torch.where(has_v, 1.0, config.off_path_weight)
+    weight = torch.as_tensor(weight_np, dtype=torch.float32)
     gen = torch.Generator().manual_seed(config.seed)
     n = obs.shape[0]
     metrics: dict[str, float] = {}
@@ -270,6 +330,50 @@ def train_bc(demos: Demonstrations, config: BCConfig,
         if log is not None:
             log(metrics)
     return policy, metrics
+
+
+def dp_best_levels(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                   coding: ActionCoding) -> np.ndarray:
+    """The level with the best DP action value among those feasible from each state. (S,)."""
+    values, feasible = coded_action_values(q_kj, rows, obs, coding)
+    best = np.where(feasible, values, -np.inf).argmax(axis=1)
+    return coding.to_level(best, obs)
+
+
+def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,
+                   demos: Demonstrations, profiles: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """The states the greedy policy visits on the dataset's profiles, and their labels.
+
+    DAgger (Ross et al. 2011) with the expert's cost-to-go (AggreVaTe): every profile is
+    driven by the policy, all in one batched kernel call per stage, and the observation at
+    stage k is labelled by the DP's action values of the same episode's stage k,
+    Q_k(j) = R_k(j) + V_{k+1}(j). Those were evaluated along the DP's own trajectory; the
+    policy's differs only through the split (the same approximation as the off-path labels:
+    the car's speed barely depends on it). Stages past the DP episode's end are left out.
+
+    Returns:
+        (observations, shape (S, N_OBS); their ``q_kj`` rows, shape (S,)).
+    """
+    kw = demos.env_kwargs
+    model = build_model(kw.get("preset", "paper"), kw.get("n_levels", 225),
+                        kw.get("max_level_step", 3), kw.get("params"))
+    batch = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
+    for b, prof in enumerate(profiles):
+        model.load(batch, b, prof, 0)
+    model.observe(batch)
+    starts = demos.episode_starts
+    lengths = np.diff(starts)
+    obs, rows = [], []
+    for k in range(int(lengths.max())):
+        active = (lengths > k) & (batch.state[:, K.S_DONE] < 0.5)
+        now = batch.obs.copy()
+        obs.append(now[active])
+        rows.append(starts[:-1][active] + k)
+        with torch.no_grad():
+            action, _ = policy.predict(now, deterministic=True, action_masks=coding.masks(now))
+        batch.command[:] = coding.to_level(action, now)
+        model.step(batch)
+    return np.concatenate(obs), np.concatenate(rows)
 
 
 def coded_action_values(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,

@@ -38,6 +38,7 @@ from agents.policy import (
     save_policy,
     soft_targets,
     train_bc,
+    visited_states,
 )
 from agents.ppo import AnchoredPPO, PPOConfig, finetune
 from dp_expert.dp import DPSolver
@@ -234,6 +235,50 @@ def _aliased_demos() -> Demonstrations:
         final_obs=obs, q_kj=q, aug_obs=empty, aug_actions=np.zeros(0, np.int64),
         aug_masks=np.zeros((0, 5), bool), aug_rows=np.zeros(0, np.int64),
         env_kwargs={"n_levels": 5, "max_level_step": None})
+
+
+def test_dataset_regenerates_its_profiles(dataset: Path) -> None:
+    demos = load_dataset(dataset)
+    assert demos.profile_seed == 11
+    assert [p.name for p in demos.profiles()] == [p.name for p in random_profiles(24, 11)]
+    with pytest.raises(ValueError, match="does not regenerate"):
+        dataclasses.replace(demos, profile_seed=12).profiles()
+    with pytest.raises(ValueError, match="not recorded"):
+        dataclasses.replace(demos, profile_seed=None).profiles()
+
+
+def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Path,
+                                                                     bc) -> None:
+    demos = load_dataset(dataset)
+    policy = bc[0]
+    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    obs, rows = visited_states(policy, coding, demos, demos.profiles())
+    assert np.unique(rows).size == rows.size <= demos.obs.shape[0]
+    # each state is labelled by its own episode's stage: the same time as the DP's
+    np.testing.assert_allclose(obs[:, K.OBS_T], demos.obs[rows, K.OBS_T], atol=1e-6)
+    # before any action the policy's state is the DP's
+    first = np.isin(rows, demos.episode_starts[:-1])
+    assert first.sum() == demos.n_episodes
+    np.testing.assert_array_equal(obs[first], demos.obs[rows[first]])
+    # and after it, the level is the one the policy chose, not the DP's
+    nxt = np.flatnonzero(np.isin(rows + 1, rows) & ~np.isin(rows + 1, demos.episode_starts))
+    order = np.argsort(rows)
+    after = order[np.searchsorted(rows[order], rows[nxt] + 1)]  # the same car, one stage on
+    assert nxt.size > 0
+    action, _ = policy.predict(obs[nxt], deterministic=True, action_masks=coding.masks(obs[nxt]))
+    np.testing.assert_array_equal(coding.previous(obs[after]), coding.to_level(action, obs[nxt]))
+    assert np.any(coding.previous(obs[after]) != demos.actions[rows[nxt]])
+
+
+def test_dagger_round_refits_and_needs_the_profiles(dataset: Path) -> None:
+    demos = load_dataset(dataset)
+    _, metrics = train_bc(demos, BCConfig(epochs=3, dagger_rounds=1))
+    assert metrics["dagger_rounds"] == 1
+    with pytest.raises(ValueError, match="not recorded"):
+        train_bc(dataclasses.replace(demos, profile_seed=None),
+                 BCConfig(epochs=1, dagger_rounds=1))
+    with pytest.raises(ValueError, match="dagger_rounds"):
+        train_bc(demos, BCConfig(dagger_rounds=-1))
 
 
 def test_neighbour_regrets_by_hand() -> None:

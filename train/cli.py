@@ -59,6 +59,7 @@ def _bc(args: argparse.Namespace) -> None:
     demos = load_dataset(args.dataset)
     config = dataclasses.replace(BCConfig(), **_given(
         epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
+        dagger_rounds=args.dagger_rounds,
         q_temperature_kj=args.temperature_kj, target_loss=args.target_loss))
     if args.hard_labels:
         config = dataclasses.replace(config, q_temperature_kj=None)
@@ -159,7 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="torch seed (default: BCConfig.seed)")
     p.add_argument("--off-path-weight", type=float,
                    help="loss weight of the DP's off-path labels, 0: plain BC "
-                        "(default: BCConfig.off_path_weight)")
+                        "(default: 0 under a rate limit, 0.125 without one)")
+    p.add_argument("--dagger-rounds", type=int,
+                   help="rounds of DAgger: label the states the policy visits on the "
+                        "dataset's profiles with the DP's action values and refit "
+                        "(default: 1 under a rate limit, 0 without one)")
     p.add_argument("--temperature-kj", type=float,
                    help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
                         "(default: BCConfig.q_temperature_kj)")

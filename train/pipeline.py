@@ -71,10 +71,6 @@ class TrainConfig:
     """Budget of the PPO-from-scratch baseline (0: skip it)."""
     scratch_learning_rate: float = 3e-4
     """Adam step size of PPO from scratch (SB3's default; with clip 0.2 and no target KL)."""
-    bc_off_path_weights: tuple[float, ...] = (0.125,)
-    """BC is trained once per off-path label weight, per target temperature and (under a
-    rate limit) per action coding, level changes or levels; the best on the selection
-    split is kept."""
     bc_seeds: tuple[int, ...] = (0, 1, 2)
     """BC is also trained once per seed (``BCConfig.seed``) and the best on the selection
     split kept: the held-out worst profile moved by up to 6 points between seeds (README),
@@ -100,7 +96,7 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
 
 def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
-    """BC for each coding, temperature, off-path weight and seed; the best on selection wins.
+    """BC for each coding, temperature and seed; the best on the selection split wins.
 
     Returns:
         (policy, its PolicyConfig, metrics with every candidate's selection-split score).
@@ -114,25 +110,23 @@ def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
     scores = {}
     for delta in codings:
         pconf = dataclasses.replace(config.policy, delta_actions=delta)
-        for tau, weight, seed in itertools.product(config.bc_q_temperatures_kj,
-                                                   config.bc_off_path_weights,
-                                                   config.bc_seeds):
-            bc_cfg = dataclasses.replace(config.bc, policy=pconf, off_path_weight=weight,
-                                         q_temperature_kj=tau, seed=seed)
+        for tau, seed in itertools.product(config.bc_q_temperatures_kj, config.bc_seeds):
+            bc_cfg = dataclasses.replace(config.bc, policy=pconf, q_temperature_kj=tau,
+                                         seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
             score = evaluate_policy_kj(policy, coding_for(config.env_kwargs, pconf), env,
                                        selection)
             tag = (f"{'delta' if delta else 'absolute'} actions, "
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
-                   f"off-path weight {weight}, seed {seed}")
+                   f"seed {seed}")
             scores[tag] = score
-            log(f"BC ({tag}): accuracy {metrics['accuracy']:.3f}, optimal "
+            log(f"BC ({tag}; off-path weight {metrics['off_path_weight']}, DAgger rounds "
+                f"{metrics['dagger_rounds']}): accuracy {metrics['accuracy']:.3f}, optimal "
                 f"{metrics['optimal_rate']:.3f}, regret "
                 f"{metrics['regret_kj']:.3f} kJ, selection split {score:.2f} kJ")
             if best is None or score > best[0]:
                 best = (score, policy, pconf, metrics | {
-                    "off_path_weight": weight, "delta_actions": delta,
-                    "q_temperature_kj": tau, "seed": seed})
+                    "delta_actions": delta, "q_temperature_kj": tau, "seed": seed})
     assert best is not None
     return best[1], best[2], best[3] | {"selection_kj": scores}
 
