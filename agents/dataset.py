@@ -23,10 +23,14 @@ Off-path labels (``aug_obs``, ``aug_actions``, ``aug_masks``; A rows, not transi
 DP's decision table knows the optimal next level from *every* previous level, not only the
 plan's. For each stage, ``AUGMENT_PER_STAGE`` reachable previous levels are drawn, the
 stage's observation is given that level (the rest of the state barely depends on the split)
-and labelled with the table's decision. Behaviour cloning on them teaches the policy to
-recover when it is off the DP's path (the DAgger idea, with the labels for free).
-``aug_rows`` (A,) int64 is the transition (same episode and stage) whose ``q_kj`` row holds
-their action values.
+and labelled with the table's decision. Behaviour cloning on them shows the policy states
+off the DP's path (the DAgger idea, with the labels for free; ``BCConfig.off_path_weight``
+says when BC uses them). ``aug_rows`` (A,) int64 is the transition (same episode and stage)
+whose ``q_kj`` row holds their action values.
+
+The header also records the seed of the episodes' profiles (``Demonstrations.profiles``), so
+BC can drive them again with its own policy and label the states it visits (true DAgger,
+``agents.policy.visited_states``).
 """
 
 from __future__ import annotations

@@ -22,6 +22,10 @@ H(pi) + const, makes it the one with the least *expected* regret, which is what 
 policy should minimise. On the held-out split the two are within seed noise of each other
 (README, "Learned agents").
 
+Which states are labelled (``BCConfig.resolved``): the DP's transitions always; under a
+rate limit also the states the fitted policy itself visits on the dataset's profiles (one
+DAgger round, :func:`visited_states`), without one the dataset's off-path labels instead.
+
 Observations are scaled to [-1, 1] by the env's own bounds inside the policy
 (:class:`BoundsScaler`), so checkpoints take raw env observations.
 
