@@ -89,7 +89,9 @@ class Demonstrations:
     """Keyword arguments of the env that produced it."""
     profile_seed: int | None = None
     """Seed of ``random_profiles(n_episodes, profile_seed)``, the episodes' profiles in
-    order (None: not recorded, e.g. episodes saved from elsewhere)."""
+    order (None: not recorded, e.g. a dataset written before it was)."""
+    path: str | None = None
+    """The file it was loaded from (named in error messages)."""
 
     @property
     def n_episodes(self) -> int:
@@ -103,14 +105,15 @@ class Demonstrations:
             ValueError: if the seed is not recorded, or the regenerated profiles do not
                 start where the episodes do (another generator version).
         """
+        where = f"dataset {self.path or '(not from a file)'}"
         if self.profile_seed is None:
-            raise ValueError("dataset: its profiles are not recorded (no profile seed); "
-                             "rebuild it with regen dataset")
+            raise ValueError(f"{where}: its profiles are not recorded (no profile seed); "
+                             "rebuild it with regen dataset, or use no DAgger rounds")
         profiles = random_profiles(self.n_episodes, self.profile_seed)
         first = self.obs[self.episode_starts[:-1]]
         v0 = np.array([p.v0_mps for p in profiles], np.float32)
         if not np.allclose(first[:, K.OBS_V], v0, rtol=1e-5):
-            raise ValueError(f"dataset: random_profiles({self.n_episodes}, "
+            raise ValueError(f"{where}: random_profiles({self.n_episodes}, "
                              f"{self.profile_seed}) does not regenerate its profiles "
                              "(another generator version); rebuild it with regen dataset")
         return profiles
@@ -357,7 +360,7 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
     if header.get("sha256") != _digest(arrays):
         raise ValueError(f"dataset {p}: checksum mismatch (incomplete or altered file)")
     return Demonstrations(**arrays, env_kwargs=header["env_kwargs"],
-                          profile_seed=header.get("profile_seed"))
+                          profile_seed=header.get("profile_seed"), path=str(p))
 
 
 def export_minari(demos: Demonstrations, dataset_id: str) -> Any:

@@ -243,8 +243,9 @@ def test_dataset_regenerates_its_profiles(dataset: Path) -> None:
     assert [p.name for p in demos.profiles()] == [p.name for p in random_profiles(24, 11)]
     with pytest.raises(ValueError, match="does not regenerate"):
         dataclasses.replace(demos, profile_seed=12).profiles()
-    with pytest.raises(ValueError, match="not recorded"):
+    with pytest.raises(ValueError, match="not recorded") as err:
         dataclasses.replace(demos, profile_seed=None).profiles()
+    assert str(dataset) in str(err.value)
 
 
 def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Path,

@@ -75,6 +75,10 @@ class TrainConfig:
     """BC is also trained once per seed (``BCConfig.seed``) and the best on the selection
     split kept: the held-out worst profile moved by up to 6 points between seeds (README),
     and a bad draw shows on the selection split too."""
+    bc_level_actions_too: bool = False
+    """Under a rate limit BC acts on level changes (``ActionCoding``: "ramp" is one
+    action); True also trains it on absolute levels and lets the selection split choose.
+    With the default BC those lost by 2 % (169.6-170.6 against 174.2 kJ, README)."""
     bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
@@ -96,7 +100,7 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
 
 def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
-    """BC for each coding, temperature and seed; the best on the selection split wins.
+    """BC for each action coding, temperature and seed; the best on the selection split wins.
 
     Returns:
         (policy, its PolicyConfig, metrics with every candidate's selection-split score).
@@ -105,7 +109,10 @@ def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
     from regen_env.env import RegenBrakingEnv
 
     env = RegenBrakingEnv(**config.env_kwargs)
-    codings = (True, False) if config.max_level_step is not None else (False,)
+    if config.max_level_step is None:
+        codings: tuple[bool, ...] = (False,)
+    else:
+        codings = (True, False) if config.bc_level_actions_too else (True,)
     best: tuple[float, Any, PolicyConfig, dict[str, Any]] | None = None
     scores = {}
     for delta in codings:
