@@ -54,6 +54,7 @@ from agents.dataset import AUGMENT_PER_STAGE, Q_UNREACHABLE_KJ, Demonstrations
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.env import OBSERVATION_NAMES, build_model, observation_bounds
+from regen_env.profiles import Profile
 
 POLICY_FORMAT_VERSION = 2
 """Bumped when the checkpoint layout changes; loading another version fails."""
@@ -345,7 +346,8 @@ def dp_best_levels(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
 
 
 def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,
-                   demos: Demonstrations, profiles: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+                   demos: Demonstrations,
+                   profiles: list[Profile]) -> tuple[np.ndarray, np.ndarray]:
     """The states the greedy policy visits on the dataset's profiles, and their labels.
 
     DAgger (Ross et al. 2011) with the expert's cost-to-go (AggreVaTe): every profile is

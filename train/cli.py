@@ -159,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, help="passes over the data (default: BCConfig.epochs)")
     p.add_argument("--seed", type=int, help="torch seed (default: BCConfig.seed)")
     p.add_argument("--off-path-weight", type=float,
-                   help="loss weight of the DP's off-path labels, 0: plain BC "
+                   help="loss weight of the DP's off-path labels, 0: none "
                         "(default: 0 under a rate limit, 0.125 without one)")
     p.add_argument("--dagger-rounds", type=int,
                    help="rounds of DAgger: label the states the policy visits on the "
