@@ -21,6 +21,7 @@ from dp_expert.baselines import (
     IdealBeta,
     best_fixed_beta,
     greedy_plan,
+    predictive_plan,
 )
 from dp_expert.dp import DPSolver
 from regen_env import kernel as K
@@ -28,7 +29,9 @@ from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 
-PLANNERS = ("dp", "greedy", "best_fixed_beta")
+PLANNERS = ("dp", "greedy", "best_fixed_beta", "predictive")
+"""Agents that plan the episode at reset. ``predictive`` is causal all the same: its plan is
+the closed-loop run of a controller that uses only the pedal up to now (``predictive_plan``)."""
 CONTROLLERS = ("fixed_beta", "fixed_beta_free", "ideal_beta", "max_front")
 LEARNED = ("bc", "ppo", "ppo_scratch")
 AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED
@@ -152,6 +155,8 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
         return PlanAgent(name, _dp)
     if name == "greedy":
         return PlanAgent(name, greedy_plan)
+    if name == "predictive":
+        return PlanAgent(name, predictive_plan)
     if name == "best_fixed_beta":
         return BestFixedBetaAgent(name)
     if name in ("fixed_beta", "fixed_beta_free"):

@@ -10,6 +10,9 @@ all of them are scored the same way: replayed in the env's kernel (:func:`replay
 - :func:`best_fixed_beta`: the fixed beta that would have been best in hindsight (a sweep).
 - :func:`greedy_plan`: per interval, the rate-feasible level with the most energy in that
   interval alone (it sees the current interval's pedal, not beyond).
+- :func:`predictive_plan`: the same on a *forecast* of the interval's pedal, extrapolated
+  at its present rate from what the driver has done so far (:func:`rate_forecast`): a
+  causal, model-based controller, the non-learned reference for the learned agents.
 """
 
 from __future__ import annotations
@@ -127,31 +130,81 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
     return best[1], best[2]
 
 
-def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0) -> np.ndarray:
+Forecast = Callable[[Profile, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+"""(profile, t_k [s], t_end of the interval [s]) -> breakpoints (t_s, pedal_mm, steer_rad)
+of the pedal the candidates are simulated on over [t_k, t_end]. A causal forecast reads
+the profile at or before t_k only."""
+
+
+def rate_forecast(profile: Profile, t_s: float, t_end_s: float,
+                  control_interval_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pedal over [t_s, t_end_s], extrapolated at its present rate.
+
+    The rate is the observation's backward difference over the last control interval
+    (``OBS_PEDAL_RATE``); the forecast stroke is clamped to [0, 80] mm. Reads the profile
+    at ``t_s`` and ``t_s - control_interval_s`` only; the steering is held at its present
+    angle.
+    """
+    x_prev, x_now = (float(np.clip(np.interp(t, profile.t_s, profile.pedal_mm), 0.0, 80.0))
+                     for t in (t_s - control_interval_s, t_s))
+    rate = (x_now - x_prev) / control_interval_s
+    x_end = float(np.clip(x_now + rate * (t_end_s - t_s), 0.0, 80.0))
+    steer = 0.0 if profile.steer_rad is None else float(
+        np.interp(t_s, profile.t_s, profile.steer_rad))
+    return (np.array([t_s - control_interval_s, t_s, t_end_s]),
+            np.array([x_prev, x_now, x_end]), np.full(3, steer))
+
+
+def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
+                forecast: Forecast | None = None, prefer_high: bool = False) -> np.ndarray:
     """Per interval, the rate-feasible level that stores the most energy in that interval.
 
-    Every candidate is simulated from the current state in one batched kernel call; ties go
-    to the lowest level. Shape: (K,).
+    Every candidate is simulated from the current state in one batched kernel call, on the
+    true pedal or, with ``forecast``, on the forecast one (the car itself always drives
+    the true pedal). Ties go to the lowest level, or the highest with ``prefer_high``.
+    Shape: (K,).
     """
     n, d = model.n_levels, model.max_level_step
     car = model.new_batch(1, profile.t_s.size)
     model.load(car, 0, profile, initial_level)
-    cand = model.new_batch(n, profile.t_s.size)
+    cand = model.new_batch(n, max(profile.t_s.size, 3))
     model.load(cand, 0, profile)
     cand.params[:] = cand.params[0]
     cand.profile[:] = cand.profile[0]
+    dt = model.preset.sim.control_interval_s
     plan = np.empty(n_stages(model, profile), dtype=np.int64)
     for k in range(plan.size):
         i = int(car.applied[0])
         lo, hi = (0, n - 1) if d is None else (max(i - d, 0), min(i + d, n - 1))
         levels = np.arange(lo, hi + 1)
         m = levels.size
+        if forecast is not None:
+            t_k = float(car.state[0, K.S_T])
+            pts = forecast(profile, t_k, min(t_k + dt, float(profile.t_s[-1])))
+            cand.profile[:, :, :3] = np.stack(pts)
+            cand.profile[:, :, 3:] = cand.profile[:, :, 2:3]
+            cand.params[:, K.P_NPTS] = 3
         cand.state[:m] = car.state[0]
         cand.state[m:, K.S_DONE] = 1.0
         cand.applied[:m] = levels
         cand.command[:m] = levels
         model.step(cand)
-        plan[k] = levels[int(np.argmax(cand.out[:m, K.O_BATT]))]
+        energy = cand.out[:m, K.O_BATT]
+        best = m - 1 - int(np.argmax(energy[::-1])) if prefer_high else int(np.argmax(energy))
+        plan[k] = levels[best]
         car.command[0] = plan[k]
         model.step(car)
     return plan
+
+
+def predictive_plan(model: VehicleModel, profile: Profile, initial_level: int = 0) -> np.ndarray:
+    """Greedy on the pedal extrapolated at its present rate (:func:`rate_forecast`).
+
+    Causal: each decision uses the car's present state and the pedal up to now, as a
+    controller in the car could. Ties (levels the allocator cuts to the same torque) go to
+    the highest level, ready for the press to go on. Shape: (K,).
+    """
+    dt = model.preset.sim.control_interval_s
+    return greedy_plan(model, profile, initial_level,
+                       forecast=lambda p, t, t_end: rate_forecast(p, t, t_end, dt),
+                       prefer_high=True)

@@ -25,6 +25,8 @@ from dp_expert.baselines import (
     controller_plan,
     greedy_plan,
     n_stages,
+    predictive_plan,
+    rate_forecast,
     replay,
 )
 from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
@@ -351,6 +353,7 @@ def test_baselines_never_beat_the_dp(seed: int, family: str, max_step: int | Non
         "ideal_beta": controller_plan(model, profile, IdealBeta(model)),
         "greedy": greedy_plan(model, profile),
         "best_fixed_beta": best_fixed_beta(model, profile)[1],
+        "predictive": predictive_plan(model, profile),
     }
     for name, plan in plans.items():
         assert _rate_feasible(plan, max_step), name
@@ -485,3 +488,53 @@ def test_stage_rewards_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
         batch.command[:] = np.arange(n)
         model.step(batch)
         np.testing.assert_allclose(rewards[k], batch.out[:, K.O_BATT], rtol=1e-12, atol=0)
+
+
+# --- 7. the predictive baseline is causal, and greedy where its forecast is exact ---------
+
+@pytest.mark.parametrize("max_step", [3, None])
+def test_predictive_plan_never_reads_the_future_pedal(max_step: int | None) -> None:
+    # Two drivers who do the same for 2 s, then one eases off to a light brake and the other
+    # stamps on the pedal. Decisions at stages 0..4 (t = 0, 0.5, ..., 2 s) see only the
+    # pedal up to 2 s.
+    model = _model(N_PAPER, max_step)
+    t = np.array([0.0, 1.0, 2.0, 3.0, 5.0])
+    a = Profile("a", t, np.array([0.0, 10.0, 20.0, 2.0, 2.0]), v0_mps=25.0)
+    b = Profile("b", t, np.array([0.0, 10.0, 20.0, 60.0, 60.0]), v0_mps=25.0)
+    plan_a, plan_b = predictive_plan(model, a), predictive_plan(model, b)
+    np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
+    if max_step is None:  # it does react once the pedals differ (with D = 3 both ramp on)
+        assert not np.array_equal(plan_a, plan_b)
+    assert _rate_feasible(plan_a, max_step) and _rate_feasible(plan_b, max_step)
+
+
+def test_rate_forecast_by_hand() -> None:
+    p = Profile("ramp", np.array([0.0, 1.0, 2.0]), np.array([0.0, 10.0, 10.0]), v0_mps=20.0)
+    # at 1.0 s: 10 mm now, 5 mm 0.5 s ago -> 10 mm/s -> 15 mm at 1.5 s
+    t, x, steer = rate_forecast(p, 1.0, 1.5, 0.5)
+    np.testing.assert_allclose(t, [0.5, 1.0, 1.5])
+    np.testing.assert_allclose(x, [5.0, 10.0, 15.0])
+    np.testing.assert_allclose(steer, 0.0)
+    # at 1.5 s (held since 1 s): 10 mm now and 0.5 s ago -> no change forecast
+    np.testing.assert_allclose(rate_forecast(p, 1.5, 2.0, 0.5)[1], [10.0, 10.0, 10.0])
+    # a release forecast below zero is clamped at a released pedal
+    down = Profile("down", np.array([0.0, 1.0]), np.array([10.0, 0.0]), v0_mps=20.0)
+    np.testing.assert_allclose(rate_forecast(down, 0.5, 1.0, 0.5)[1], [10.0, 5.0, 0.0])
+
+
+@pytest.mark.parametrize("max_step", [3, None])
+def test_predictive_equals_greedy_on_a_held_pedal(max_step: int | None) -> None:
+    # A pedal held from t = 0: the rate forecast is the truth in every interval, so the
+    # causal controller makes the greedy choice (with the same tie rule) at every stage.
+    model = _model(N_PAPER, max_step)
+    held = Profile("held", np.array([0.0, 6.0]), np.array([16.0, 16.0]), v0_mps=25.0)
+    plan = predictive_plan(model, held)
+    np.testing.assert_array_equal(plan, greedy_plan(model, held, prefer_high=True))
+    if max_step is None:
+        assert 0 < plan[0] < N_PAPER - 1  # an interior split, not a tie at the top
+        # and it does not simply copy greedy: when a press starts, the pedal is still at 0
+        # (every level ties: the top one), while greedy knows how far it will go
+        press = Profile("press", np.array([0.0, 0.5, 6.0]), np.array([0.0, 25.0, 25.0]),
+                        v0_mps=25.0)
+        assert predictive_plan(model, press)[0] == N_PAPER - 1
+        assert greedy_plan(model, press, prefer_high=True)[0] < N_PAPER - 1

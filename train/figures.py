@@ -24,7 +24,8 @@ AGENT_STYLE = {"dp": ("DP", "C0", "-"), "fixed_beta": ("fixed β, rate-limited",
                "greedy": ("greedy", "C3", "-."), "best_fixed_beta": ("best fixed β", "C4", "--"),
                "ideal_beta": ("ideal β", "C5", ":"), "bc": ("BC", "C6", "-"),
                "ppo": ("PPO", "C7", "-"), "max_front": ("max front (ramp)", "C8", "--"),
-               "ppo_scratch": ("PPO from scratch", "C9", "-.")}
+               "ppo_scratch": ("PPO from scratch", "C9", "-."),
+               "predictive": ("predictive (rate forecast)", "k", ":")}
 """Label, colour and line style of each agent, shared by every figure."""
 
 LEDGER_SINKS = K.LEDGER_KEYS[2:]
