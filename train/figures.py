@@ -19,14 +19,21 @@ from regen_env.atomic import atomic_write_text
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-AGENT_STYLE = {"dp": ("DP", "C0", "-"), "fixed_beta": ("fixed β, rate-limited", "C1", "--"),
+AGENT_STYLE = {"dp": ("DP", "C0", "-"), "fixed_beta": ("fixed β = 0.6", "C1", "--"),
                "fixed_beta_free": ("fixed β, no rate limit", "C2", ":"),
                "greedy": ("greedy", "C3", "-."), "best_fixed_beta": ("best fixed β", "C4", "--"),
                "ideal_beta": ("ideal β", "C5", ":"), "bc": ("BC", "C6", "-"),
                "ppo": ("PPO", "C7", "-"), "max_front": ("max front (ramp)", "C8", "--"),
                "ppo_scratch": ("PPO from scratch", "C9", "-."),
                "predictive": ("predictive (rate forecast)", "k", ":")}
-"""Label, colour and line style of each agent, shared by every figure."""
+"""Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
+under the env's rate limit, whatever it is (the evaluation figures' titles say which);
+``fixed_beta_free`` never has one."""
+
+
+def _setting(results: dict[str, Any]) -> str:
+    d = results.get("max_level_step", 3)
+    return "no rate limit" if d is None else f"rate limit D = {d}"
 
 LEDGER_SINKS = K.LEDGER_KEYS[2:]
 """The ledger's sinks, stacked in this order."""
@@ -199,7 +206,7 @@ def energy_per_profile(results: dict[str, Any], path: Path) -> None:
     ax.set_xticks(range(len(agents)), [AGENT_STYLE.get(a, (a,))[0] for a in agents],
                   rotation=20, fontsize=8)
     ax.set_ylabel("battery energy, % of DP (bar: mean)")
-    ax.set_title(f"{len(profs)} profiles")
+    ax.set_title(f"{len(profs)} profiles, {_setting(results)}")
     _save(fig, path)
 
 
@@ -217,7 +224,7 @@ def energy_kj_per_profile(results: dict[str, Any], path: Path) -> None:
                 label=label)
     ax.set_xlabel("profile (sorted by the DP's energy)" if "dp" in agents else "profile")
     ax.set_ylabel("battery energy [kJ]")
-    ax.set_title(f"{len(profs)} profiles")
+    ax.set_title(f"{len(profs)} profiles, {_setting(results)}")
     ax.legend(fontsize=7, ncol=2)
     _save(fig, path)
 
