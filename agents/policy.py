@@ -264,13 +264,17 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     weight = np.concatenate([np.ones(demos.obs.shape[0]),
                              np.full(n_aug, config.off_path_weight)])
     profiles = demos.profiles() if config.dagger_rounds else []
-    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log)
-    for _ in range(config.dagger_rounds):
+    def log_round(r: int) -> Any:
+        return None if log is None else lambda m: log(m | {"dagger_round": r})
+
+    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log_round(0))
+    for r in range(1, config.dagger_rounds + 1):
         v_obs, v_rows = visited_states(policy, coding, demos, profiles)
         obs, rows = np.concatenate([obs, v_obs]), np.concatenate([rows, v_rows])
         levels = np.concatenate([levels, dp_best_levels(demos.q_kj, v_rows, v_obs, coding)])
         weight = np.concatenate([weight, np.full(v_rows.size, config.visited_weight)])
-        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log)
+        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight),
+                               log_round(r))
     return policy, metrics | {"off_path_weight": config.off_path_weight,
                               "dagger_rounds": config.dagger_rounds}
 

@@ -64,6 +64,7 @@ def _bc(args: argparse.Namespace) -> None:
     if args.hard_labels:
         config = dataclasses.replace(config, q_temperature_kj=None)
     policy, metrics = train_bc(demos, config, log=lambda m: print(
+        f"{'DAgger round ' + str(m['dagger_round']) + ', ' if m['dagger_round'] else ''}"
         f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}, "
         f"optimal {m['optimal_rate']:.3f}, "
         f"regret {m['regret_kj']:.3f} kJ"))
