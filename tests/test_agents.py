@@ -271,6 +271,15 @@ def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Pa
     assert np.any(coding.previous(obs[after]) != demos.actions[rows[nxt]])
 
 
+def test_bc_labelling_follows_the_rate_limit() -> None:
+    limited = BCConfig().resolved({"max_level_step": 3})
+    free = BCConfig().resolved({"max_level_step": None})
+    assert (limited.dagger_rounds, limited.off_path_weight) == (1, 0.0)
+    assert (free.dagger_rounds, free.off_path_weight) == (0, 1 / 8)
+    mine = BCConfig(dagger_rounds=2, off_path_weight=0.5).resolved({"max_level_step": None})
+    assert (mine.dagger_rounds, mine.off_path_weight) == (2, 0.5)  # explicit values stay
+
+
 def test_dagger_round_refits_and_needs_the_profiles(dataset: Path) -> None:
     demos = load_dataset(dataset)
     _, metrics = train_bc(demos, BCConfig(epochs=3, dagger_rounds=1))
@@ -476,6 +485,9 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
     for name in ("bc", "ppo", "ppo_scratch"):
         assert (tiny_training / name / "policy.pt").exists()
     assert report["ppo"]["best_validation_kj"] >= report["ppo"]["start_validation_kj"]
+    # under the rate limit: one DAgger round, no off-path labels, level-change actions
+    assert (report["bc"]["dagger_rounds"], report["bc"]["off_path_weight"]) == (1, 0.0)
+    assert report["bc"]["delta_actions"] and len(report["bc"]["selection_kj"]) == 2
     assert list((tiny_training / "ppo_run" / "checkpoints").glob("ppo_*_steps.zip"))
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
