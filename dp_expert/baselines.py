@@ -39,9 +39,12 @@ Controller = Callable[[np.ndarray], int]
 """Maps one observation (kernel OBS_* layout) to a commanded level."""
 
 
-def _level_for_share(share: float, demand_nm: float, model: VehicleModel) -> int:
-    i = round(share * demand_nm / model.top_level_torque_nm * (model.n_levels - 1))
-    return min(max(i, 0), model.n_levels - 1)
+def _levels_for_share(share: float | np.ndarray, demand_nm: np.ndarray,
+                      model: VehicleModel) -> np.ndarray:
+    """The level nearest to ``share`` of the demanded torque (clipped to the levels)."""
+    top = model.n_levels - 1
+    i = np.rint(share * np.asarray(demand_nm, np.float64) / model.top_level_torque_nm * top)
+    return np.clip(i, 0, top).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,11 @@ class FixedBeta:
 
     def __call__(self, obs: np.ndarray) -> int:
         """Commanded level for one observation."""
-        return _level_for_share(self.beta, float(obs[K.OBS_DEMAND]), self.model)
+        return int(self.levels(np.asarray(obs)[None])[0])
+
+    def levels(self, obs: np.ndarray) -> np.ndarray:
+        """Commanded levels for a batch of observations, shape (B, N_OBS) -> (B,)."""
+        return _levels_for_share(self.beta, obs[:, K.OBS_DEMAND], self.model)
 
 
 @dataclass(frozen=True)
@@ -76,7 +83,8 @@ class IdealBeta:
         c = math.cos(float(obs[K.OBS_GRADE]))
         beta = (v.cg_to_rear_axle_m * c + float(obs[K.OBS_Z]) * v.cg_height_m) / (
             v.wheelbase_m * c)
-        return _level_for_share(min(beta, 1.0), float(obs[K.OBS_DEMAND]), self.model)
+        return int(_levels_for_share(min(beta, 1.0), np.array([obs[K.OBS_DEMAND]]),
+                                     self.model)[0])
 
 
 def n_stages(model: VehicleModel, profile: Profile) -> int:
