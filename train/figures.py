@@ -179,7 +179,7 @@ def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, An
         for suffix, draw in (("pedal_torque", pedal_and_torque),
                              ("energy", recovered_energy), ("level_beta", level_and_beta)):
             path = out / f"{name}_{suffix}.png"
-            draw(name, traces[name], path)
+            draw(f"{name} ({_setting(results)})", traces[name], path)
             written.append(path)
         path = out / f"{name}_ledger.png"
         ledger_bars(entry, path)
