@@ -7,10 +7,12 @@ carries a SHA-256 of the arrays, so an interrupted or altered file never loads a
 :func:`export_minari` writes the same episodes as a Minari dataset (``data`` extra).
 
 Arrays (T transitions in E episodes): ``obs`` (T, N_OBS) float32, ``actions`` (T,) int64,
-``rewards`` (T,) float32 [kJ], ``terminations`` / ``truncations`` (T,) bool, ``masks``
-(T, N) bool (the rate-feasible levels at that step), ``episode_starts`` (E + 1,) int64
-offsets, ``dp_kj`` (E,) the DP's energy per episode, ``final_obs`` (E, N_OBS) the
-observation after each episode's last step.
+``rewards`` (T,) float32 [kJ], ``terminations`` / ``truncations`` (T,) bool,
+``episode_starts`` (E + 1,) int64 offsets, ``dp_kj`` (E,) the DP's energy per episode,
+``final_obs`` (E, N_OBS) the observation after each episode's last step. The rate-feasible
+levels of a state are not stored: they follow from its observation's applied level
+(``agents.policy.ActionCoding.masks``, the env's own rule, tested against
+``action_masks()``).
 
 Action values (``q_kj``, (T, N) float32 [kJ]): for the stage of each transition, the DP's
 value of applying level j in it, Q_k(j) = R_k(j) + V_{k+1}(j) (stage reward plus the optimal
@@ -19,7 +21,7 @@ unreachable from the initial level. The regret of any action, max Q - Q, is what
 cost-sensitive BC weighs (``agents.policy``): it tells which actions are as good as the DP's
 (ties), not only which one the DP happened to pick.
 
-Off-path labels (``aug_obs``, ``aug_actions``, ``aug_masks``; A rows, not transitions): the
+Off-path labels (``aug_obs``, ``aug_actions``; A rows, not transitions): the
 DP's decision table knows the optimal next level from *every* previous level, not only the
 plan's. For each stage, ``AUGMENT_PER_STAGE`` reachable previous levels are drawn, the
 stage's observation is given that level (the rest of the state barely depends on the split)
@@ -53,12 +55,11 @@ from regen_env.atomic import atomic_write
 from regen_env.env import OBSERVATION_NAMES, RegenBrakingEnv
 from regen_env.profiles import Profile, random_profiles
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """Bumped whenever the arrays or their meaning change; loading another version fails."""
 
-ARRAY_KEYS = ("obs", "actions", "rewards", "terminations", "truncations", "masks",
-              "episode_starts", "dp_kj", "final_obs", "q_kj", "aug_obs", "aug_actions", "aug_masks",
-              "aug_rows")
+ARRAY_KEYS = ("obs", "actions", "rewards", "terminations", "truncations", "episode_starts",
+              "dp_kj", "final_obs", "q_kj", "aug_obs", "aug_actions", "aug_rows")
 
 AUGMENT_PER_STAGE = 8
 """Off-path states labelled per stage from the DP's decision table (see the module doc)."""
@@ -76,14 +77,12 @@ class Demonstrations:
     rewards: np.ndarray
     terminations: np.ndarray
     truncations: np.ndarray
-    masks: np.ndarray
     episode_starts: np.ndarray
     dp_kj: np.ndarray
     final_obs: np.ndarray
     q_kj: np.ndarray
     aug_obs: np.ndarray
     aug_actions: np.ndarray
-    aug_masks: np.ndarray
     aug_rows: np.ndarray
     env_kwargs: dict[str, Any]
     """Keyword arguments of the env that produced it."""
@@ -195,11 +194,10 @@ def record_episode(env: RegenBrakingEnv, profile: Profile,
     obs, _ = env.reset(options={"profile": profile})
     aug = OffPathLabels(env, result.decision, seed)
     rec: dict[str, list] = {k: [] for k in ("obs", "actions", "rewards", "terminations",
-                                            "truncations", "masks")}
+                                            "truncations")}
     for k, level in enumerate(plan):
         aug.add(k, obs)
         rec["obs"].append(obs)
-        rec["masks"].append(env.action_masks())
         obs, reward, terminated, truncated, _ = env.step(int(level))
         for key, val in (("actions", int(level)), ("rewards", reward),
                          ("terminations", terminated), ("truncations", truncated)):
@@ -230,7 +228,6 @@ class OffPathLabels:
     seed: int
     obs: list = field(default_factory=list)
     actions: list = field(default_factory=list)
-    masks: list = field(default_factory=list)
     stages: list = field(default_factory=list)
 
     def add(self, k: int, obs: np.ndarray) -> None:
@@ -244,15 +241,12 @@ class OffPathLabels:
             self.obs.append(o)
             self.actions.append(int(self.decision[k, i]))
             self.stages.append(k)
-            self.masks.append(np.ones(n, bool) if d is None
-                              else np.abs(np.arange(n) - i) <= d)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The labels as dataset arrays."""
         n_obs = len(OBSERVATION_NAMES)
         return {"aug_obs": np.asarray(self.obs, np.float32).reshape(-1, n_obs),
                 "aug_actions": np.asarray(self.actions, np.int64),
-                "aug_masks": np.asarray(self.masks, bool).reshape(-1, self.env.n_levels),
                 "aug_stages": np.asarray(self.stages, np.int64)}
 
 
@@ -306,7 +300,6 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
         "rewards": np.concatenate([ep["rewards"] for ep in episodes]).astype(np.float32),
         "terminations": np.concatenate([ep["terminations"] for ep in episodes]).astype(bool),
         "truncations": np.concatenate([ep["truncations"] for ep in episodes]).astype(bool),
-        "masks": np.concatenate([ep["masks"] for ep in episodes]).astype(bool),
         "episode_starts": starts,
         "dp_kj": np.array([float(ep["rewards"].sum()) for ep in episodes]),
         "final_obs": np.stack([ep["final_obs"] for ep in episodes]).astype(np.float32),
@@ -314,7 +307,6 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
         "aug_obs": np.concatenate([ep["aug_obs"] for ep in episodes]).astype(np.float32),
         "aug_actions": np.concatenate([ep["aug_actions"] for ep in episodes]).astype(
             np.int64),
-        "aug_masks": np.concatenate([ep["aug_masks"] for ep in episodes]).astype(bool),
         "aug_rows": np.concatenate([
             start + ep["aug_stages"] for start, ep in zip(starts, episodes, strict=False)
         ]).astype(np.int64),

@@ -72,13 +72,19 @@ def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
     assert demos.n_episodes == 24
     assert demos.env_kwargs == ENV_KWARGS
     env = RegenBrakingEnv(**ENV_KWARGS)
+    levels_coding = ActionCoding(225, 3, delta=False)  # the masks BC derives from obs
     for e, prof in list(enumerate(random_profiles(24, 11)))[:4]:
         ep = record_episode(env, prof)
         a, b = demos.episode_starts[e], demos.episode_starts[e + 1]
         np.testing.assert_array_equal(demos.actions[a:b], ep["actions"])
         np.testing.assert_array_equal(demos.obs[a:b], ep["obs"].astype(np.float32))
-        np.testing.assert_array_equal(demos.masks[a:b], ep["masks"])
         np.testing.assert_allclose(demos.rewards[a:b], ep["rewards"], rtol=1e-6)
+        # the feasible levels derived from a recorded observation are the env's own masks
+        env.reset(options={"profile": prof})
+        for t in range(a, b):
+            np.testing.assert_array_equal(levels_coding.masks(demos.obs[t]),
+                                          env.action_masks())
+            env.step(int(demos.actions[t]))
         assert demos.terminations[b - 1] or demos.truncations[b - 1]
         assert not (demos.terminations[a:b - 1] | demos.truncations[a:b - 1]).any()
         # the recorded actions are the DP's plan and score what the DP predicts
@@ -86,10 +92,12 @@ def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
         np.testing.assert_array_equal(demos.actions[a:b], res.plan[:b - a])
         assert demos.dp_kj[e] == pytest.approx(res.predicted_j * 1e-3, rel=1e-5)
     # every recorded action is inside its own rate-limit mask
-    assert demos.masks[np.arange(demos.actions.size), demos.actions].all()
+    masks = levels_coding.masks(demos.obs)
+    assert masks[np.arange(demos.actions.size), demos.actions].all()
     # off-path labels: the DP's decision from that previous level, feasible under its mask
     assert demos.aug_obs.shape[0] >= 8 * 10
-    assert demos.aug_masks[np.arange(demos.aug_actions.size), demos.aug_actions].all()
+    aug_masks = levels_coding.masks(demos.aug_obs)
+    assert aug_masks[np.arange(demos.aug_actions.size), demos.aug_actions].all()
     prof = random_profiles(24, 11)[0]
     res = DPSolver(env.model).solve(prof)
     ep = record_episode(env, prof, seed=11 * 100_003)
@@ -106,10 +114,11 @@ def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
     np.testing.assert_allclose(ep["q_kj"][reach], q[reach], rtol=1e-6)
     assert (ep["q_kj"][~reach] == Q_UNREACHABLE_KJ).all()
     np.testing.assert_allclose(demos.q_kj[:n], ep["q_kj"])
-    best = np.where(ep["masks"], ep["q_kj"], -np.inf).max(axis=1)
+    best = np.where(levels_coding.masks(ep["obs"]), ep["q_kj"], -np.inf).max(axis=1)
     np.testing.assert_allclose(ep["q_kj"][np.arange(n), ep["actions"]], best, rtol=1e-6)
     np.testing.assert_array_equal(demos.aug_rows[:levels.size], stages)
-    aug_best = np.where(ep["aug_masks"], demos.q_kj[stages], -np.inf).max(axis=1)
+    aug_best = np.where(levels_coding.masks(ep["aug_obs"]), demos.q_kj[stages],
+                        -np.inf).max(axis=1)
     np.testing.assert_allclose(demos.q_kj[stages, ep["aug_actions"]], aug_best, rtol=1e-6)
 
 
@@ -122,10 +131,10 @@ def test_interrupted_or_altered_dataset_does_not_load(dataset: Path, tmp_path: P
     demos = load_dataset(dataset)
     episodes = [{"obs": demos.obs[:3], "actions": demos.actions[:3],
                  "rewards": demos.rewards[:3], "terminations": demos.terminations[:3],
-                 "truncations": demos.truncations[:3], "masks": demos.masks[:3],
+                 "truncations": demos.truncations[:3],
                  "final_obs": demos.obs[3], "q_kj": demos.q_kj[:3],
                  "aug_obs": demos.aug_obs[:2], "aug_actions": demos.aug_actions[:2],
-                 "aug_masks": demos.aug_masks[:2], "aug_stages": np.zeros(2, np.int64)}]
+                 "aug_stages": np.zeros(2, np.int64)}]
     target = tmp_path / "interrupted.npz"
 
     def crash(*args: object, **kwargs: object) -> None:
@@ -231,9 +240,9 @@ def _aliased_demos() -> Demonstrations:
     return Demonstrations(
         obs=obs, actions=np.array([4, 0, 0]), rewards=np.ones(3, np.float32),
         terminations=np.array([True] * 3), truncations=np.array([False] * 3),
-        masks=np.ones((3, 5), bool), episode_starts=np.arange(4), dp_kj=np.ones(3),
+        episode_starts=np.arange(4), dp_kj=np.ones(3),
         final_obs=obs, q_kj=q, aug_obs=empty, aug_actions=np.zeros(0, np.int64),
-        aug_masks=np.zeros((0, 5), bool), aug_rows=np.zeros(0, np.int64),
+        aug_rows=np.zeros(0, np.int64),
         env_kwargs={"n_levels": 5, "max_level_step": None})
 
 
@@ -354,7 +363,7 @@ def test_expected_regret_loss_avoids_the_costly_gamble() -> None:
     demos = dataclasses.replace(
         _aliased_demos(), obs=obs, actions=np.array([0, 0, 0, 1, 1]), rewards=np.ones(5),
         terminations=np.array([True] * 5), truncations=np.array([False] * 5),
-        masks=np.ones((5, 5), bool), episode_starts=np.arange(6), dp_kj=np.ones(5),
+        episode_starts=np.arange(6), dp_kj=np.ones(5),
         final_obs=obs, q_kj=q)
     coding = coding_for(demos.env_kwargs, BCConfig().policy)
     picks = {}
