@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
+from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import Profile
 
 DEFAULT_FIXED_BETA = 0.6
@@ -138,29 +138,21 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
     return best[1], best[2]
 
 
-Forecast = Callable[[Profile, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
-"""(profile, t_k [s], t_end of the interval [s]) -> breakpoints (t_s, pedal_mm, steer_rad)
-of the pedal the candidates are simulated on over [t_k, t_end]. A causal forecast reads
-the profile at or before t_k only."""
+Forecast = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
+"""(the car's observation at the start of an interval, the interval's end time [s]) ->
+breakpoints (t_s, pedal_mm) of the pedal the candidates are simulated on. Built from the
+observation, a forecast is causal by construction."""
 
 
-def rate_forecast(profile: Profile, t_s: float, t_end_s: float,
-                  control_interval_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pedal over [t_s, t_end_s], extrapolated at its present rate.
+def rate_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pedal extrapolated at its present rate until ``t_end_s``, clamped to [0, 80] mm.
 
-    The rate is the observation's backward difference over the last control interval
-    (``OBS_PEDAL_RATE``); the forecast stroke is clamped to [0, 80] mm. Reads the profile
-    at ``t_s`` and ``t_s - control_interval_s`` only; the steering is held at its present
-    angle.
+    The stroke, its rate (the kernel's backward difference over the last control interval)
+    and the time are the observation's own (``OBS_PEDAL``, ``OBS_PEDAL_RATE``, ``OBS_T``).
     """
-    x_prev, x_now = (float(np.clip(np.interp(t, profile.t_s, profile.pedal_mm), 0.0, 80.0))
-                     for t in (t_s - control_interval_s, t_s))
-    rate = (x_now - x_prev) / control_interval_s
-    x_end = float(np.clip(x_now + rate * (t_end_s - t_s), 0.0, 80.0))
-    steer = 0.0 if profile.steer_rad is None else float(
-        np.interp(t_s, profile.t_s, profile.steer_rad))
-    return (np.array([t_s - control_interval_s, t_s, t_end_s]),
-            np.array([x_prev, x_now, x_end]), np.full(3, steer))
+    t_s, x_mm = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL])
+    x_end = float(np.clip(x_mm + float(obs[K.OBS_PEDAL_RATE]) * (t_end_s - t_s), 0.0, 80.0))
+    return np.array([t_s, t_end_s]), np.array([x_mm, x_end])
 
 
 def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
@@ -175,7 +167,8 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
     n, d = model.n_levels, model.max_level_step
     car = model.new_batch(1, profile.t_s.size)
     model.load(car, 0, profile, initial_level)
-    cand = model.new_batch(n, max(profile.t_s.size, 3))
+    model.observe(car)
+    cand = model.new_batch(n, max(profile.t_s.size, 2))
     model.load(cand, 0, profile)
     cand.params[:] = cand.params[0]
     cand.profile[:] = cand.profile[0]
@@ -187,11 +180,7 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
         levels = np.arange(lo, hi + 1)
         m = levels.size
         if forecast is not None:
-            t_k = float(car.state[0, K.S_T])
-            pts = forecast(profile, t_k, min(t_k + dt, float(profile.t_s[-1])))
-            cand.profile[:, :, :3] = np.stack(pts)
-            cand.profile[:, :, 3:] = cand.profile[:, :, 2:3]
-            cand.params[:, K.P_NPTS] = 3
+            _forecast_into(cand, forecast, car.obs[0], profile, dt)
         cand.state[:m] = car.state[0]
         cand.state[m:, K.S_DONE] = 1.0
         cand.applied[:m] = levels
@@ -205,6 +194,21 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
     return plan
 
 
+def _forecast_into(cand: Batch, forecast: Forecast, obs: np.ndarray, profile: Profile,
+                   dt_s: float) -> None:
+    """Give every candidate the forecast pedal of the coming interval (steering held)."""
+    t_s = float(obs[K.OBS_T])
+    t_pts, x_pts = forecast(obs, min(t_s + dt_s, float(profile.t_s[-1])))
+    steer = 0.0 if profile.steer_rad is None else float(
+        np.interp(t_s, profile.t_s, profile.steer_rad))  # the present angle
+    cand.profile[:, 0, :] = t_pts[-1]
+    cand.profile[:, 1, :] = x_pts[-1]
+    cand.profile[:, 0, :t_pts.size] = t_pts
+    cand.profile[:, 1, :x_pts.size] = x_pts
+    cand.profile[:, 2, :] = steer
+    cand.params[:, K.P_NPTS] = t_pts.size
+
+
 def predictive_plan(model: VehicleModel, profile: Profile, initial_level: int = 0) -> np.ndarray:
     """Greedy on the pedal extrapolated at its present rate (:func:`rate_forecast`).
 
@@ -212,7 +216,5 @@ def predictive_plan(model: VehicleModel, profile: Profile, initial_level: int = 
     controller in the car could. Ties (levels the allocator cuts to the same torque) go to
     the highest level, ready for the press to go on. Shape: (K,).
     """
-    dt = model.preset.sim.control_interval_s
-    return greedy_plan(model, profile, initial_level,
-                       forecast=lambda p, t, t_end: rate_forecast(p, t, t_end, dt),
+    return greedy_plan(model, profile, initial_level, forecast=rate_forecast,
                        prefer_high=True)

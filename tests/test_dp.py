@@ -509,17 +509,28 @@ def test_predictive_plan_never_reads_the_future_pedal(max_step: int | None) -> N
 
 
 def test_rate_forecast_by_hand() -> None:
-    p = Profile("ramp", np.array([0.0, 1.0, 2.0]), np.array([0.0, 10.0, 10.0]), v0_mps=20.0)
-    # at 1.0 s: 10 mm now, 5 mm 0.5 s ago -> 10 mm/s -> 15 mm at 1.5 s
-    t, x, steer = rate_forecast(p, 1.0, 1.5, 0.5)
-    np.testing.assert_allclose(t, [0.5, 1.0, 1.5])
-    np.testing.assert_allclose(x, [5.0, 10.0, 15.0])
-    np.testing.assert_allclose(steer, 0.0)
-    # at 1.5 s (held since 1 s): 10 mm now and 0.5 s ago -> no change forecast
-    np.testing.assert_allclose(rate_forecast(p, 1.5, 2.0, 0.5)[1], [10.0, 10.0, 10.0])
-    # a release forecast below zero is clamped at a released pedal
-    down = Profile("down", np.array([0.0, 1.0]), np.array([10.0, 0.0]), v0_mps=20.0)
-    np.testing.assert_allclose(rate_forecast(down, 0.5, 1.0, 0.5)[1], [10.0, 5.0, 0.0])
+    obs = np.zeros(K.N_OBS, np.float32)
+    obs[[K.OBS_T, K.OBS_PEDAL, K.OBS_PEDAL_RATE]] = [1.0, 10.0, 10.0]
+    # 10 mm now, rising 10 mm/s -> 15 mm at 1.5 s
+    t, x = rate_forecast(obs, 1.5)
+    np.testing.assert_allclose(t, [1.0, 1.5])
+    np.testing.assert_allclose(x, [10.0, 15.0])
+    # a release forecast below zero is clamped at a released pedal, a press at 80 mm
+    obs[K.OBS_PEDAL_RATE] = -30.0
+    np.testing.assert_allclose(rate_forecast(obs, 1.5)[1], [10.0, 0.0])
+    obs[K.OBS_PEDAL_RATE] = 200.0
+    np.testing.assert_allclose(rate_forecast(obs, 1.5)[1], [10.0, 80.0])
+    # the kernel's observation carries the backward difference the forecast extrapolates
+    model = _model(N_PAPER, 3)
+    ramp = Profile("ramp", np.array([0.0, 1.0, 2.0]), np.array([0.0, 10.0, 10.0]),
+                   v0_mps=20.0)
+    batch = model.new_batch(1, 3)
+    model.load(batch, 0, ramp)
+    model.observe(batch)
+    for _ in range(2):
+        model.step(batch)
+    assert batch.obs[0, K.OBS_T] == pytest.approx(1.0)
+    assert batch.obs[0, K.OBS_PEDAL_RATE] == pytest.approx(10.0)  # (10 - 5) mm / 0.5 s
 
 
 @pytest.mark.parametrize("max_step", [3, None])
