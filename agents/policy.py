@@ -54,6 +54,7 @@ from agents.dataset import AUGMENT_PER_STAGE, Q_UNREACHABLE_KJ, Demonstrations
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.env import OBSERVATION_NAMES, build_model, observation_bounds
+from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 
 POLICY_FORMAT_VERSION = 2
@@ -159,10 +160,15 @@ def coding_for(env_kwargs: dict[str, Any], config: PolicyConfig) -> ActionCoding
                         config.delta_actions)
 
 
+def model_for(env_kwargs: dict[str, Any]) -> VehicleModel:
+    """The VehicleModel of the env these keyword arguments build (the env's defaults)."""
+    return build_model(env_kwargs.get("preset", "paper"), env_kwargs.get("n_levels", 225),
+                       env_kwargs.get("max_level_step", 3), env_kwargs.get("params"))
+
+
 def make_policy(env_kwargs: dict[str, Any], config: PolicyConfig) -> MaskableActorCriticPolicy:
     """A fresh policy for the env these keyword arguments build."""
-    model = build_model(env_kwargs.get("preset", "paper"), env_kwargs.get("n_levels", 225),
-                        env_kwargs.get("max_level_step", 3), env_kwargs.get("params"))
+    model = model_for(env_kwargs)
     low, high = observation_bounds(model)
     obs_space = gym.spaces.Box(low, high, dtype=np.float32)
     return MaskableActorCriticPolicy(obs_space,
@@ -364,9 +370,7 @@ def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,
     Returns:
         (observations, shape (S, N_OBS); their ``q_kj`` rows, shape (S,)).
     """
-    kw = demos.env_kwargs
-    model = build_model(kw.get("preset", "paper"), kw.get("n_levels", 225),
-                        kw.get("max_level_step", 3), kw.get("params"))
+    model = model_for(demos.env_kwargs)
     batch = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
     for b, prof in enumerate(profiles):
         model.load(batch, b, prof, 0)
