@@ -13,13 +13,15 @@ from typing import Any
 import matplotlib
 import numpy as np
 
+from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write_text
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-AGENT_STYLE = {"dp": ("DP", "C0", "-"), "fixed_beta": ("fixed β = 0.6", "C1", "--"),
+AGENT_STYLE = {"dp": ("DP", "C0", "-"),
+               "fixed_beta": (f"fixed β = {DEFAULT_FIXED_BETA}", "C1", "--"),
                "fixed_beta_free": ("fixed β, no rate limit", "C2", ":"),
                "greedy": ("greedy", "C3", "-."), "best_fixed_beta": ("best fixed β", "C4", "--"),
                "ideal_beta": ("ideal β", "C5", ":"), "bc": ("BC", "C6", "-"),
@@ -31,12 +33,14 @@ under the env's rate limit, whatever it is (the evaluation figures' titles say w
 ``fixed_beta_free`` never has one."""
 
 
-def _setting(results: dict[str, Any]) -> str:
-    d = results.get("max_level_step", 3)
-    return "no rate limit" if d is None else f"rate limit D = {d}"
-
 LEDGER_SINKS = K.LEDGER_KEYS[2:]
 """The ledger's sinks, stacked in this order."""
+
+
+def _setting(results: dict[str, Any]) -> str:
+    """The rate limit the results were computed under, for titles."""
+    d = results.get("max_level_step", 3)
+    return "no rate limit" if d is None else f"rate limit D = {d}"
 
 
 def _step_t(tr: dict[str, list[float]]) -> list[float]:
