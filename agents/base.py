@@ -34,7 +34,10 @@ PLANNERS = ("dp", "greedy", "best_fixed_beta", "predictive")
 the closed-loop run of a controller that uses only the pedal up to now (``predictive_plan``)."""
 CONTROLLERS = ("fixed_beta", "fixed_beta_free", "ideal_beta", "max_front")
 LEARNED = ("bc", "ppo", "ppo_scratch")
-AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED
+GUARDED = ("bc_guarded", "ppo_guarded", "max_front_guarded")
+"""An agent behind the baseline guard (:mod:`agents.guard`), which keeps it at or above
+fixed beta; no rate limit only."""
+AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED
 """Every agent name ``regen evaluate`` accepts."""
 
 
@@ -114,6 +117,46 @@ class PolicyAgent:
         return int(self.coding.to_level(action, obs))
 
 
+@dataclass
+class GuardedAgent:
+    """A causal agent behind the baseline guard (:func:`agents.guard.guarded_plan`).
+
+    At reset the guard runs the inner agent in closed loop on the episode's car, reading
+    the pedal only up to each decision (the shadow fixed-beta car), and the episode then
+    replays the levels it applied.
+    """
+
+    name: str
+    inner: Agent
+    rate_limited: bool = True
+    """It runs in the evaluation's env, which must have no rate limit (reset raises)."""
+    _plan: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    _k: int = 0
+
+    @property
+    def meta(self) -> dict[str, Any] | None:
+        """The inner agent's checkpoint metadata (None for a rule)."""
+        return getattr(self.inner, "meta", None)
+
+    def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
+        """Run the inner agent behind the guard.
+
+        Raises:
+            ValueError: under a rate limit (the guard needs ``max_level_step=None``).
+        """
+        from agents.guard import guarded_plan
+
+        self.inner.reset(env, profile)
+        self._plan = guarded_plan(env.model, profile, lambda obs: self.inner.act(obs, env))
+        self._k = 0
+
+    def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
+        """The guarded run's next level."""
+        level = int(self._plan[self._k])
+        self._k += 1
+        return level
+
+
 def _best_beta_plan(model: VehicleModel, profile: Profile) -> np.ndarray:
     return best_fixed_beta(model, profile)[1]
 
@@ -165,6 +208,8 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
         return ControllerAgent(name, IdealBeta)
     if name == "max_front":
         return ControllerAgent(name, _max_front)
+    if name in GUARDED:
+        return GuardedAgent(name, make_agent(name.removesuffix("_guarded"), models_dir))
     if name in LEARNED:
         if models_dir is None:
             raise ValueError(f"agent {name!r}: needs --models DIR (written by regen train)")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.base import AGENT_NAMES, make_agent, run_episode
+from agents.base import AGENT_NAMES, GUARDED, make_agent, run_episode
 from agents.dataset import (
     FORMAT_VERSION,
     Q_UNREACHABLE_KJ,
@@ -453,15 +453,16 @@ def test_every_baseline_agent_runs_and_dp_is_best() -> None:
     prof = random_profiles(3, 5)[2]
     scores = {}
     for name in AGENT_NAMES:
-        if name in ("bc", "ppo", "ppo_scratch"):
+        if name.removesuffix("_guarded") in ("bc", "ppo", "ppo_scratch"):
             with pytest.raises(ValueError, match="--models"):
                 make_agent(name)
             continue
         agent = make_agent(name)
-        scores[name] = run_episode(env if agent.rate_limited else free, prof, agent)[0][
-            "battery_kj"]
+        guarded = name in GUARDED  # the guard runs without a rate limit only
+        scores[name] = run_episode(env if agent.rate_limited and not guarded else free,
+                                   prof, agent)[0]["battery_kj"]
     for name, kj in scores.items():
-        if name != "fixed_beta_free":
+        if name != "fixed_beta_free" and name not in GUARDED:  # those have no limit
             assert kj <= scores["dp"] * (1 + 2e-3), name
     with pytest.raises(ValueError, match="unknown"):
         make_agent("nope")

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agents.base import make_agent
+from agents.base import GuardedAgent, make_agent
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import load_profiles
 from train.reproduce import evaluate_profile, summarize, write_json_atomic
@@ -31,6 +31,10 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
     for prof in profiles:
         envs[True].model.conditions(prof)  # reject bad payloads before any work
     agents = [make_agent(name, models_dir) for name in agent_names]
+    guarded = [a.name for a in agents if isinstance(a, GuardedAgent)]
+    if guarded and max_level_step is not None:
+        raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
+                         f"limit (--no-rate-limit), got max_level_step={max_level_step}")
     _check_models(agents, max_level_step, n_levels, models_dir)
     entries, traces = [], {}
     for prof in tqdm(profiles, desc="evaluate", unit="profile"):

@@ -1,0 +1,161 @@
+"""The baseline guard: a causal controller that never falls below fixed beta, by construction.
+
+A conservative policy improvement in the sense of conservative bandits (Wu et al., 2016,
+"Conservative Bandits", ICML) and conservative exploration (Garcelon et al., 2020,
+AISTATS): the controller may leave the baseline's action only as far as the energy it has
+already gained over the baseline covers the worst that can happen in the coming interval.
+
+Without a rate limit (``max_level_step=None``), at every control interval:
+
+1. A *shadow* car drives the same pedal under fixed beta (:class:`FixedBeta`). It is
+   simulated one interval behind the decision, on the pedal that has already happened, so
+   the *lead* (battery energy of the car minus the shadow's, so far) is exact and causal.
+2. Every level between the controller's choice and fixed beta's, and the shadow's own
+   action, are simulated over the coming interval on a set of pedal scenarios: the pedal
+   held, the pedal continued at its present rate, and straight lines from the present
+   stroke to every end point of :data:`PEDAL_ENDS_MM` (the whole stroke, 0 to 80 mm).
+3. A level is *safe* if the lead plus its worst gain over the shadow, across the scenarios,
+   stays at or above zero; a level other than fixed beta's must also be able to gain
+   something in some scenario (a pointless deviation still changes the wheel slip, which
+   costs joules later). The safe level nearest the controller's choice is applied; if none
+   is safe, the level with the best worst case.
+
+What it guarantees, and what not: the guard bounds the loss of the coming interval over
+the scenarios, not over every pedal path (a path that bends inside an interval, or the
+wheel state a deviation leaves behind, can cost a few joules more). On the held-out
+splits of the README it keeps every profile at or above fixed beta (the closest within a
+few joules), for the learned policies and for ``max_front``, which without it is below
+fixed beta on a quarter of the profiles.
+
+Under a rate limit the guard refuses to run: fixed beta's level is then not reachable in
+one interval, so a one-interval worst case bounds nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dp_expert.baselines import Controller, FixedBeta, n_stages
+from regen_env import kernel as K
+from regen_env.model import Batch, VehicleModel
+from regen_env.profiles import Profile
+
+PEDAL_ENDS_MM = tuple(float(x) for x in np.linspace(0.0, 80.0, 21))
+"""End strokes of the straight-line pedal scenarios [mm], every 4 mm over the stroke
+(besides the held pedal and its present rate). Denser grids change nothing measurable."""
+
+LOSS_FACTOR = 1.1
+"""Margin on the worst scenario loss [-]: a pedal path between the scenarios (or one that
+bends inside the interval) can lose a little more than the worst of them."""
+
+
+def scenario_ends_mm(obs: np.ndarray, dt_s: float) -> np.ndarray:
+    """Pedal strokes at the end of the coming interval, one per scenario [mm].
+
+    The held pedal, the pedal continued at its present rate (clamped to the stroke), then
+    :data:`PEDAL_ENDS_MM`. Built from the observation only (``OBS_PEDAL``,
+    ``OBS_PEDAL_RATE``), so causal by construction. Shape: (S,).
+    """
+    x_mm, rate = float(obs[K.OBS_PEDAL]), float(obs[K.OBS_PEDAL_RATE])
+    return np.clip(np.r_[x_mm, x_mm + rate * dt_s, PEDAL_ENDS_MM], 0.0, 80.0)
+
+
+def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
+                 initial_level: int = 0, loss_factor: float = LOSS_FACTOR) -> np.ndarray:
+    """Run ``controller`` in closed loop behind the baseline guard; the applied levels.
+
+    Args:
+        model: the vehicle model; it must have no rate limit.
+        profile: the pedal the car drives (the guard reads it only up to the present, for
+            the shadow car).
+        controller: observation -> commanded level, the policy being guarded.
+        initial_level: the level applied before the first interval.
+        loss_factor: the worst scenario loss is multiplied by this before it is compared
+            with the lead (:data:`LOSS_FACTOR`).
+
+    Returns:
+        Applied level per control interval. Shape: (K,).
+
+    Raises:
+        ValueError: under a rate limit (``model.max_level_step`` not None).
+    """
+    if model.max_level_step is not None:
+        raise ValueError(f"the baseline guard needs max_level_step=None, got "
+                         f"{model.max_level_step}: under a rate limit fixed beta's level is "
+                         "not reachable in one interval, so a one-interval bound means nothing")
+    baseline = FixedBeta(model)
+    cars = model.new_batch(2, profile.t_s.size)  # row 0: the car, row 1: its shadow
+    model.load_copies(cars, np.arange(2), profile, initial_level)
+    model.observe(cars)
+    n_scen = scenario_ends_mm(cars.obs[0], 0.0).size
+    cand = model.new_batch((model.n_levels + 1) * n_scen, max(profile.t_s.size, 2))
+    model.load_copies(cand, np.arange(cand.size), profile)  # the profile's conditions
+    dt = model.preset.sim.control_interval_s
+    plan = np.empty(n_stages(model, profile), dtype=np.int64)
+    lead_j = 0.0
+    for k in range(plan.size):
+        obs = cars.obs[0]
+        wanted, fallback, shadow = (int(controller(obs)), baseline(obs),
+                                    baseline(cars.obs[1]))
+        levels = np.arange(min(wanted, fallback), max(wanted, fallback) + 1)
+        gain = _scenario_gains(model, cand, cars, levels, shadow, profile, dt)
+        cars.command[:] = (levels[_safe_choice(levels, gain, lead_j, wanted, fallback,
+                                               loss_factor)], shadow)
+        model.step(cars)
+        plan[k] = cars.applied[0]
+        lead_j += float(cars.out[0, K.O_BATT] - cars.out[1, K.O_BATT])
+    return plan
+
+
+def _safe_choice(levels: np.ndarray, gain_j: np.ndarray, lead_j: float, wanted: int,
+                 fallback: int, loss_factor: float) -> int:
+    """Index into ``levels`` of the applied level (module docstring, step 3).
+
+    ``gain_j`` has shape (S, len(levels)): energy over the shadow per scenario [J].
+    """
+    worst_gain = gain_j.min(axis=0)
+    worst = lead_j + np.where(worst_gain < 0.0, loss_factor * worst_gain, worst_gain)
+    useful = (levels == fallback) | (gain_j.max(axis=0) > 0.0)
+    safe = np.flatnonzero((worst >= 0.0) & useful)
+    if safe.size == 0:
+        return int(np.argmax(worst))
+    return int(safe[np.argmin(np.abs(levels[safe] - wanted))])
+
+
+def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.ndarray,
+                    shadow_level: int, profile: Profile, dt_s: float) -> np.ndarray:
+    """Battery energy of each level minus the shadow's, less any kinetic energy debt [J].
+
+    One batched kernel call: for each scenario, ``levels.size`` copies of the car and one
+    of the shadow, all on a two-point pedal from the present stroke to the scenario's end
+    (steering held at its present angle). One row per scenario. Shape: (S, levels.size).
+    """
+    obs = cars.obs[0]
+    t0 = float(obs[K.OBS_T])
+    t1 = min(t0 + dt_s, float(profile.t_s[-1]))
+    ends = scenario_ends_mm(obs, t1 - t0)
+    m, n_scen = levels.size, ends.size
+    rows = (m + 1) * n_scen
+    steer = 0.0 if profile.steer_rad is None else float(
+        np.interp(t0, profile.t_s, profile.steer_rad))
+    cand.params[:, K.P_NPTS] = 2  # breakpoints (t0, x now), (t1, x end); padding repeats t1
+    cand.profile[:, 0] = t1
+    cand.profile[:, 0, 0] = t0
+    cand.profile[:rows, 1] = np.repeat(ends, m + 1)[:, None]
+    cand.profile[:rows, 1, 0] = float(obs[K.OBS_PEDAL])
+    cand.profile[:, 2] = steer
+    car_rows = np.ones(rows, bool)
+    car_rows[m::m + 1] = False
+    cand.state[:rows][car_rows] = cars.state[0]
+    cand.applied[:rows][car_rows] = levels[np.arange(rows)[car_rows] % (m + 1)]
+    cand.state[:rows][~car_rows] = cars.state[1]
+    cand.applied[:rows][~car_rows] = shadow_level
+    cand.command[:rows] = cand.applied[:rows]
+    cand.state[rows:, K.S_DONE] = 1.0
+    model.step(cand)
+    energy = cand.out[:rows, K.O_BATT].reshape(n_scen, m + 1)
+    kinetic = K.kinetic_energies(cand.state[:rows], cand.params[:rows]).reshape(n_scen, m + 1)
+    # Kinetic energy the shadow still has and the car has not is energy the shadow may yet
+    # store: a debt of the car (an upper bound, as storing it would lose some).
+    debt = np.maximum(kinetic[:, m:] - kinetic[:, :m], 0.0)
+    return energy[:, :m] - energy[:, m:] - debt

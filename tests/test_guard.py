@@ -1,0 +1,146 @@
+"""The baseline guard (agents.guard): causal, at or above fixed beta, out of the way when safe."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.base import GuardedAgent, make_agent, run_episode
+from agents.guard import PEDAL_ENDS_MM, _safe_choice, guarded_plan, scenario_ends_mm
+from dp_expert.baselines import FixedBeta, controller_plan, replay
+from regen_env import kernel as K
+from regen_env.env import RegenBrakingEnv
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset
+from regen_env.profiles import Profile, random_profiles, save_profiles
+
+FREE = VehicleModel(get_preset("paper"), 225, None)
+TOP = FREE.n_levels - 1
+
+# Profiles on which always braking the front axle at the top level (max_front) stores less
+# than fixed beta: low friction, where the front axle alone is held back by its adhesion
+# bound and the rear motor idles, and a light brake on a wet road.
+LOSING = (Profile("low_mu", np.array([0.0, 0.5, 3.0]), np.array([0.0, 25.0, 25.0]),
+                  v0_mps=15.0, mu=0.35),
+          Profile("wet_light", np.array([0.0, 1.0, 3.0]), np.array([0.0, 15.0, 15.0]),
+                  v0_mps=15.0, mu=0.5),
+          random_profiles(3, 7)[2])
+
+
+def _max_front(obs: np.ndarray) -> int:
+    return TOP
+
+
+def _all_rear(obs: np.ndarray) -> int:
+    return 0
+
+
+def _battery_kj(plan: np.ndarray, profile: Profile) -> float:
+    return float(replay(FREE, profile, plan)[1].sum()) / 1e3
+
+
+@pytest.mark.parametrize("profile", LOSING, ids=lambda p: p.name)
+def test_guard_keeps_a_losing_controller_at_or_above_fixed_beta(profile: Profile) -> None:
+    fixed = _battery_kj(controller_plan(FREE, profile, FixedBeta(FREE)), profile)
+    bare = _battery_kj(controller_plan(FREE, profile, _max_front), profile)
+    guarded = _battery_kj(guarded_plan(FREE, profile, _max_front), profile)
+    assert bare < fixed  # the premise: unguarded, max_front loses here
+    assert guarded >= fixed
+    assert guarded > bare
+
+
+def test_guard_lets_safe_choices_through() -> None:
+    # A dry road where max_front beats fixed beta in every interval: the guard applies
+    # every level the controller asks for.
+    profile = random_profiles(1, 7)[0]
+    bare = controller_plan(FREE, profile, _max_front)
+    np.testing.assert_array_equal(guarded_plan(FREE, profile, _max_front), bare)
+    assert _battery_kj(bare, profile) > _battery_kj(
+        controller_plan(FREE, profile, FixedBeta(FREE)), profile) + 10.0
+
+
+def test_guarding_fixed_beta_changes_nothing() -> None:
+    # The car and its shadow then drive identically: a gain of exactly zero in every
+    # scenario, so fixed beta's level is always safe and always applied.
+    for profile in random_profiles(3, 21):
+        baseline = FixedBeta(FREE)
+        np.testing.assert_array_equal(guarded_plan(FREE, profile, baseline),
+                                      controller_plan(FREE, profile, baseline))
+
+
+def test_guard_never_reads_the_future_pedal() -> None:
+    # Two drivers who do the same for 2 s, then one eases off and the other presses on to
+    # 40 mm. The guarded controller brakes the rear axle only, which fixed beta beats as
+    # soon as braking is hard. Decisions at stages 0..4 (t <= 2 s) see the pedal up to 2 s
+    # only; the one at 2.5 s is the first to know which driver it has.
+    t = np.array([0.0, 1.0, 2.0, 3.0, 5.0])
+    a = Profile("a", t, np.array([0.0, 10.0, 20.0, 2.0, 2.0]), v0_mps=25.0, mu=0.7)
+    b = Profile("b", t, np.array([0.0, 10.0, 20.0, 40.0, 40.0]), v0_mps=25.0, mu=0.7)
+    plan_a, plan_b = (guarded_plan(FREE, a, _all_rear), guarded_plan(FREE, b, _all_rear))
+    np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
+    assert plan_a[5] != plan_b[5]
+
+
+def test_safe_choice_by_hand() -> None:
+    levels = np.arange(10, 15)  # fallback (fixed beta) 10, the controller wants 14
+    gain = np.array([[0.0, 2.0, 1.0, 3.0, -5.0],   # scenario 1
+                     [0.0, 1.0, -3.0, 0.0, 9.0]])  # scenario 2
+    # worst gains: 0, 1, -3, 0, -5. With a lead of 4 J and factor 1.1: 14 needs 5.5 J
+    # (unsafe), 13 loses nothing (safe, and gains in scenario 1): 13 is applied.
+    assert levels[_safe_choice(levels, gain, 4.0, 14, 10, 1.1)] == 13
+    # without a lead only 10, 11 and 13 are safe; nearest to 14 is 13
+    assert levels[_safe_choice(levels, gain, 0.0, 14, 10, 1.1)] == 13
+    # a deviation that can gain nothing in any scenario is not taken, even if safe
+    useless = gain.copy()
+    useless[:, 3] = 0.0
+    assert levels[_safe_choice(levels, useless, 0.0, 14, 10, 1.1)] == 11
+    # a lead of 5 J covers 14's worst loss of 5 J with factor 1, not with 1.1
+    assert levels[_safe_choice(levels, gain, 5.0, 14, 10, 1.0)] == 14
+    assert levels[_safe_choice(levels, gain, 5.0, 14, 10, 1.1)] == 13
+    # behind by 1 J: 11 gains at least 1 J whatever happens, so it is safe again
+    assert levels[_safe_choice(levels, gain, -1.0, 14, 10, 1.1)] == 11
+    # behind by 2 J nothing is safe: the level with the best worst case, again 11
+    assert levels[_safe_choice(levels, gain, -2.0, 14, 10, 1.1)] == 11
+    assert levels[_safe_choice(levels, gain[:, ::-1], -2.0, 10, 14, 1.1)] == 13
+
+
+def test_scenario_ends_by_hand() -> None:
+    obs = np.zeros(K.N_OBS, np.float32)
+    obs[[K.OBS_PEDAL, K.OBS_PEDAL_RATE]] = [10.0, 30.0]
+    ends = scenario_ends_mm(obs, 0.5)
+    np.testing.assert_allclose(ends[:2], [10.0, 25.0])  # held; continued at 30 mm/s
+    np.testing.assert_allclose(ends[2:], PEDAL_ENDS_MM)
+    assert PEDAL_ENDS_MM[0] == 0.0 and PEDAL_ENDS_MM[-1] == 80.0
+    obs[K.OBS_PEDAL_RATE] = 500.0
+    assert scenario_ends_mm(obs, 0.5)[1] == 80.0  # clamped to the stroke
+
+
+def test_guard_refuses_a_rate_limit(tmp_path: Path) -> None:
+    limited = VehicleModel(get_preset("paper"), 225, 3)
+    with pytest.raises(ValueError, match="max_level_step"):
+        guarded_plan(limited, LOSING[0], _max_front)
+    from train.evaluate import evaluate
+
+    path = tmp_path / "p.json"
+    save_profiles(path, [LOSING[1]])
+    with pytest.raises(ValueError, match="max_front_guarded.*rate limit"):
+        evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
+                 max_level_step=3, figures=False, log=lambda _: None)
+    results = evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
+                       max_level_step=None, figures=False, log=lambda _: None)
+    runs = results["profiles"][0]["agents"]
+    assert runs["max_front_guarded"]["battery_kj"] >= runs["fixed_beta"]["battery_kj"]
+    assert json.loads((tmp_path / "o" / "results.json").read_text())["summary"]
+
+
+def test_guarded_agent_replays_the_guarded_plan() -> None:
+    agent = make_agent("max_front_guarded")
+    assert isinstance(agent, GuardedAgent) and agent.meta is None
+    env = RegenBrakingEnv(max_level_step=None)
+    run, _ = run_episode(env, LOSING[0], agent)
+    assert run["levels"] == guarded_plan(FREE, LOSING[0], _max_front).tolist()
+    with pytest.raises(ValueError, match="'bc'.*--models"):
+        make_agent("bc_guarded")
