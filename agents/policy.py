@@ -318,6 +318,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
     gen = torch.Generator().manual_seed(config.seed)
     n = obs.shape[0]
     metrics: dict[str, float] = {}
+    table_kj = _regret_table_kj(demos, coding)  # for the per-epoch metrics
     for epoch in range(config.epochs):
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
@@ -341,7 +342,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             opt.step()
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),
-                   **_scores(policy, demos, coding)}
+                   **_scores(policy, demos, coding, table_kj)}
         if log is not None:
             log(metrics)
     return policy, metrics
@@ -473,29 +474,34 @@ def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
     Regret is max Q - Q(action) with the DP's action values: 0 when the policy always picks
     an action as good as the DP's.
     """
-    return float(np.mean(_regrets_kj(_greedy_actions(policy, demos, coding), demos, coding)))
+    return float(np.mean(_regrets_kj(_greedy_actions(policy, demos, coding),
+                                     _regret_table_kj(demos, coding))))
 
 
 OPTIMAL_TOL_KJ = 0.01
 """An action within this of the best action value counts as optimal (``optimal_rate``)."""
 
 
-def _regrets_kj(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding) -> np.ndarray:
-    rows = np.arange(demos.obs.shape[0])
-    values, feasible = coded_action_values(demos.q_kj, rows, demos.obs, coding)
-    best = np.where(feasible, values, -np.inf).max(axis=1)
-    return best - values[rows, actions]
+def _regret_table_kj(demos: Demonstrations, coding: ActionCoding) -> np.ndarray:
+    """Regret [kJ] of every coded action on the DP's transitions (max Q - Q). (T, A)."""
+    values, feasible = coded_action_values(demos.q_kj, np.arange(demos.obs.shape[0]),
+                                           demos.obs, coding)
+    return np.where(feasible, values, -np.inf).max(axis=1, keepdims=True) - values
 
 
-def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations,
-            coding: ActionCoding) -> dict[str, float]:
+def _regrets_kj(actions: np.ndarray, table_kj: np.ndarray) -> np.ndarray:
+    return table_kj[np.arange(actions.size), actions]
+
+
+def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations, coding: ActionCoding,
+            table_kj: np.ndarray) -> dict[str, float]:
     """Accuracy, optimal rate and mean regret from one prediction pass.
 
     Accuracy: the DP's very action; optimal rate: an action as good as the DP's (ties count,
-    within OPTIMAL_TOL_KJ).
+    within OPTIMAL_TOL_KJ). ``table_kj``: :func:`_regret_table_kj` of the same demos.
     """
     actions = _greedy_actions(policy, demos, coding)
-    regrets = _regrets_kj(actions, demos, coding)
+    regrets = _regrets_kj(actions, table_kj)
     return {"accuracy": _accuracy(actions, demos, coding),
             "optimal_rate": float(np.mean(regrets <= OPTIMAL_TOL_KJ)),
             "regret_kj": float(np.mean(regrets))}

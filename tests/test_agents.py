@@ -351,6 +351,17 @@ def test_soft_target_losses_by_hand() -> None:
     assert logits.grad is not None and bool(torch.isfinite(logits.grad).all())
 
 
+def test_cli_target_losses_are_the_policys() -> None:
+    # The parser lists them itself, to keep torch out of its import; they must agree.
+    from agents.policy import TARGET_LOSSES
+    from train.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    bc = sub.choices["bc"]  # type: ignore[index]
+    choices = next(a.choices for a in bc._actions if a.dest == "target_loss")
+    assert tuple(choices) == TARGET_LOSSES
+
+
 def test_expected_regret_loss_avoids_the_costly_gamble() -> None:
     """One observation, two futures: in 3 of 5 level 0 is best and level 1 costs 1 kJ; in
     2 of 5 level 1 is best and level 0 costs 3 kJ. Level 0 is near-best more often (what
