@@ -201,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="agents on a profile file: results.json, figures")
     p.add_argument("--profiles", required=True, help="profile file (JSON or CSV)")
     p.add_argument("--agents", default="dp,fixed_beta,fixed_beta_free,greedy",
-                   help="comma-separated agent names")
+                   help="comma-separated agent names (agents.base.AGENT_NAMES; *_guarded "
+                        "ones need --no-rate-limit)")
     p.add_argument("--models", help="directory written by regen train (bc, ppo, ...)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")

@@ -27,7 +27,10 @@ AGENT_STYLE = {"dp": ("DP", "C0", "-"),
                "ideal_beta": ("ideal β", "C5", ":"), "bc": ("BC", "C6", "-"),
                "ppo": ("PPO", "C7", "-"), "max_front": ("max front (ramp)", "C8", "--"),
                "ppo_scratch": ("PPO from scratch", "C9", "-."),
-               "predictive": ("predictive (rate forecast)", "k", ":")}
+               "predictive": ("predictive (rate forecast)", "k", ":"),
+               "bc_guarded": ("BC + guard", "#8c564b", "--"),
+               "ppo_guarded": ("PPO + guard", "#393b79", "--"),
+               "max_front_guarded": ("max front + guard", "#637939", ":")}
 """Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
 under the env's rate limit, whatever it is (the evaluation figures' titles say which);
 ``fixed_beta_free`` never has one."""
@@ -250,9 +253,9 @@ def trace_profiles(results: dict[str, Any], n: int) -> list[str]:
 
 
 def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
-    """Applied front level against time for DP, BC and PPO on one profile."""
+    """Applied front level against time for DP, BC, PPO (guarded too) and fixed beta."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for agent in ("dp", "bc", "ppo", "fixed_beta"):
+    for agent in ("dp", "bc", "ppo", "ppo_guarded", "fixed_beta"):
         if agent in traces:
             label, colour, style = AGENT_STYLE.get(agent, (agent, None, "-"))
             ax.step(*_steps(traces[agent], "level"), where="post", color=colour, ls=style,
