@@ -126,6 +126,27 @@ def run_dp_bench(repeats: int = 5) -> dict[str, float]:
     return res
 
 
+def guard_decision_s(repeats: int = 3) -> float:
+    """Median wall time of one baseline-guard decision [s] (agents.guard), no rate limit.
+
+    The guarded controller is ``max_front`` on the paper's profile 1, so the policy's own
+    cost (a network forward pass for a learned agent) is not included.
+    """
+    from agents.guard import guarded_plan
+    from regen_env.env import build_model
+    from regen_env.profiles import resolve_profile
+
+    model = build_model("paper", 225, None, None)
+    prof = resolve_profile(1)
+    top = model.n_levels - 1
+    times = []
+    for _ in range(repeats + 1):  # the first run is a warm-up
+        t0 = time.perf_counter()
+        plan = guarded_plan(model, prof, lambda obs: top)
+        times.append((time.perf_counter() - t0) / plan.size)
+    return float(np.median(times[1:]))
+
+
 def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
               log: Callable[[str], None] = print) -> dict[str, float]:
     """Measure everything; return the figures (also printed as a table)."""
@@ -148,6 +169,8 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
         res[f"regen_vec_{name}_steps_per_s"] = rate
         res[f"vec_{name}_ratio"] = rate / res["cartpole_vec_steps_per_s"]
     res |= run_dp_bench()
+    res["guard_decision_s"] = guard_decision_s()
+    res["guard_decision_steps"] = res["guard_decision_s"] / (res["regen_step_us"] * 1e-6)
     log(format_bench(res, num_envs))
     return res
 
@@ -173,4 +196,7 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"{res['fine_500x250_ns_per_cell']:.2f} ns per K N (2D+1) per round; 2000 x 1000: "
         f"{res['fine_2000x1000_s']:.2f} s, {res['fine_2000x1000_peak_mb']:.0f} MB peak, "
         f"{res['fine_2000x1000_ns_per_cell']:.2f} ns (goal: not growing; < 200 MB)",
+        f"baseline guard    : {res['guard_decision_s'] * 1e3:.1f} ms per decision, no rate "
+        f"limit = {res['guard_decision_steps']:.0f} env steps (the paper's control "
+        "interval: 500 ms)",
     ])
