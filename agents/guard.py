@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dp_expert.baselines import Controller, FixedBeta, n_stages
+from dp_expert.baselines import Controller, FixedBeta, n_stages, present_steer_rad
 from regen_env import kernel as K
 from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import Profile
@@ -97,6 +97,9 @@ def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
         obs = cars.obs[0]
         wanted, fallback, shadow = (int(controller(obs)), baseline(obs),
                                     baseline(cars.obs[1]))
+        if not 0 <= wanted < model.n_levels:
+            raise ValueError(f"controller: level {wanted} at t = {float(obs[K.OBS_T]):.2f} s "
+                             f"of {profile.name!r} is outside [0, {model.n_levels - 1}]")
         levels = np.arange(min(wanted, fallback), max(wanted, fallback) + 1)
         gain = _scenario_gains(model, cand, cars, levels, shadow, profile, dt)
         cars.command[:] = (levels[_safe_choice(levels, gain, lead_j, wanted, fallback,
@@ -136,8 +139,7 @@ def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.nd
     ends = scenario_ends_mm(obs, t1 - t0)
     m, n_scen = levels.size, ends.size
     rows = (m + 1) * n_scen
-    steer = 0.0 if profile.steer_rad is None else float(
-        np.interp(t0, profile.t_s, profile.steer_rad))
+    steer = present_steer_rad(profile, t0)
     cand.params[:, K.P_NPTS] = 2  # breakpoints (t0, x now), (t1, x end); padding repeats t1
     cand.profile[:, 0] = t1
     cand.profile[:, 0, 0] = t0

@@ -194,13 +194,18 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
     return plan
 
 
+def present_steer_rad(profile: Profile, t_s: float) -> float:
+    """The steering angle at ``t_s`` [rad], which forecasts hold over the coming interval."""
+    return 0.0 if profile.steer_rad is None else float(
+        np.interp(t_s, profile.t_s, profile.steer_rad))
+
+
 def _forecast_into(cand: Batch, forecast: Forecast, obs: np.ndarray, profile: Profile,
                    dt_s: float) -> None:
     """Give every candidate the forecast pedal of the coming interval (steering held)."""
     t_s = float(obs[K.OBS_T])
     t_pts, x_pts = forecast(obs, min(t_s + dt_s, float(profile.t_s[-1])))
-    steer = 0.0 if profile.steer_rad is None else float(
-        np.interp(t_s, profile.t_s, profile.steer_rad))  # the present angle
+    steer = present_steer_rad(profile, t_s)
     cand.profile[:, 0, :] = t_pts[-1]
     cand.profile[:, 1, :] = x_pts[-1]
     cand.profile[:, 0, :t_pts.size] = t_pts
