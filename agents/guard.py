@@ -14,18 +14,20 @@ Without a rate limit (``max_level_step=None``), at every control interval:
    action, are simulated over the coming interval on a set of pedal scenarios: the pedal
    held, the pedal continued at its present rate, and straight lines from the present
    stroke to every end point of :data:`PEDAL_ENDS_MM` (the whole stroke, 0 to 80 mm).
-3. A level is *safe* if the lead plus its worst gain over the shadow, across the scenarios,
-   stays at or above zero; a level other than fixed beta's must also be able to gain
-   something in some scenario (a pointless deviation still changes the wheel slip, which
-   costs joules later). The safe level nearest the controller's choice is applied; if none
-   is safe, the level with the best worst case.
+3. A level is *safe* if the lead covers its worst loss to the shadow across the scenarios,
+   times :data:`LOSS_FACTOR` (a worst gain above zero adds to the lead); a level other
+   than fixed beta's must also be able to gain something in some scenario (a pointless
+   deviation still changes the wheel slip, which costs joules later). The safe level
+   nearest the controller's choice is applied; if none is safe, the level with the best
+   worst case.
 
 What it guarantees, and what not: the guard bounds the loss of the coming interval over
 the scenarios, not over every pedal path (a path that bends inside an interval, or the
-wheel state a deviation leaves behind, can cost a few joules more). On the held-out
-splits of the README it keeps every profile at or above fixed beta (the closest within a
-few joules), for the learned policies and for ``max_front``, which without it is below
-fixed beta on a quarter of the profiles.
+wheel state a deviation leaves behind, can cost a few joules more; charging the car for
+kinetic energy the shadow still has changed nothing measurable, so it is not done). On the
+README's three held-out splits it keeps every profile at or above fixed beta (the closest
+by 0.1 J), for the learned policies and for ``max_front``, which without it is below fixed
+beta on 7 to 38 of them.
 
 Under a rate limit the guard refuses to run: fixed beta's level is then not reachable in
 one interval, so a one-interval worst case bounds nothing.
@@ -70,15 +72,19 @@ def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
             the shadow car).
         controller: observation -> commanded level, the policy being guarded.
         initial_level: the level applied before the first interval.
-        loss_factor: the worst scenario loss is multiplied by this before it is compared
-            with the lead (:data:`LOSS_FACTOR`).
+        loss_factor: the worst scenario loss is multiplied by this (>= 1) before it is
+            compared with the lead (:data:`LOSS_FACTOR`).
 
     Returns:
         Applied level per control interval. Shape: (K,).
 
     Raises:
-        ValueError: under a rate limit (``model.max_level_step`` not None).
+        ValueError: under a rate limit (``model.max_level_step`` not None), for a
+            ``loss_factor`` below 1 or a controller level outside the model's levels.
     """
+    if not loss_factor >= 1.0:
+        raise ValueError(f"loss_factor: must be >= 1 (below 1 a level could lose more than "
+                         f"the lead), got {loss_factor!r}")
     if model.max_level_step is not None:
         raise ValueError(f"the baseline guard needs max_level_step=None, got "
                          f"{model.max_level_step}: under a rate limit fixed beta's level is "
@@ -127,7 +133,7 @@ def _safe_choice(levels: np.ndarray, gain_j: np.ndarray, lead_j: float, wanted: 
 
 def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.ndarray,
                     shadow_level: int, profile: Profile, dt_s: float) -> np.ndarray:
-    """Battery energy of each level minus the shadow's, less any kinetic energy debt [J].
+    """Battery energy of each level minus the shadow's over the coming interval [J].
 
     One batched kernel call: for each scenario, ``levels.size`` copies of the car and one
     of the shadow, all on a two-point pedal from the present stroke to the scenario's end
@@ -156,8 +162,4 @@ def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.nd
     cand.state[rows:, K.S_DONE] = 1.0
     model.step(cand)
     energy = cand.out[:rows, K.O_BATT].reshape(n_scen, m + 1)
-    kinetic = K.kinetic_energies(cand.state[:rows], cand.params[:rows]).reshape(n_scen, m + 1)
-    # Kinetic energy the shadow still has and the car has not is energy the shadow may yet
-    # store: a debt of the car (an upper bound, as storing it would lose some).
-    debt = np.maximum(kinetic[:, m:] - kinetic[:, :m], 0.0)
-    return energy[:, :m] - energy[:, m:] - debt
+    return energy[:, :m] - energy[:, m:]

@@ -122,6 +122,8 @@ def test_guard_refuses_a_rate_limit(tmp_path: Path) -> None:
     limited = VehicleModel(get_preset("paper"), 225, 3)
     with pytest.raises(ValueError, match="max_level_step"):
         guarded_plan(limited, LOSING[0], _max_front)
+    with pytest.raises(ValueError, match="loss_factor"):
+        guarded_plan(FREE, LOSING[0], _max_front, loss_factor=0.9)
     with pytest.raises(ValueError, match=r"controller: level 225 .*'low_mu'.*\[0, 224\]"):
         guarded_plan(FREE, LOSING[0], lambda obs: TOP + 1)
     from train.evaluate import evaluate
