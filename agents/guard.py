@@ -15,11 +15,12 @@ Without a rate limit (``max_level_step=None``), at every control interval:
    held, the pedal continued at its present rate, and straight lines from the present
    stroke to every end point of :data:`PEDAL_ENDS_MM` (the whole stroke, 0 to 80 mm).
 3. A level is *safe* if the lead covers its worst loss to the shadow across the scenarios,
-   times :data:`LOSS_FACTOR` (a worst gain above zero adds to the lead); a level other
-   than fixed beta's must also be able to gain something in some scenario (a pointless
-   deviation still changes the wheel slip, which costs joules later). The safe level
-   nearest the controller's choice is applied; if none is safe, the level with the best
-   worst case.
+   times :data:`LOSS_FACTOR` (a worst gain above zero adds to the lead), or if its worst
+   case is no worse than that of fixed beta's level, which is therefore always safe (once
+   the car's wheels differ from the shadow's, fixed beta's level itself can lose a
+   fraction of a joule). A level other than fixed beta's must also be able to gain
+   something in some scenario (a pointless deviation still changes the wheel slip, which
+   costs joules later). The safe level nearest the controller's choice is applied.
 
 What it guarantees, and what not: the guard bounds the loss of the coming interval over
 the scenarios, not over every pedal path (a path that bends inside an interval, or the
@@ -124,10 +125,10 @@ def _safe_choice(levels: np.ndarray, gain_j: np.ndarray, lead_j: float, wanted: 
     """
     worst_gain = gain_j.min(axis=0)
     worst = lead_j + np.where(worst_gain < 0.0, loss_factor * worst_gain, worst_gain)
-    useful = (levels == fallback) | (gain_j.max(axis=0) > 0.0)
-    safe = np.flatnonzero((worst >= 0.0) & useful)
-    if safe.size == 0:
-        return int(np.argmax(worst))
+    is_fallback = levels == fallback
+    floor = min(0.0, float(worst[is_fallback][0]))  # fixed beta's level is always safe
+    useful = is_fallback | (gain_j.max(axis=0) > 0.0)
+    safe = np.flatnonzero((worst >= floor) & useful)
     return int(safe[np.argmin(np.abs(levels[safe] - wanted))])
 
 

@@ -100,11 +100,16 @@ def test_safe_choice_by_hand() -> None:
     # a lead of 5 J covers 14's worst loss of 5 J with factor 1, not with 1.1
     assert levels[_safe_choice(levels, gain, 5.0, 14, 10, 1.0)] == 14
     assert levels[_safe_choice(levels, gain, 5.0, 14, 10, 1.1)] == 13
-    # behind by 1 J: 11 gains at least 1 J whatever happens, so it is safe again
-    assert levels[_safe_choice(levels, gain, -1.0, 14, 10, 1.1)] == 11
-    # behind by 2 J nothing is safe: the level with the best worst case, again 11
-    assert levels[_safe_choice(levels, gain, -2.0, 14, 10, 1.1)] == 11
-    assert levels[_safe_choice(levels, gain[:, ::-1], -2.0, 10, 14, 1.1)] == 13
+    # behind by 1 J: fixed beta's level (worst gain 0) would stay 1 J behind, so a level
+    # no worse than that in the worst case is safe too: 13 (worst gain 0 J)
+    assert levels[_safe_choice(levels, gain, -1.0, 14, 10, 1.1)] == 13
+    # roles swapped (fixed beta 14, the controller wants 10), behind by 2 J: fixed beta's
+    # floor is -2 J; 11 (worst gain 0) and 13 (+1 J) reach it, 10 and 12 do not
+    assert levels[_safe_choice(levels, gain[:, ::-1], -2.0, 10, 14, 1.1)] == 11
+    # once the wheels differ from the shadow's, fixed beta's level itself may lose a
+    # fraction of a joule: a bet that loses no more than that is not vetoed for it
+    micro = np.array([[-2e-4, -1.9e-4, 5e3], [0.0, 10.0, 1e4]])
+    assert _safe_choice(np.arange(1, 4), micro, 0.0, 3, 1, 1.1) == 2
 
 
 def test_scenario_ends_by_hand() -> None:
