@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dp_expert.baselines import Controller, FixedBeta, n_stages, present_steer_rad
+from dp_expert.baselines import Controller, FixedBeta, n_stages, pedal_into
 from regen_env import kernel as K
 from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import Profile
@@ -146,13 +146,9 @@ def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.nd
     ends = scenario_ends_mm(obs, t1 - t0)
     m, n_scen = levels.size, ends.size
     rows = (m + 1) * n_scen
-    steer = present_steer_rad(profile, t0)
-    cand.params[:, K.P_NPTS] = 2  # breakpoints (t0, x now), (t1, x end); padding repeats t1
-    cand.profile[:, 0] = t1
-    cand.profile[:, 0, 0] = t0
-    cand.profile[:rows, 1] = np.repeat(ends, m + 1)[:, None]
-    cand.profile[:rows, 1, 0] = float(obs[K.OBS_PEDAL])
-    cand.profile[:, 2] = steer
+    x_pts = np.full((cand.size, 2), float(obs[K.OBS_PEDAL]))  # rows past `rows`: held
+    x_pts[:rows, 1] = np.repeat(ends, m + 1)
+    pedal_into(cand, profile, np.array([t0, t1]), x_pts)
     car_rows = np.ones(rows, bool)
     car_rows[m::m + 1] = False
     cand.state[:rows][car_rows] = cars.state[0]

@@ -194,24 +194,31 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
     return plan
 
 
-def present_steer_rad(profile: Profile, t_s: float) -> float:
-    """The steering angle at ``t_s`` [rad], which forecasts hold over the coming interval."""
-    return 0.0 if profile.steer_rad is None else float(
-        np.interp(t_s, profile.t_s, profile.steer_rad))
+def pedal_into(cand: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndarray) -> None:
+    """Give the candidates a hypothetical pedal for the coming interval.
+
+    Args:
+        cand: the candidate batch (its profile arrays hold at least ``t_pts.size`` points).
+        profile: the true profile, for the steering angle, held at its value at
+            ``t_pts[0]`` (the present).
+        t_pts: breakpoint times [s], shape (P,).
+        x_pts: strokes [mm], shape (P,) for every candidate or (cand.size, P) per candidate.
+    """
+    x = np.broadcast_to(x_pts, (cand.size, t_pts.size))
+    cand.profile[:, 0, :] = t_pts[-1]  # padding repeats the last point
+    cand.profile[:, 1, :] = x[:, -1:]
+    cand.profile[:, 0, :t_pts.size] = t_pts
+    cand.profile[:, 1, :t_pts.size] = x
+    cand.profile[:, 2, :] = 0.0 if profile.steer_rad is None else float(
+        np.interp(t_pts[0], profile.t_s, profile.steer_rad))
+    cand.params[:, K.P_NPTS] = t_pts.size
 
 
 def _forecast_into(cand: Batch, forecast: Forecast, obs: np.ndarray, profile: Profile,
                    dt_s: float) -> None:
     """Give every candidate the forecast pedal of the coming interval (steering held)."""
     t_s = float(obs[K.OBS_T])
-    t_pts, x_pts = forecast(obs, min(t_s + dt_s, float(profile.t_s[-1])))
-    steer = present_steer_rad(profile, t_s)
-    cand.profile[:, 0, :] = t_pts[-1]
-    cand.profile[:, 1, :] = x_pts[-1]
-    cand.profile[:, 0, :t_pts.size] = t_pts
-    cand.profile[:, 1, :x_pts.size] = x_pts
-    cand.profile[:, 2, :] = steer
-    cand.params[:, K.P_NPTS] = t_pts.size
+    pedal_into(cand, profile, *forecast(obs, min(t_s + dt_s, float(profile.t_s[-1]))))
 
 
 def predictive_plan(model: VehicleModel, profile: Profile, initial_level: int = 0) -> np.ndarray:
