@@ -169,11 +169,11 @@ def neighbour_regrets(demos: Demonstrations, obs: np.ndarray, levels: Sequence[i
     dist = np.linalg.norm((states[:, cols] - np.asarray(obs)[cols]) / np.array(
         list(scales.values())), axis=1)
     near = np.argsort(dist, kind="stable")[:k]
-    q = demos.q_kj[rows[near]].astype(np.float64)
-    feasible = q > Q_UNREACHABLE_KJ / 2
-    if d_max is not None:
-        prev = np.rint(states[near, K.OBS_LEVEL] * (n - 1))
-        feasible &= np.abs(np.arange(n) - prev[:, None]) <= d_max
+    from agents.policy import ActionCoding, coded_action_values  # here: policy imports us
+
+    q, feasible = coded_action_values(demos.q_kj, rows[near], states[near],
+                                      ActionCoding(n, d_max, delta=False))
+    q = q.astype(np.float64)
     best = np.where(feasible, q, -np.inf).max(axis=1, keepdims=True)
     cols_l = list(levels)
     ok = feasible[:, cols_l]
