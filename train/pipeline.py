@@ -192,9 +192,9 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
                          "seconds": time.perf_counter() - t0}
     log(f"dataset: {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions")
     t1 = time.perf_counter()
-    validation = random_profiles(config.validation_episodes, config.validation_seed)
     selection = random_profiles(max(config.selection_episodes, config.validation_episodes),
                                 config.validation_seed)
+    validation = selection[:config.validation_episodes]  # the same draws (prefix-stable)
     bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
     save_policy(bc_policy, out / "bc", env_kwargs, bc_pconf, {"metrics": bc_metrics})
     report["bc"] = bc_metrics | {
