@@ -216,10 +216,13 @@ class RegenBrakingEnv(gym.Env):
             "battery_kj": out[K.O_BATT] * 1e-3,
             "allocation": {"front_em_nm": out[K.O_TEM_F], "front_friction_nm": out[K.O_TFR_F],
                            "rear_em_nm": out[K.O_TEM_R], "rear_friction_nm": out[K.O_TFR_R],
-                           "demand_nm": out[K.O_TTOT], "cut_frac": out[K.O_CUT]},
+                           "demand_nm": out[K.O_TTOT], "applied_nm": out[K.O_APPLIED],
+                           "cut_frac": out[K.O_CUT]},
+            "demand_met": out[K.O_DEMAND_MET],
+            "abs_active_frac": out[K.O_ABS],
             "ledger": ledger_dict(b.out[0, K.O_LEDGER:]),
             "time_s": float(st[K.S_T]),
-            "speed_mps": float(st[K.S_VX]),
+            "speed_mps": out[K.O_SPEED],
         }
 
     def action_masks(self) -> np.ndarray:

@@ -35,6 +35,20 @@ class Batch:
         return self.state.shape[0]
 
 
+@dataclass(frozen=True)
+class SubstepTrace:
+    """Per-substep rows (columns ``kernel.T_*``) recorded by :meth:`VehicleModel.step`."""
+
+    rows: np.ndarray
+    """The rows; beyond ``length`` unused. Shape: (B, capacity, N_TRACE)."""
+    length: np.ndarray
+    """Rows recorded per car. Shape: (B,), int64."""
+
+    def of(self, b: int) -> np.ndarray:
+        """The rows of car ``b``. Shape: (length[b], N_TRACE)."""
+        return self.rows[b, :self.length[b]]
+
+
 class VehicleModel:
     """One preset, ready for the kernel: shared tables plus a parameter row per profile.
 
@@ -89,6 +103,7 @@ class VehicleModel:
                                                bat.max_charge_current_a]
         row[[K.P_DT_CTRL, K.P_DT_SUB, K.P_V_STOP, K.P_V_FLOOR]] = [
             sim.control_interval_s, sim.substep_s, sim.stop_speed_mps, sim.slip_speed_floor_mps]
+        row[K.P_ABS_USE] = v.abs_adhesion_use
         row[[K.P_NLEV, K.P_TLEV, K.P_DMAX]] = [
             self.n_levels, self.top_level_torque_nm,
             -1 if self.max_level_step is None else self.max_level_step]
@@ -104,15 +119,19 @@ class VehicleModel:
         """(v0 [m/s], mu, grade [rad], payload [kg]) of a profile, preset defaults filled in.
 
         Raises:
-            ValueError: if the payload exceeds the preset's ``vehicle.max_payload_kg``.
+            ValueError: if the payload exceeds the preset's ``vehicle.max_payload_kg`` or the
+                initial speed does not exceed ``sim.stop_speed_mps``.
         """
         sc = self.preset.scenario
         load = 0.0 if profile.load_kg is None else profile.load_kg
         if load > self.preset.vehicle.max_payload_kg:
             raise ValueError(f"profile {profile.name!r}: load_kg={load} exceeds "
                              f"vehicle.max_payload_kg={self.preset.vehicle.max_payload_kg}")
-        return (sc.v0_mps if profile.v0_mps is None else profile.v0_mps,
-                sc.mu if profile.mu is None else profile.mu,
+        v0 = sc.v0_mps if profile.v0_mps is None else profile.v0_mps
+        if v0 <= self.preset.sim.stop_speed_mps:
+            raise ValueError(f"profile {profile.name!r}: v0_mps={v0} must exceed "
+                             f"sim.stop_speed_mps={self.preset.sim.stop_speed_mps}")
+        return (v0, sc.mu if profile.mu is None else profile.mu,
                 sc.grade_rad if profile.grade_rad is None else profile.grade_rad, load)
 
     def new_batch(self, size: int, max_points: int) -> Batch:
@@ -127,17 +146,14 @@ class VehicleModel:
         """Put car ``b`` at the start of ``profile`` with the applied level ``level``.
 
         Raises:
-            ValueError: if the profile has more breakpoints than the batch holds, or a
-                payload above the preset's limit.
+            ValueError: if the profile has more breakpoints than the batch holds, or
+                conditions :meth:`conditions` rejects.
         """
         n = profile.t_s.size
         if n > batch.profile.shape[2]:
             raise ValueError(f"profile {profile.name!r}: {n} points exceed the batch's "
                              f"{batch.profile.shape[2]}")
         v0, mu, grade, load = self.conditions(profile)
-        if v0 <= self.preset.sim.stop_speed_mps:
-            raise ValueError(f"profile {profile.name!r}: v0_mps={v0} must exceed "
-                             f"sim.stop_speed_mps={self.preset.sim.stop_speed_mps}")
         row = batch.params[b]
         row[:] = self.base_row
         row[K.P_MASS] += load  # payload at the CG: same l_f, l_r, h; yaw inertia unchanged
@@ -176,10 +192,22 @@ class VehicleModel:
             raise ValueError(f"level: must be in [0, {self.n_levels - 1}], got {level!r}")
         return int(level)
 
-    def step(self, batch: Batch) -> None:
-        """Advance every car of the batch by one control interval (commands in batch.command)."""
+    def step(self, batch: Batch, trace: SubstepTrace | None = None) -> None:
+        """Advance every car of the batch by one control interval (commands in batch.command).
+
+        With ``trace`` (:meth:`new_trace`), every substep appends a row to it.
+        """
+        if trace is None:
+            K.simulate(batch.state, batch.applied, batch.command, batch.params, batch.profile,
+                       self.tables, batch.out, batch.obs)
+            return
         K.simulate(batch.state, batch.applied, batch.command, batch.params, batch.profile,
-                   self.tables, batch.out, batch.obs)
+                   self.tables, batch.out, batch.obs, trace.rows, trace.length)
+
+    @staticmethod
+    def new_trace(size: int, capacity: int) -> SubstepTrace:
+        """An empty substep trace for ``size`` cars of up to ``capacity`` substeps each."""
+        return SubstepTrace(np.zeros((size, capacity, K.N_TRACE)), np.zeros(size, np.int64))
 
     def observe(self, batch: Batch) -> None:
         """Fill batch.obs from the current state (at reset)."""
@@ -195,9 +223,9 @@ def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,
     for key, emap in (("fmap", front), ("rmap", rear)):
         offsets[f"{key}_ns"], offsets[f"{key}_nt"] = emap.speed_rad_s.size, emap.torque_nm.size
         offsets[f"{key}_off"] = pos
-        for arr in (emap.speed_rad_s, emap.torque_nm, emap.efficiency.ravel()):
-            parts.append(arr)
-            pos += arr.size
+        flat = emap.packed()
+        parts.append(flat)
+        pos += flat.size
     soc = np.asarray(preset.battery.soc_points)
     offsets["soc_n"], offsets["soc_off"] = soc.size, pos
     parts += [soc, np.asarray(preset.battery.open_circuit_voltage_v)]

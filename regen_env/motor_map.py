@@ -1,8 +1,11 @@
 r"""Electric-machine efficiency maps (eq. 21-22): generated from a loss model, or loaded.
 
 A map gives the generating efficiency eta(T_m, omega_m) on a grid of motor-shaft speed
-[rad/s] and torque [N m]; the kernel interpolates it bilinearly and clips at the grid's
-edges. Generated power is P_e = T_m * omega_m * eta, so nothing ever divides by eta.
+[rad/s] and torque [N m]. The kernel interpolates the map's *losses* P_shaft (1 - eta)
+bilinearly and clips at the grid's edges (:func:`regen_env.powertrain.map_efficiency`):
+losses are smooth where eta is not (near zero torque it drops steeply to the floor), and
+at the grid's own points the map's values come back exactly. Generated power is
+P_e = T_m * omega_m * eta, so nothing ever divides by eta.
 
 File formats (both describe the same three arrays):
 
@@ -65,19 +68,49 @@ class EfficiencyMap:
     def _fail(self, message: str) -> None:
         raise ValueError(f"efficiency map {self.source}: {message}")
 
+    def loss_table(self) -> np.ndarray:
+        """Losses P_shaft (1 - eta) at the grid's points [W]. Shape: (S, T).
+
+        Where the shaft power is zero (a zero torque or speed axis value) eta says nothing
+        about the loss; it is extrapolated linearly from the two nearest points along the
+        torque axis (the zero-speed column along the speed axis), floored at 0.
+        """
+        w, t = np.meshgrid(self.speed_rad_s, self.torque_nm, indexing="ij")
+        shaft = w * t
+        loss = shaft * (1.0 - self.efficiency)
+        for j in np.flatnonzero(self.torque_nm == 0.0):
+            loss[:, j] = _extrapolate(self.torque_nm, loss.T, int(j))
+        for i in np.flatnonzero(self.speed_rad_s == 0.0):
+            loss[i, :] = _extrapolate(self.speed_rad_s, loss, int(i))
+        return np.maximum(loss, 0.0)
+
+    def packed(self) -> np.ndarray:
+        """The map as the kernel reads it: speed and torque axes, eta, losses, smallest eta."""
+        return np.concatenate([self.speed_rad_s, self.torque_nm, self.efficiency.ravel(),
+                               self.loss_table().ravel(), [float(self.efficiency.min())]])
+
     def efficiency_at(self, torque_nm: np.ndarray | float,
                       speed_rad_s: np.ndarray | float) -> np.ndarray:
-        """Interpolate the map with the kernel's own bilinear routine (for plots and tests)."""
-        from regen_env.kernel import interp2_flat  # the kernel owns the one implementation
+        """Interpolate the map with the kernel's own routine (for plots and tests)."""
+        from regen_env.powertrain import map_efficiency  # the kernel owns the one routine
 
-        flat = np.concatenate([self.speed_rad_s, self.torque_nm, self.efficiency.ravel()])
+        flat = self.packed()
         ns, nt = self.efficiency.shape
         t, w = np.broadcast_arrays(np.asarray(torque_nm, dtype=np.float64),
                                    np.asarray(speed_rad_s, dtype=np.float64))
         out = np.empty(t.shape)
         for idx in np.ndindex(t.shape):
-            out[idx] = interp2_flat(flat, 0, ns, nt, float(w[idx]), float(t[idx]))
+            out[idx] = map_efficiency(flat, 0, ns, nt, float(w[idx]), float(t[idx]))
         return out
+
+
+def _extrapolate(axis: np.ndarray, rows: np.ndarray, k: int) -> np.ndarray:
+    """Row k of ``rows`` (indexed along ``axis``) from its two nearest neighbours, linearly."""
+    a, b = (k + 1, k + 2) if k + 2 < axis.size else (k - 1, k - 2)
+    if not 0 <= b < axis.size:  # a two-point axis: hold the neighbour
+        return rows[a].copy()
+    slope = (rows[b] - rows[a]) / (axis[b] - axis[a])
+    return rows[a] + slope * (axis[k] - axis[a])
 
 
 def loss_model_map(motor: MotorParams, n_speed: int = 49, n_torque: int = 41) -> EfficiencyMap:

@@ -22,6 +22,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from regen_env.profiles import MAX_GRADE_RAD, MAX_MU, MAX_SPEED_MPS
+
 
 def _fail(owner: str, name: str, message: str) -> None:
     raise ValueError(f"{owner}.{name}: {message}")
@@ -80,9 +82,18 @@ class VehicleParams:
     """Largest payload a profile may add [kg] (gross vehicle mass of about 2.1 t)."""
     gravity_mps2: float = 9.81
     """Gravitational acceleration g [m/s^2]."""
+    abs_adhesion_use: float = 0.85
+    """Share of the road's friction mu F_z the ABS lets a braking wheel use [-]. Where a
+    wheel would slip deeper than the slip at which its Dugoff tire gives this share of
+    mu F_z (about 10 % on a loaded front axle on dry asphalt, 3-5 % on the rear or at low
+    mu), its brake torque is released, friction first, so it keeps rolling at that slip
+    (docs: "Braking at the adhesion limit"). 1 switches the ABS off: wheels may lock."""
 
     def __post_init__(self) -> None:
         """Validate every field; raise ValueError naming the field."""
+        if not 0.5 < self.abs_adhesion_use <= 1.0:
+            _fail("vehicle", "abs_adhesion_use",
+                  f"must be in (0.5, 1], got {self.abs_adhesion_use!r}")
         _validate(self, "vehicle",
                   positive=("mass_kg", "cg_to_front_axle_m", "cg_to_rear_axle_m", "cg_height_m",
                             "yaw_inertia_kg_m2", "wheel_radius_m", "wheel_inertia_kg_m2",
@@ -111,7 +122,8 @@ class TireParams:
     """Dugoff tire stiffnesses, per axle (two tires together)."""
 
     long_stiffness_front_n: float = 1.5e5
-    """Longitudinal slip stiffness C_x of the front axle [N per unit slip] (about 9 F_z/tire)."""
+    """Longitudinal slip stiffness C_x of the front axle [N per unit slip] (about 19 F_z per
+    tire at the static load)."""
     long_stiffness_rear_n: float = 1.5e5
     """Longitudinal slip stiffness C_x of the rear axle [N per unit slip]."""
     cornering_stiffness_front_n_per_rad: float = 1.0e5
@@ -247,10 +259,14 @@ class ScenarioParams:
     """Road grade, positive uphill [rad] (the paper's scenarios are level)."""
 
     def __post_init__(self) -> None:
-        """Validate every field; raise ValueError naming the field."""
+        """Validate every field with the bounds a profile's own fields have."""
         _validate(self, "scenario", positive=("v0_mps", "mu"))
-        if abs(self.grade_rad) > 0.3:
-            _fail("scenario", "grade_rad", "must satisfy |grade| <= 0.3 rad")
+        if self.v0_mps > MAX_SPEED_MPS:
+            _fail("scenario", "v0_mps", f"must be <= {MAX_SPEED_MPS} m/s, got {self.v0_mps!r}")
+        if self.mu > MAX_MU:
+            _fail("scenario", "mu", f"must be <= {MAX_MU}, got {self.mu!r}")
+        if abs(self.grade_rad) > MAX_GRADE_RAD:
+            _fail("scenario", "grade_rad", f"must satisfy |grade| <= {MAX_GRADE_RAD} rad")
 
 
 @dataclass(frozen=True)

@@ -131,10 +131,13 @@ class RegenBrakingVectorEnv(VectorEnv):
                            "rear_em_nm": out[:, K.O_TEM_R].copy(),
                            "rear_friction_nm": out[:, K.O_TFR_R].copy(),
                            "demand_nm": out[:, K.O_TTOT].copy(),
+                           "applied_nm": out[:, K.O_APPLIED].copy(),
                            "cut_frac": out[:, K.O_CUT].copy()},
+            "demand_met": out[:, K.O_DEMAND_MET].copy(),
+            "abs_active_frac": out[:, K.O_ABS].copy(),
             "ledger": ledger_dict(out[:, K.O_LEDGER:]),
             "time_s": b.state[:, K.S_T].copy(),
-            "speed_mps": b.state[:, K.S_VX].copy(),
+            "speed_mps": out[:, K.O_SPEED].copy(),
         }
 
     @property

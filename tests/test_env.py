@@ -40,7 +40,7 @@ EXTREME = {"name": "extreme", "t_s": [0.0, 0.1, 4.0], "pedal_mm": [0.0, 80.0, 80
 """Every condition at its accepted limit: fastest, heaviest, steepest downhill, full stroke."""
 ICY = {"name": "icy", "t_s": [0.0, 0.5, 6.0], "pedal_mm": [0.0, 70.0, 70.0],
        "v0_mps": 30.0, "mu": 0.1}
-"""Hard braking on ice: the wheels lock, slips reach their clamp."""
+"""Hard braking on ice: without an ABS the wheels slip deep."""
 
 
 def _step_all(env: gym.Env, actions: list[Any]) -> list[tuple]:
@@ -312,10 +312,16 @@ def test_observations_in_space_and_consistent_with_info(n_levels):
 
 def test_extreme_conditions_reach_observation_edges():
     """The extreme and icy profiles really exercise the corners the bounds must cover."""
-    env = RegenBrakingEnv(profile=ICY)
+    env = RegenBrakingEnv(profile=ICY, params={"vehicle.abs_adhesion_use": 1.0})  # no ABS
     env.reset()
     slips = [env.step(0)[0][8:10].min() for _ in range(6)]
-    assert min(slips) < -0.5  # a locked wheel: slip deep into the negative range
+    # the allocator asks for mu F_z, which a Dugoff tire gives only locked: the wheels slip
+    # ever deeper (they would lock if the demand were not limited to the road's)
+    assert min(slips) < -0.12
+    env = RegenBrakingEnv(profile=ICY)  # the ABS keeps the wheels rolling
+    env.reset()
+    slips = [env.step(0)[0][8:10].min() for _ in range(6)]
+    assert -0.2 < min(slips) < -0.005
     env = RegenBrakingEnv(profile=EXTREME)
     obs, _ = env.reset()
     obs, *_ = env.step(0)

@@ -22,12 +22,14 @@ TOP = FREE.n_levels - 1
 
 # Profiles on which always braking the front axle at the top level (max_front) stores less
 # than fixed beta: low friction, where the front axle alone is held back by its adhesion
-# bound and the rear motor idles, and a light brake on a wet road.
-LOSING = (Profile("low_mu", np.array([0.0, 0.5, 3.0]), np.array([0.0, 25.0, 25.0]),
-                  v0_mps=15.0, mu=0.35),
+# bound and the rear motor idles (also on ice), and a light brake on a
+# wet road.
+LOSING = (Profile("low_mu", np.array([0.0, 0.5, 4.0]), np.array([0.0, 15.0, 15.0]),
+                  v0_mps=20.0, mu=0.3),
           Profile("wet_light", np.array([0.0, 1.0, 3.0]), np.array([0.0, 15.0, 15.0]),
                   v0_mps=15.0, mu=0.5),
-          random_profiles(3, 7)[2])
+          Profile("ice", np.array([0.0, 0.5, 4.0]), np.array([0.0, 10.0, 10.0]),
+                  v0_mps=28.0, mu=0.2))
 
 
 def _max_front(obs: np.ndarray) -> int:

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from regen_env import kernel as K
 from regen_env.env import observation_bounds
-from regen_env.model import VehicleModel, ledger_dict
+from regen_env.model import SubstepTrace, VehicleModel, ledger_dict
 from regen_env.motor_map import (
     CSV_CORNER,
     EfficiencyMap,
@@ -61,13 +61,14 @@ class Episode:
     out: np.ndarray  # (K, B, N_OUT)
     obs: np.ndarray  # (K + 1, B, N_OBS)
     applied: np.ndarray  # (K + 1, B)
+    trace: SubstepTrace | None = None  # every substep, if asked for
 
     def ledger(self, k: int = -1) -> dict:
         return ledger_dict(self.out[k, :, K.O_LEDGER:])
 
 
 def run_episode(model: VehicleModel, profiles: list[Profile], commands=0,
-                max_steps: int = 80, extra_steps: int = 0) -> Episode:
+                max_steps: int = 80, extra_steps: int = 0, trace: bool = False) -> Episode:
     """Step a batch until every car has stopped or reached the end of its profile.
 
     ``commands``: an int, or an array (K,) or (K, B) of levels, cycled if too short.
@@ -79,11 +80,12 @@ def run_episode(model: VehicleModel, profiles: list[Profile], commands=0,
         model.load(b, i, p)
     model.observe(b)
     cmd = np.asarray(commands, dtype=np.int64)
+    rec = model.new_trace(len(profiles), 20000) if trace else None
     states, outs, obs, applied = [b.state.copy()], [], [b.obs.copy()], [b.applied.copy()]
     k, left = 0, None
     while k < max_steps and left != 0:
         b.command[:] = cmd if cmd.ndim == 0 else cmd[k % cmd.shape[0]]
-        model.step(b)
+        model.step(b, rec)
         states.append(b.state.copy())
         outs.append(b.out.copy())
         obs.append(b.obs.copy())
@@ -94,7 +96,7 @@ def run_episode(model: VehicleModel, profiles: list[Profile], commands=0,
         elif np.all((b.out[:, K.O_STOPPED] > 0) | (b.out[:, K.O_TRUNC] > 0)):
             left = extra_steps
     return Episode(model, b.params.copy(), np.array(states), np.array(outs), np.array(obs),
-                   np.array(applied))
+                   np.array(applied), rec)
 
 
 def profile(name: str, t_s, pedal_mm, **kw) -> Profile:
@@ -202,10 +204,11 @@ def test_braking_intensity_is_continuous_and_monotone() -> None:
     (0.9, 1.0, 0.729578, 0.840689),
 ])
 def test_ece_bounds_level_ground(z: float, mu: float, lo: float, hi: float) -> None:
-    got_lo, got_hi, feasible = K.ece_beta_bounds(z, mu, 1.0, LF, LR, H)
-    assert feasible
+    got_lo, got_hi, z_applied = K.ece_beta_bounds(z, mu, 1.0, LF, LR, H)
+    assert z_applied == z  # a band exists: the demand is applied as it is
     assert got_lo == pytest.approx(lo, abs=2e-6)
     assert got_hi == pytest.approx(hi, abs=2e-6)
+    assert K.ece_band(z, mu, 1.0, LF, LR, H) == (got_lo, got_hi)
 
 
 def _spec_bounds(z: float, mu: float, c: float) -> tuple[float, float]:
@@ -232,37 +235,54 @@ def test_ece_bounds_on_a_grade() -> None:
     # eq. 11: 0.34 * 1.25676278 / 0.4536 = 0.942018; eq. 12: 1 - 0.34 * 0.90053778 / 0.4536
     # = 0.324994 (below eq. 9); eq. 19 (mu 0.9): 1.7455, no effect.
     c = math.cos(0.05)
-    lo, hi, feasible = K.ece_beta_bounds(0.3, 0.9, c, LF, LR, H)
-    assert feasible
+    lo, hi, z_applied = K.ece_beta_bounds(0.3, 0.9, c, LF, LR, H)
+    assert z_applied == 0.3
     assert lo == pytest.approx(0.582563, abs=2e-6)
     assert abs(lo - 0.581835) > 5e-4  # not the /L form
     assert hi == pytest.approx(0.942018, abs=2e-6)
-    for z in np.linspace(0.01, 1.2, 120):
-        for mu in (0.3, 0.6, 1.0):
-            exp_lo, exp_hi = _spec_bounds(float(z), mu, c)
-            got_lo, got_hi, ok = K.ece_beta_bounds(float(z), mu, c, LF, LR, H)
-            if exp_lo <= exp_hi:
-                assert ok and got_lo == pytest.approx(exp_lo) and got_hi == pytest.approx(exp_hi)
-            else:
-                assert not ok and got_lo == got_hi == pytest.approx(exp_lo)
+    for grade in (0.05, -0.3, 0.3):
+        c = math.cos(grade)
+        for z in np.linspace(0.01, 1.4, 140):
+            for mu in (0.3, 0.6, 1.0):
+                exp_lo, exp_hi = _spec_bounds(float(z), mu, c)
+                got_lo, got_hi, z_app = K.ece_beta_bounds(float(z), mu, c, LF, LR, H)
+                if exp_lo <= exp_hi:
+                    assert z_app == z
+                    assert got_lo == pytest.approx(exp_lo) and got_hi == pytest.approx(exp_hi)
+                else:  # empty exactly above the road's limit; the ideal split at mu cos a
+                    assert z > mu * c
+                    assert z_app == pytest.approx(mu * c)
+                    assert got_lo == got_hi == pytest.approx((LR * c + z_app * H) / (WB * c))
 
 
-@pytest.mark.parametrize(("z", "mu", "lo"), [
-    # mu = 0.2, z = 0.3: eq. 19 gives hi = 0.2 * 1.2581 / 0.648 = 0.388302, below eq. 9's
-    # 0.582454 and the rear adhesion bound 1 - 0.2 * 0.9019 / 0.648 = 0.721636
-    (0.3, 0.2, 0.721636),
-    # mu = 0.04, z = 0.05: eq. 19 hi = 0.04 * 1.10135 / 0.108 = 0.407907, rear adhesion
-    # 1 - 0.04 * 1.05865 / 0.108 = 0.607907
-    (0.05, 0.04, 0.607907),
+@pytest.mark.parametrize(("z", "mu", "beta"), [
+    # z = 0.3 > mu = 0.2: eq. 19 would give hi = 0.2 * 1.2581 / 0.648 = 0.388302, the rear
+    # adhesion bound lo = 1 - 0.2 * 0.9019 / 0.648 = 0.721636: no split keeps both axles
+    # within mu. Applied: z = mu = 0.2, beta = (l_r + 0.2 h) / L = 1.1954 / 2.16 = 0.553426
+    (0.3, 0.2, 0.553426),
+    # z = 0.05 > mu = 0.04: beta = (1.07 + 0.04 * 0.627) / 2.16 = 1.09508 / 2.16 = 0.506981
+    (0.05, 0.04, 0.506981),
+    # emergency, z = 1.4 on mu = 0.9: beta = (1.07 + 0.5643) / 2.16 = 0.756620
+    (1.4, 0.9, 0.756620),
 ])
-def test_ece_bounds_infeasible_band_keeps_the_lower_bound(z: float, mu: float,
-                                                          lo: float) -> None:
-    # The band is empty (z > mu: no split can be within adhesion): the lower bound wins
-    # (the front locks first), lo == hi.
-    got_lo, got_hi, feasible = K.ece_beta_bounds(z, mu, 1.0, LF, LR, H)
-    assert not feasible
-    assert got_lo == got_hi
-    assert got_lo == pytest.approx(lo, abs=2e-6)
+def test_ece_bounds_above_the_road_limit_apply_the_road_limit(z: float, mu: float,
+                                                              beta: float) -> None:
+    # The band is empty (z > mu): the demand is limited to mu g and split ideally, where
+    # both axles use exactly mu (k_f = k_r = mu, eq. 13-14) and eq. 9-12 hold.
+    lo, hi, z_app = K.ece_beta_bounds(z, mu, 1.0, LF, LR, H)
+    band_lo, band_hi = K.ece_band(z, mu, 1.0, LF, LR, H)
+    assert band_lo > band_hi
+    assert z_app == pytest.approx(mu)
+    assert lo == hi == pytest.approx(beta, abs=2e-6)
+    k_f = lo * z_app * WB / (LR + z_app * H)
+    k_r = (1 - lo) * z_app * WB / (LF - z_app * H)
+    assert k_f == pytest.approx(mu) and k_r == pytest.approx(mu)
+    if 0.1 <= z_app <= 0.61:
+        assert k_f <= (z_app + 0.04) / 0.7 and k_r <= (z_app + 0.04) / 0.7  # eq. 11-12
+    # just inside the limit the band is the same point, so the rule is continuous
+    lo2, hi2, z2 = K.ece_beta_bounds(mu * (1 - 1e-9), mu, 1.0, LF, LR, H)
+    assert z2 == mu * (1 - 1e-9)
+    assert lo2 == pytest.approx(beta, abs=1e-6) and hi2 == pytest.approx(beta, abs=1e-6)
 
 
 # --- 3. eq. 24: battery charging current --------------------------------------------------
@@ -335,28 +355,37 @@ def test_dugoff_slip_derivative_matches_finite_difference(mu_fz: float, cx: floa
     assert checked > 300
 
 
-# --- SPEC 2.2: the implicit wheel-spin update --------------------------------------------
-def test_wheel_update_solves_backward_euler() -> None:
-    # SPEC 2.2: omega' solves J (omega' - omega) = -h (T_b + r F_x(omega')); the brake torque
-    # the update reports back must be the one applied (no lock here: omega' > 0), and with
-    # T_b >= 0 the wheel can only spin up towards, never beyond, its ground speed.
+# --- the implicit wheel-spin update and the ABS -------------------------------------------
+NO_ABS = {"vehicle.abs_adhesion_use": 1.0}
+
+
+@pytest.mark.parametrize("theta", [1.0, 0.5])
+def test_wheel_update_solves_its_implicit_equation(theta: float) -> None:
+    # omega' solves J (omega' - omega) = -h (T_b + r F_x(omega + theta (omega' - omega))):
+    # backward Euler (theta = 1) or the implicit mid-point rule (1/2). The brake torque the
+    # update reports back must be the one applied (no lock here: omega' > 0), and with
+    # T_b >= 0 backward Euler spins the wheel up towards, never beyond, its ground speed
+    # (the mid-point rule may overshoot: it is only used where the slip changes sign).
     # A: a front wheel released from a lock on mu = 0.2 (captured from an episode): mu F_z
     # = 1776 N, omega = 19.6 rad/s, ground 14.18 m/s = 43.36 rad/s, no brake torque.
     # B: a rear wheel in a 1.24 ms substep ending at a pedal kink, at 0.97 m/s.
-    # In both the residual changes sign between 40 and 45 (A), 2.93 and 2.94 rad/s (B).
-    prm = model_for().base_row
+    prm = model_for(NO_ABS).base_row
     cases = [(19.6, 0.0, 0.05, 14.18, 1776.0, 1.5e5, 1.0e5),
              (3.0419822610156224, 499.2726474130991, 0.0012385670731707293,
               0.9701329891033484, 1575.7292602800255, 1.5e5, 1.1e5)]
     for (w, tb, h, v_wheel, mu_fz, cx, ca), guess in itertools.product(cases, (1.0, 0.5, 2.0)):
-        w_new, fx, _, tb_applied = K.spin_update(prm, w, tb, h, v_wheel, 0.0, mu_fz, cx, ca,
-                                                 w * guess)  # any start must converge
-        residual = K._spin_residual(prm, w_new, w, tb, h, v_wheel, 0.0, mu_fz, cx, ca)[0]
+        w_new, fx, tb_applied = K.solve_spin(prm, w, tb, h, v_wheel, theta, 0.0, mu_fz, cx,
+                                             ca, w * guess)  # any start must converge
+        residual = K._spin_residual(prm, w_new, w, tb, h, v_wheel, theta, 0.0, mu_fz, cx,
+                                    ca)[0]
         where = f"omega={w}, T_b={tb}: omega'={w_new:.4f}, residual {residual:.3g} N m s"
         assert w_new > 0.0
         assert abs(residual) <= 1e-6 * (1.126 * w + h * tb) + 1e-9, where
-        assert tb_applied == pytest.approx(tb, abs=1e-3), where
-        assert w_new * R_W <= v_wheel * (1 + 1e-9), where
+        assert tb_applied == tb, where
+        if theta == 1.0:
+            assert w_new * R_W <= v_wheel * (1 + 1e-9), where
+        # F_x is the force that closes the wheel equation
+        assert 1.126 * (w_new - w) == pytest.approx(-h * (tb + R_W * fx), abs=1e-9)
     # The same failure in an episode: a front wheel released on mu = 0.2 (the band of eq. 9
     # ends at z = 0.8) shows up as a negative (motoring) front EM torque with level 0.
     p = profile("release", [0, 1.04257744, 4.02355344, 5.02355344, 6.02355344],
@@ -364,6 +393,41 @@ def test_wheel_update_solves_backward_euler() -> None:
     ep = run_episode(model_for(None, None), [p], 0)
     torques = ep.out[:, 0, [K.O_TEM_F, K.O_TFR_F, K.O_TEM_R, K.O_TFR_R]]
     assert np.all(torques >= -1e-6), f"min torque {torques.min():.1f} N m"
+
+
+def test_locked_wheel_stays_locked_without_abs() -> None:
+    # Regression: a wheel already at omega = 0 under a brake torque above r mu F_z must stay
+    # locked and transmit the sliding force (|F_x| <= mu F_z), not the brake torque / r.
+    # r mu F_z = 0.327 * 0.75 * 11252 = 2760 N m < 6652 N m commanded.
+    prm = model_for(NO_ABS, None).base_row
+    mu_fz = 0.75 * 11252.0
+    w_new, fx, tb, released = K.spin_update(prm, 0.0, 6651.7, 0.05, 0.2857, 0.0, mu_fz,
+                                            1.5e5, 1.0e5, 0.0)
+    assert w_new == 0.0 and not released
+    assert abs(fx) <= mu_fz * (1 + 1e-12)
+    assert tb == pytest.approx(-R_W * fx)  # the brake holds the wheel with what the tire gives
+
+
+def test_abs_keeps_the_wheel_at_its_slip_limit() -> None:
+    # The ABS slip s* = 1 / (1 + 4 C_x (1 - k) / (mu F_z)): with k = 0.85, C_x = 1.5e5 N and
+    # mu F_z = 0.9 * 11572 = 10414.8 N (a front axle at 0.8 g): 4 * 1.5e5 * 0.15 = 90000,
+    # s* = 1 / (1 + 8.641574) = 0.103717, where Dugoff gives mu F_z (1 - lambda / 2) with
+    # lambda = 10414.8 * 0.896283 / (2 * 1.5e5 * 0.103717) = 0.3 = 2 (1 - k): 0.85 mu F_z.
+    # A wheel at 20 m/s commanded 6000 N m (far more than r * 0.85 mu F_z = 2895 N m) ends at
+    # exactly that slip, with the torque that closes its equation there.
+    prm = model_for().base_row
+    mu_fz, h, w0, v = 10414.8, 0.05, 20.0 / R_W * 0.99, 20.0
+    w_new, fx, tb, released = K.spin_update(prm, w0, 6000.0, h, v, 0.0, mu_fz, 1.5e5, 1.0e5,
+                                            w0)
+    assert released
+    assert (R_W * w_new - v) / v == pytest.approx(-0.103717, abs=1e-6)
+    assert fx == pytest.approx(-0.85 * mu_fz, rel=1e-6)
+    assert 0.0 < tb < 6000.0
+    assert 1.126 * (w_new - w0) == pytest.approx(-h * (tb + R_W * fx), abs=1e-6)
+    # a torque the tire can take is left alone
+    w_new, fx, tb, released = K.spin_update(prm, w0, 1000.0, h, v, 0.0, mu_fz, 1.5e5, 1.0e5,
+                                            w0)
+    assert not released and tb == 1000.0 and (R_W * w_new - v) / v > -0.103717
 
 
 # --- 5. eq. 20-23: motor torque limit -----------------------------------------------------
@@ -416,36 +480,58 @@ SMALL_ETA = [[0.5, 0.6, 0.7], [0.6, 0.8, 0.9], [0.7, 0.85, 0.95], [0.65, 0.8, 0.
 
 
 @pytest.mark.parametrize(("torque", "speed", "eta"), [
-    # w = 250 in [50, 300]: u = 0.8; T = 40 in [10, 100]: v = 1/3.
-    # at T = 10: 0.8 + 0.8 * 0.05 = 0.84; at T = 100: 0.9 + 0.8 * 0.05 = 0.94;
-    # v = 1/3: 0.84 + 0.1 / 3 = 0.873333
-    (40.0, 250.0, 0.873333),
-    # w = 60: u = 10 / 250 = 0.04; T = 5: v = 0.5. T = 0: 0.6 + 0.04 * 0.1 = 0.604;
-    # T = 10: 0.8 + 0.04 * 0.05 = 0.802; mean 0.703
-    (5.0, 60.0, 0.703),
+    # Losses P = T w (1 - eta) at the grid points; where T w = 0 extrapolated along torque:
+    #   w = 50: T = 10: 500 * 0.2 = 100 W, T = 100: 5000 * 0.1 = 500 W -> T = 0: 55.5556 W
+    #   w = 300: 3000 * 0.15 = 450 W, 30000 * 0.05 = 1500 W -> T = 0: 333.3333 W
+    #   w = 400: 4000 * 0.2 = 800 W, 40000 * 0.1 = 4000 W
+    # w = 250 in [50, 300]: u = 0.8; T = 40 in [10, 100]: v = 1/3:
+    #   P = 0.2 * 2/3 * 100 + 0.8 * 2/3 * 450 + 0.2 / 3 * 500 + 0.8 / 3 * 1500 = 686.6667 W,
+    #   eta = 1 - 686.6667 / 10000 = 0.931333 (eta itself interpolated: 0.873333)
+    (40.0, 250.0, 0.931333),
+    # w = 60: u = 10 / 250 = 0.04; T = 5 in [0, 10]: v = 0.5:
+    #   P = 0.5 * (0.96 * 55.5556 + 0.04 * 333.3333) + 0.5 * (0.96 * 100 + 0.04 * 450)
+    #   = 33.3333 + 57 = 90.3333 W, eta = 1 - 90.3333 / 300 = 0.698889
+    (5.0, 60.0, 0.698889),
     (10.0, 300.0, 0.85),  # a grid point
     (150.0, 500.0, 0.9),  # clipped to the (400, 100) corner
-    (-5.0, -1.0, 0.5),  # clipped to the (0, 0) corner
-    # w clipped to 400; T = 50: v = 40 / 90: 0.8 + 0.1 * 4 / 9 = 0.844444
-    (50.0, 1000.0, 0.844444),
+    (-5.0, -1.0, 0.5),  # clipped to the (0, 0) corner: no power, the table's own value
+    # w clipped to 400; T = 50: v = 40 / 90: P = 800 + 4 / 9 * 3200 = 2222.2222 W,
+    #   eta = 1 - 2222.2222 / 20000 = 0.888889
+    (50.0, 1000.0, 0.888889),
 ])
-def test_efficiency_bilinear_by_hand(torque: float, speed: float, eta: float) -> None:
+def test_efficiency_interpolates_losses_by_hand(torque: float, speed: float,
+                                                eta: float) -> None:
     emap = EfficiencyMap(np.array(SMALL_SPEED), np.array(SMALL_TORQUE), np.array(SMALL_ETA))
     assert float(emap.efficiency_at(torque, speed)) == pytest.approx(eta, abs=1e-6)
 
 
-def test_efficiency_bilinear_on_generated_map_and_kernel_gear() -> None:
-    emap = loss_model_map(MotorParams())
-    w, t, e = emap.speed_rad_s, emap.torque_nm, emap.efficiency
-    i, j, u, v = 10, 20, 0.3, 0.6
-    speed, torque = w[i] + u * (w[i + 1] - w[i]), t[j] + v * (t[j + 1] - t[j])
-    hand = ((1 - u) * (1 - v) * e[i, j] + u * (1 - v) * e[i + 1, j]
-            + (1 - u) * v * e[i, j + 1] + u * v * e[i + 1, j + 1])
-    assert float(emap.efficiency_at(torque, speed)) == pytest.approx(hand, rel=1e-12)
+def test_efficiency_map_reproduces_its_points_and_the_loss_model() -> None:
+    # Every grid point of the generated map comes back exactly; between them, the losses
+    # (copper ~ T^2, iron ~ w, windage ~ w^3) interpolate to within a fraction of a percent
+    # of the loss model, also in the lowest torque cell, where eta falls steeply to its
+    # floor and interpolating eta itself was 6 % off (5.6 N m at 770 rad/s: 0.665 vs 0.71).
+    motor = MotorParams()
+    emap = loss_model_map(motor)
+    w, t = np.meshgrid(emap.speed_rad_s, emap.torque_nm, indexing="ij")
+    np.testing.assert_array_equal(emap.efficiency_at(t, w), emap.efficiency)
+    tq = np.linspace(2.0, 250.0, 300)
+    for speed in (100.0, 400.0, 770.6, 1200.0):
+        loss = (motor.copper_loss_w_per_nm2 * tq**2 + motor.iron_loss_w_per_rad_s * speed
+                + motor.windage_loss_w_per_rad3_s3 * speed**3 + motor.constant_loss_w)
+        exact = np.clip(1.0 - loss / (tq * speed), motor.efficiency_floor, 1.0)
+        got = emap.efficiency_at(tq, speed)
+        assert np.max(np.abs(got - exact)) < 5e-3, speed
+    exact_56 = 1.0 - (0.08 * 5.6**2 + 1.2 * 770.6 + 2.5e-7 * 770.6**3 + 200) / (5.6 * 770.6)
+    assert float(emap.efficiency_at(5.6, 770.6)) == pytest.approx(exact_56, abs=2e-3)
+
+
+def test_efficiency_in_the_kernel_uses_the_gear() -> None:
     # The kernel looks the map up on the motor side: omega_m = G omega, T_m = T / G (G = 9).
+    emap = loss_model_map(MotorParams())
     model = model_for()
-    got = K.motor_efficiency(model.base_row, model.tables, True, torque * 9.0, speed / 9.0)
-    assert got == pytest.approx(hand, rel=1e-12)
+    for torque, speed in ((100.0, 500.0), (5.6, 770.6), (240.0, 1100.0)):
+        got = K.motor_efficiency(model.base_row, model.tables, True, torque * 9.0, speed / 9.0)
+        assert got == float(emap.efficiency_at(torque, speed))
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
@@ -835,19 +921,32 @@ def test_allocate_invariants() -> None:
 # --- 13. the demand is met ----------------------------------------------------------------
 @pytest.mark.parametrize("params", [None, {"battery.max_charge_current_a": 50.0}])
 @pytest.mark.parametrize("max_level_step", [3, None])
-def test_demand_is_met_while_no_wheel_is_locked(params: dict | None,
+def test_demand_is_met_where_the_road_allows_it(params: dict | None,
                                                 max_level_step: int | None) -> None:
+    # Every substep applies the driver's demand, EM and friction together, unless it is more
+    # than the road allows (z > mu cos a: the allocator applies mu cos a) or the ABS
+    # releases torque; then less, never more.
     profiles = PAPER_PROFILES + random_profiles(16, seed=11)
     commands = np.random.default_rng(4).integers(0, N_LEVELS, (40, len(profiles)))
-    ep = run_episode(model_for(params, max_level_step), profiles, commands)
+    ep = run_episode(model_for(params, max_level_step), profiles, commands, trace=True)
+    assert ep.trace is not None
+    met = limited = 0
+    for b in range(len(profiles)):
+        rows = ep.trace.of(b)
+        applied = rows[:, [K.T_TEM_F, K.T_TFR_F, K.T_TEM_R, K.T_TFR_R]].sum(axis=1)
+        demand = rows[:, K.T_DEMAND]
+        free = (rows[:, K.T_ABS] == 0.0) & (rows[:, K.T_Z_APPLIED] == rows[:, K.T_Z])
+        assert np.all(np.abs(applied - demand)[free] <= 1e-6 * demand[free] + 1e-6)
+        assert np.all(applied <= demand * (1 + 1e-9) + 1e-9)
+        met += np.count_nonzero(free & (demand > 500.0))
+        limited += np.count_nonzero(~free)
+    assert met > 500 and limited > 10  # the check saw real braking, and both cases
     out = ep.out
-    total = out[..., K.O_TEM_F] + out[..., K.O_TFR_F] + out[..., K.O_TEM_R] + out[..., K.O_TFR_R]
-    wheels = ep.state[..., [K.S_WF, K.S_WR]].min(axis=-1)
-    free = (wheels[:-1] > 0.0) & (wheels[1:] > 0.0) & (out[..., K.O_DT] > 0.0)
-    demand = out[..., K.O_TTOT]
-    err = np.abs(total - demand)[free]
-    assert np.all(err <= 1e-6 * demand[free] + 1e-6)
-    assert np.count_nonzero(free & (demand > 500.0)) > 50  # the check saw real braking
+    braking = (out[..., K.O_DT] > 0.0) & (out[..., K.O_TTOT] > 0.0)
+    np.testing.assert_allclose(out[..., K.O_DEMAND_MET][braking],
+                               np.minimum(out[..., K.O_APPLIED] / out[..., K.O_TTOT],
+                                          1.0)[braking])
+    assert np.all(out[..., K.O_DEMAND_MET][~braking] == 1.0)  # nothing asked, nothing missed
 
 
 def test_hard_braking_within_adhesion_meets_demand() -> None:
@@ -878,17 +977,3 @@ def test_beta_is_a_share_for_a_tiny_demand() -> None:
         total = out[:, [K.O_TEM_F, K.O_TFR_F, K.O_TEM_R, K.O_TFR_R]].sum(axis=1)
         assert np.all((out[:, K.O_BETA] >= 0.0) & (out[:, K.O_BETA] <= 1.0 + 1e-6)), (
             f"level {level}: beta {out[:, K.O_BETA]}, applied {total} of {out[:, K.O_TTOT]} N m")
-
-
-def test_locked_wheel_stays_locked_within_adhesion() -> None:
-    # Regression: a wheel already at omega = 0 under a brake torque above r mu F_z must stay
-    # locked and transmit the sliding force (|F_x| <= mu F_z), not the brake torque / r.
-    # r mu F_z = 0.327 * 0.75 * 11252 = 2760 N m < 6652 N m commanded.
-    model = model_for(None, None)
-    prm = model.base_row
-    mu_fz = 0.75 * 11252.0
-    w_new, fx, _, tb = K.spin_update(prm, 0.0, 6651.7, 0.05, 0.2857, 0.0, mu_fz, 1.5e5, 1.0e5,
-                                     0.0)
-    assert w_new == 0.0
-    assert abs(fx) <= mu_fz * (1 + 1e-12)
-    assert tb == pytest.approx(-R_W * fx)  # the brake holds the wheel with what the tire gives

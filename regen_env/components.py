@@ -1,0 +1,251 @@
+"""Chassis and tire equations of the model, one function each (eq. 1-19 of the paper).
+
+Pedal map (eq. 1-2), the ECE R13-H bounds on the front share beta (eq. 9-19), the Dugoff
+tire (eq. 6-8), the axle loads with load transfer, and the wheels' contact-point
+kinematics. Pure numba functions of scalars and parameter rows (columns in
+:mod:`regen_env.layout`); the integrator (:mod:`regen_env.integrator`) composes them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from regen_env.jit import njit
+from regen_env.layout import (
+    P_ABS_USE,
+    P_COS_GRADE,
+    P_G,
+    P_H,
+    P_IZ,
+    P_JAXLE,
+    P_LF,
+    P_LR,
+    P_MASS,
+    P_MU,
+    P_RW,
+    P_SIN_GRADE,
+    P_V_FLOOR,
+    S_R,
+    S_VX,
+    S_VY,
+    S_WF,
+    S_WR,
+    SLIP_MAX,
+    SLIP_MIN,
+)
+
+
+# --- eq. 1-2: pedal ---------------------------------------------------------------------
+@njit()
+def braking_intensity(pedal_mm: float) -> float:
+    """Deceleration demand z [g] from the pedal stroke (eq. 1, 2); stroke clamped to [0, 80]."""
+    x = min(max(pedal_mm, 0.0), 80.0)
+    if x <= 20.0:
+        return 0.01 * x
+    return 0.02 * x - 0.2
+
+
+@njit()
+def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
+    """Linear interpolation of profile row ``row`` at time t, held beyond the ends."""
+    ts = profile[0]
+    if t <= ts[0]:
+        return profile[row, 0]
+    if t >= ts[n - 1]:
+        return profile[row, n - 1]
+    k = np.searchsorted(ts[:n], t, side="right") - 1
+    w = (t - ts[k]) / (ts[k + 1] - ts[k])
+    return profile[row, k] + w * (profile[row, k + 1] - profile[row, k])
+
+
+# --- eq. 9-19: ECE R13-H bounds on beta ------------------------------------------------
+@njit()
+def ece_band(z: float, mu: float, cos_grade: float, lf: float, lr: float,
+             h: float) -> tuple[float, float]:
+    """The band [lo, hi] of front shares eq. 9-19 allow at intensity z (lo > hi: empty).
+
+    Adhesion use k_f = beta z L / (l_r cos a + z h), k_r = (1 - beta) z L / (l_f cos a - z h)
+    (eq. 13-14).
+    """
+    lo, hi = 0.0, 1.0
+    if z <= 0.0:
+        return lo, hi
+    wb = lf + lr
+    c = cos_grade
+    front = lr * c + z * h
+    rear = lf * c - z * h
+    if 0.15 <= z <= 0.8:  # eq. 9, k_f >= k_r; F_zf + F_zr = m g cos a, hence L cos a
+        lo = max(lo, front / (wb * c))
+    if 0.1 <= z <= 0.61:
+        hi = min(hi, (z + 0.04) * front / (0.7 * z * wb))  # eq. 11
+        lo = max(lo, 1.0 - (z + 0.04) * rear / (0.7 * z * wb))  # eq. 12
+    hi = min(hi, mu * front / (z * wb))  # eq. 19, front adhesion below mu
+    # Ours: eq. 19 mirrored for the rear axle (k_r <= mu). Without it, above z = 0.8 (where
+    # eq. 9 ends) a low front command would put everything on the rear and lock it.
+    lo = max(lo, 1.0 - mu * rear / (z * wb))
+    return lo, hi
+
+
+@njit()
+def ece_beta_bounds(z: float, mu: float, cos_grade: float, lf: float, lr: float,
+                    h: float) -> tuple[float, float, float]:
+    """Bounds [lo, hi] on the front share beta, and the intensity z_applied they hold for.
+
+    Where the band of eq. 9-19 is not empty, it is returned with z_applied = z. It is empty
+    exactly when z > mu cos a: no split keeps both axles within the road's friction (the
+    two adhesion bounds cross there; eq. 9-12 alone always overlap for cos a >= 0.7). The
+    demand is then limited to what the road allows, z_applied = mu cos a (both axles at
+    k = mu), and the band is the single split that loads both axles equally, the ideal
+    distribution beta = (l_r cos a + z h) / (L cos a): it meets eq. 9 with equality and
+    eq. 11-12 for cos a >= 0.7 (docs: "Braking at the adhesion limit").
+
+    Returns:
+        (lo, hi, z_applied), lo <= hi.
+    """
+    lo, hi = ece_band(z, mu, cos_grade, lf, lr, h)
+    if lo <= hi:
+        return lo, hi, z
+    z_road = min(mu * cos_grade, z)
+    beta = (lr * cos_grade + z_road * h) / ((lf + lr) * cos_grade)
+    return beta, beta, z_road
+
+
+@njit()
+def allocation_bounds(prm: np.ndarray, z: float) -> tuple[float, float, float]:
+    """The allocator's band and applied intensity at demand z (:func:`ece_beta_bounds`).
+
+    The adhesion bounds (eq. 19 and its rear twin) use the friction a wheel may use, the
+    ABS's share of mu (``vehicle.abs_adhesion_use``; mu itself without an ABS): a Dugoff
+    tire gives the whole of mu F_z only locked, so a split the band allows never needs the
+    ABS on a steady road, and a demand above what the road gives is limited to it.
+    """
+    return ece_beta_bounds(z, prm[P_MU] * prm[P_ABS_USE], prm[P_COS_GRADE], prm[P_LF],
+                           prm[P_LR], prm[P_H])
+
+
+# --- eq. 6-8: Dugoff tire --------------------------------------------------------------
+@njit()
+def dugoff_gain(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
+                ca: float) -> float:
+    """f(lambda) / (1 + sigma) of eq. 6-8: F_x = C_x sigma g, F_y = C_alpha tan(alpha) g."""
+    if mu_fz <= 0.0:
+        return 0.0  # no load, no grip
+    p = 1.0 + sigma
+    s = math.sqrt((cx * sigma) ** 2 + (ca * tan_alpha) ** 2)
+    if s < 1e-12:
+        return 1.0 / p  # lambda -> infinity: linear range
+    lam = mu_fz * p / (2.0 * s)
+    if lam >= 1.0:
+        return 1.0 / p
+    return (2.0 - lam) * lam / p
+
+
+@njit()
+def dugoff(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
+           ca: float) -> tuple[float, float, float]:
+    """Dugoff combined-slip forces of one axle (eq. 6-8).
+
+    Args:
+        sigma: longitudinal slip (r omega - v) / v, negative when braking, in (-1, 1].
+        tan_alpha: tangent of the slip angle.
+        mu_fz: friction times normal load [N].
+        cx: longitudinal stiffness [N].
+        ca: cornering stiffness [N/rad].
+
+    Returns:
+        (F_x, F_y, dF_x/dsigma) [N, N, N]; |F| <= mu F_z always, and each component has the
+        sign of its slip, so the force opposes the contact patch's sliding velocity.
+    """
+    p = 1.0 + sigma
+    a = cx * sigma
+    b = ca * tan_alpha
+    s = math.sqrt(a * a + b * b)
+    if s < 1e-12 or mu_fz <= 0.0:  # zero slip: no force; zero load: no grip
+        return 0.0, 0.0, cx if mu_fz > 0.0 else 0.0
+    g = dugoff_gain(sigma, tan_alpha, mu_fz, cx, ca)
+    lam = mu_fz * p / (2.0 * s)
+    if lam >= 1.0:
+        return a * g, b * g, cx / (p * p)
+    dlam = 0.5 * mu_fz * (s - p * cx * a / s) / (s * s)
+    return a * g, b * g, cx / (p * p) * (2.0 - lam) * lam + a / p * (2.0 - 2.0 * lam) * dlam
+
+
+@njit()
+def slip_denominator(prm: np.ndarray, v_wheel: float) -> float:
+    """|v| of a wheel's ground speed, floored at ``slip_speed_floor_mps`` [m/s].
+
+    The magnitude keeps the slip's sign meaning "wheel faster than the ground" when the
+    contact point moves backwards (a sliding or spinning car), so the tire force still
+    opposes the sliding velocity.
+    """
+    return max(abs(v_wheel), prm[P_V_FLOOR])
+
+
+@njit()
+def wheel_slip(prm: np.ndarray, w: float, v_wheel: float) -> tuple[float, float]:
+    """Clamped slip (r omega - v) / max(|v|, floor) of a wheel, and d(slip)/d(omega).
+
+    Outside the clamp [SLIP_MIN, SLIP_MAX] the derivative is zero.
+    """
+    den = slip_denominator(prm, v_wheel)
+    raw = (prm[P_RW] * w - v_wheel) / den
+    if raw < SLIP_MIN:
+        return SLIP_MIN, 0.0
+    if raw > SLIP_MAX:
+        return SLIP_MAX, 0.0
+    return raw, prm[P_RW] / den
+
+
+@njit()
+def slip_tangent(prm: np.ndarray, v_lateral: float, v_wheel: float) -> float:
+    """tan(alpha) of a wheel from its contact point's velocity in the wheel frame.
+
+    alpha = -atan(v_lateral / |v_wheel|): the exact kinematic slip angle, folded into
+    (-90, 90) degrees when the contact point moves backwards, with |v_wheel| floored as the
+    slip's denominator is. (The small-angle form delta - (v_y + l_f r) / v_x changes sign
+    beyond 90 degrees and then pushes a sliding car further sideways.)
+    """
+    return -v_lateral / slip_denominator(prm, v_wheel)
+
+
+# --- kinematics and loads -------------------------------------------------------------------
+@njit()
+def contact_velocities(vx: float, vy: float, r: float, cd: float, sd: float, lf: float,
+                       lr: float) -> tuple[float, float, float, float]:
+    """Contact-point velocities in each wheel's frame: (u_f, w_f, u_r, w_r) [m/s].
+
+    u along the wheel's heading, w across it; the front wheel is steered by delta
+    (cd = cos delta, sd = sin delta).
+    """
+    vyf = vy + lf * r
+    return vx * cd + vyf * sd, -vx * sd + vyf * cd, vx, vy - lr * r
+
+
+@njit()
+def planar_speed(st: np.ndarray) -> float:
+    """Speed of the centre of gravity in the road plane, sqrt(v_x^2 + v_y^2) [m/s]."""
+    return math.sqrt(st[S_VX] * st[S_VX] + st[S_VY] * st[S_VY])
+
+
+@njit()
+def normal_loads(prm: np.ndarray, ax: float) -> tuple[float, float]:
+    """Axle loads [N] with longitudinal load transfer, floored at zero.
+
+    Moments about the contact patches (alpha > 0 uphill, a_x the acceleration along the
+    body's x axis, negative when braking): F_zf = m (g l_r cos a - (a_x + g sin a) h) / L,
+    F_zr = m (g l_f cos a + (a_x + g sin a) h) / L.
+    """
+    m, g, h, wb = prm[P_MASS], prm[P_G], prm[P_H], prm[P_LF] + prm[P_LR]
+    transfer = (ax + g * prm[P_SIN_GRADE]) * h
+    c = prm[P_COS_GRADE]
+    return (max(m * (g * prm[P_LR] * c - transfer) / wb, 0.0),
+            max(m * (g * prm[P_LF] * c + transfer) / wb, 0.0))
+
+
+@njit()
+def kinetic_energy(st: np.ndarray, prm: np.ndarray) -> float:
+    """Translational, yaw and wheel-spin kinetic energy [J]."""
+    return 0.5 * (prm[P_MASS] * (st[S_VX] ** 2 + st[S_VY] ** 2) + prm[P_IZ] * st[S_R] ** 2
+                  + prm[P_JAXLE] * (st[S_WF] ** 2 + st[S_WR] ** 2))

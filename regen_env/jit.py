@@ -1,0 +1,54 @@
+"""numba's ``njit`` for the physics, with an on-disk cache keyed by all the physics' sources.
+
+numba checks a cached function against its *own* source file only: after a change to
+:mod:`regen_env.integrator`, the cached :func:`regen_env.kernel.simulate` (which inlines
+it) would still be loaded, with the old physics. :func:`njit` therefore places the cache
+in a directory named after a digest of every physics module, so any change to any of them
+compiles afresh. The directory is ``$NUMBA_CACHE_DIR/regen_env/<digest>`` when numba's own
+cache directory is set, else ``$XDG_CACHE_HOME/regen_env/numba/<digest>`` (``~/.cache``);
+if it cannot be written, numba falls back to its usual places.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from numba import njit as _numba_njit
+from numba.core import config
+
+PHYSICS_MODULES = ("layout.py", "components.py", "powertrain.py", "integrator.py",
+                   "kernel.py", "jit.py")
+"""The modules whose compiled functions call each other, hence share one cache key."""
+
+
+def _cache_dir() -> str:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for name in PHYSICS_MODULES:
+        digest.update((here / name).read_bytes())
+    key = digest.hexdigest()[:16]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return str(Path(os.environ["NUMBA_CACHE_DIR"]) / "regen_env" / key)
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return str(base / "regen_env" / "numba" / key)
+
+
+CACHE_DIR = _cache_dir()
+"""Where the compiled physics is cached."""
+
+
+def njit(**options: Any) -> Callable[[Callable], Callable]:
+    """``numba.njit(cache=True, **options)``, cached in :data:`CACHE_DIR`."""
+    def decorate(fn: Callable) -> Callable:
+        saved = config.CACHE_DIR  # type: ignore[attr-defined]
+        # read when the dispatcher sets up its cache, i.e. now
+        config.CACHE_DIR = CACHE_DIR  # type: ignore[attr-defined]
+        try:
+            return _numba_njit(cache=True, **options)(fn)
+        finally:
+            config.CACHE_DIR = saved  # type: ignore[attr-defined]
+    return decorate

@@ -1,0 +1,203 @@
+"""Powertrain equations of the model: electric machines, their maps, battery, allocator.
+
+The machines' torque limits and efficiency (eq. 20-23), the battery's charging current
+(eq. 24-26), the rate limit (eq. 27-28) and the allocator that turns a front torque level
+and the driver's demand into EM and friction torques within the ECE R13-H band. Pure numba
+functions of scalars, parameter rows and the packed ``tables`` (layout in
+:mod:`regen_env.layout` and :meth:`regen_env.motor_map.EfficiencyMap.packed`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from regen_env.jit import njit
+from regen_env.layout import (
+    P_F_GEAR,
+    P_F_PMAX,
+    P_F_TPEAK,
+    P_F_WMAX,
+    P_FMAP_NS,
+    P_FMAP_NT,
+    P_FMAP_OFF,
+    P_IMAX,
+    P_R_GEAR,
+    P_R_PMAX,
+    P_R_TPEAK,
+    P_R_WMAX,
+    P_RCHG,
+    P_RMAP_NS,
+    P_RMAP_NT,
+    P_RMAP_OFF,
+    P_SOC_N,
+    P_SOC_OFF,
+)
+
+
+# --- eq. 20-23: electric machines ----------------------------------------------------------
+@njit()
+def motor_torque_limit(w_motor: float, t_peak: float, p_max: float, w_max: float) -> float:
+    """Shaft torque limit [N m]: peak up to base speed, constant power above, 0 above max."""
+    if w_motor >= w_max:
+        return 0.0
+    if w_motor * t_peak <= p_max:
+        return t_peak
+    return p_max / w_motor
+
+
+@njit()
+def interp1_clipped(xs: np.ndarray, ys: np.ndarray, x: float) -> float:
+    """Linear interpolation clipped to the table's ends."""
+    n = xs.size
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[n - 1]:
+        return ys[n - 1]
+    k = np.searchsorted(xs, x, side="right") - 1
+    return ys[k] + (x - xs[k]) / (xs[k + 1] - xs[k]) * (ys[k + 1] - ys[k])
+
+
+@njit()
+def _cell(tables: np.ndarray, off: int, n: int, x: float) -> int:
+    """Index i of the axis tables[off:off+n] with axis[i] <= x <= axis[i+1] (x inside it).
+
+    The first guess is exact for evenly spaced axes (the generated maps); uneven axes walk
+    from it.
+    """
+    x0, x1 = tables[off], tables[off + n - 1]
+    i = min(max(int((x - x0) / (x1 - x0) * (n - 1)), 0), n - 2)
+    while i > 0 and tables[off + i] > x:
+        i -= 1
+    while i < n - 2 and tables[off + i + 1] < x:
+        i += 1
+    return i
+
+
+@njit()
+def _bilinear(tables: np.ndarray, k: int, nt: int, u: float, v: float) -> float:
+    """Bilinear blend of the cell whose (i, j) corner is at tables[k] (rows of nt values)."""
+    return ((1 - u) * (1 - v) * tables[k] + u * (1 - v) * tables[k + nt]
+            + (1 - u) * v * tables[k + 1] + u * v * tables[k + nt + 1])
+
+
+@njit()
+def map_efficiency(tables: np.ndarray, off: int, ns: int, nt: int, speed: float,
+                   torque: float) -> float:
+    """Efficiency of a map stored flat at ``off``, at a motor speed and torque.
+
+    Layout (:meth:`regen_env.motor_map.EfficiencyMap.packed`): speed axis (ns), torque axis
+    (nt), the efficiency table (ns, nt), the loss table (ns, nt) [W], then the map's
+    smallest efficiency. The point is clipped to the grid. The *loss* is interpolated
+    bilinearly and eta = 1 - loss / (T omega), clipped to [smallest, 1]: losses are smooth
+    in torque and speed (copper ~ T^2, iron ~ omega, ...), eta is not (it falls steeply to
+    the floor near zero torque), so interpolating eta misreads low torques. At the grid's
+    points both give the table's value; where T omega = 0 (no power, so eta is moot) the
+    efficiency table is interpolated.
+    """
+    oy, ot = off + ns, off + ns + nt
+    x = min(max(speed, tables[off]), tables[off + ns - 1])
+    y = min(max(torque, tables[oy]), tables[oy + nt - 1])
+    i = _cell(tables, off, ns, x)
+    j = _cell(tables, oy, nt, y)
+    u = (x - tables[off + i]) / (tables[off + i + 1] - tables[off + i])
+    v = (y - tables[oy + j]) / (tables[oy + j + 1] - tables[oy + j])
+    k = ot + i * nt + j
+    shaft = x * y
+    if shaft <= 0.0:
+        return _bilinear(tables, k, nt, u, v)
+    loss = _bilinear(tables, k + ns * nt, nt, u, v)
+    floor = tables[ot + 2 * ns * nt]
+    return min(max(1.0 - loss / shaft, floor), 1.0)
+
+
+@njit()
+def motor_efficiency(prm: np.ndarray, tables: np.ndarray, front: bool, t_wheel: float,
+                     w_wheel: float) -> float:
+    """Generating efficiency at a wheel-side torque and speed (motor side via the gear)."""
+    if front:
+        ns, nt, off, gear = prm[P_FMAP_NS], prm[P_FMAP_NT], prm[P_FMAP_OFF], prm[P_F_GEAR]
+    else:
+        ns, nt, off, gear = prm[P_RMAP_NS], prm[P_RMAP_NT], prm[P_RMAP_OFF], prm[P_R_GEAR]
+    return map_efficiency(tables, int(off), int(ns), int(nt), w_wheel * gear, t_wheel / gear)
+
+
+@njit()
+def wheel_torque_limits(prm: np.ndarray, wf: float, wr: float) -> tuple[float, float]:
+    """Front and rear EM torque limits at the wheels [N m] at wheel speeds wf, wr."""
+    gf, gr = prm[P_F_GEAR], prm[P_R_GEAR]
+    lf = gf * motor_torque_limit(gf * wf, prm[P_F_TPEAK], prm[P_F_PMAX], prm[P_F_WMAX])
+    lr = gr * motor_torque_limit(gr * wr, prm[P_R_TPEAK], prm[P_R_PMAX], prm[P_R_WMAX])
+    return lf, lr
+
+
+# --- eq. 24-26: battery -------------------------------------------------------------------
+@njit()
+def open_circuit_voltage(prm: np.ndarray, tables: np.ndarray, soc: float) -> float:
+    """U_oc(SOC) from the table [V]."""
+    n, o = int(prm[P_SOC_N]), int(prm[P_SOC_OFF])
+    return interp1_clipped(tables[o:o + n], tables[o + n:o + 2 * n], soc)
+
+
+@njit()
+def charge_current(p_w: float, u_oc: float, r_chg: float) -> float:
+    """Charging current I_chg [A] for a charging power P >= 0 (eq. 24).
+
+    I = (-U + sqrt(U^2 + 4 R P)) / (2 R), written as 2 P / (U + sqrt(U^2 + 4 R P)): the same
+    root without cancellation; the square root sees U^2 + 4 R max(P, 0) > 0.
+    """
+    p = max(p_w, 0.0)
+    return 2.0 * p / (u_oc + math.sqrt(u_oc * u_oc + 4.0 * r_chg * p))
+
+
+# --- section 2.4: allocator ---------------------------------------------------------------
+@njit()
+def rate_limit(command: int, previous: int, n_levels: int, max_step: int) -> int:
+    """Applied level: the command moved at most ``max_step`` from ``previous`` (eq. 27-28)."""
+    level = min(max(command, 0), n_levels - 1)
+    if max_step >= 0:
+        level = min(max(level, previous - max_step), previous + max_step)
+    return level
+
+
+@njit()
+def allocate(t_cmd: float, t_tot: float, lo: float, hi: float, lim_f: float,
+             lim_r: float) -> tuple[float, float, float, float]:
+    """Split the demand T_tot into (front EM, front friction, rear EM, rear friction) [N m].
+
+    Front EM = min(command, EM limit, demand); the front axle torque is
+    that clipped into [lo, hi] * demand (EM cut above hi, friction added below lo); the rear
+    axle takes the rest, its EM up to its limit, friction beyond.
+    """
+    em_f = min(t_cmd, lim_f, t_tot)
+    axle_f = min(max(em_f, lo * t_tot), hi * t_tot)
+    em_f = min(em_f, axle_f)
+    axle_r = t_tot - axle_f
+    em_r = min(axle_r, lim_r)
+    return em_f, axle_f - em_f, em_r, axle_r - em_r
+
+
+@njit()
+def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, wf: float,
+                 wr: float, u_oc: float, soc: float) -> float:
+    """Factor (<= 1) on both EM torques so the charging current stays below its limit.
+
+    The scaled torques change eta slightly, so the factor is refined by a fixed point.
+    """
+    i_max = prm[P_IMAX] if soc < 1.0 else 0.0
+    p_cap = u_oc * i_max + prm[P_RCHG] * i_max * i_max
+    if em_f * wf + em_r * wr <= p_cap:  # eta <= 1: shaft power bounds electric power
+        return 1.0
+    scale = 1.0
+    for _ in range(30):  # fixed point on eta(scaled torque): contracts by ~dln(eta)/dln(T)
+        pe = (em_f * scale * wf * motor_efficiency(prm, tables, True, em_f * scale, wf)
+              + em_r * scale * wr * motor_efficiency(prm, tables, False, em_r * scale, wr))
+        if pe <= 0.0:
+            return scale
+        new = min(scale * p_cap / pe, 1.0)
+        if abs(new - scale) <= 1e-13 * scale:
+            return new
+        scale = new
+    return scale
+
