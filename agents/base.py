@@ -188,6 +188,25 @@ def _dp(model: VehicleModel, profile: Profile) -> np.ndarray:
     return DPSolver(model).solve(profile).plan
 
 
+@dataclass
+class DPAgent(PlanAgent):
+    """The DP's plan; ``extra`` reports whether the DP is the optimum on this profile.
+
+    ``dp_converged`` is the solver's fixed point (see :class:`dp_expert.dp.DPResult`);
+    ``dp_dominated`` says a rival plan stored more, so the plan is the best one found, not
+    a proven optimum (a car sliding in a curve, docs: "The DP").
+    """
+
+    planner: Callable[[VehicleModel, Profile], np.ndarray] = _dp
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
+        """Solve the DP on this profile."""
+        result = DPSolver(env.model).solve(profile)
+        self._plan, self._k = result.plan, 0
+        self.extra = {"dp_converged": result.converged, "dp_dominated": result.dominated}
+
+
 def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
     """Build an agent by name (learned ones from ``models_dir``).
 
@@ -195,7 +214,7 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
         ValueError: for an unknown name, or a learned agent without a usable checkpoint.
     """
     if name == "dp":
-        return PlanAgent(name, _dp)
+        return DPAgent(name)
     if name == "greedy":
         return PlanAgent(name, greedy_plan)
     if name == "predictive":
@@ -222,23 +241,24 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
     raise ValueError(f"agent {name!r}: unknown; known: {', '.join(AGENT_NAMES)}")
 
 
-def run_episode(env: RegenBrakingEnv, profile: Profile,
-                agent: Agent) -> tuple[dict[str, Any], dict[str, list[float]]]:
-    """One episode; return the results.json entry (SPEC 4) and per-step traces."""
+def run_episode(env: RegenBrakingEnv, profile: Profile, agent: Agent,
+                substeps: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One episode; return the results.json entry and per-step traces.
+
+    With ``substeps`` the traces also hold ``substeps``: per physics substep, its start
+    time, the ECE R13-H band at the braking intensity applied there and the front share
+    beta of the torque applied (the band and beta of the same substep).
+    """
     agent.reset(env, profile)
+    env.record_substeps(substeps)
     obs, _ = env.reset(options={"profile": profile})
-    tr: dict[str, list[float]] = {k: [] for k in (
+    tr: dict[str, Any] = {k: [] for k in (
         "time_s", "speed_mps", "pedal_mm", "demand_nm", "front_em_nm", "front_friction_nm",
-        "rear_em_nm", "rear_friction_nm", "battery_kj_cum", "beta", "beta_min", "beta_max",
-        "level")}
+        "rear_em_nm", "rear_friction_nm", "battery_kj_cum", "beta", "demand_met", "level")}
     tr["v0_mps"], tr["pedal0_mm"] = [float(obs[K.OBS_V])], [float(obs[K.OBS_PEDAL])]
-    veh = env.model.preset.vehicle
     info: dict[str, Any] = {}
     done = False
     while not done:
-        lo, hi, _ = K.ece_beta_bounds(float(obs[K.OBS_Z]), float(obs[K.OBS_MU]),
-                                      float(np.cos(obs[K.OBS_GRADE])), veh.cg_to_front_axle_m,
-                                      veh.cg_to_rear_axle_m, veh.cg_height_m)
         obs, _, terminated, truncated, info = env.step(agent.act(obs, env))
         done = terminated or truncated
         alloc = info["allocation"]
@@ -249,9 +269,17 @@ def run_episode(env: RegenBrakingEnv, profile: Profile,
                          ("rear_em_nm", alloc["rear_em_nm"]),
                          ("rear_friction_nm", alloc["rear_friction_nm"]),
                          ("battery_kj_cum", info["ledger"]["battery_kj"]),
-                         ("beta", info["beta"]), ("beta_min", lo), ("beta_max", hi),
+                         ("beta", info["beta"]), ("demand_met", info["demand_met"]),
                          ("level", info["applied_level"])):
             tr[key].append(float(val))
+    if substeps:
+        rows = env.substep_trace()
+        tr["substeps"] = {"t_s": (rows[:, K.T_TIME] - 0.5 * rows[:, K.T_DT]).tolist(),
+                          "dt_s": rows[:, K.T_DT].tolist(),
+                          "beta_min": rows[:, K.T_BETA_LO].tolist(),
+                          "beta_max": rows[:, K.T_BETA_HI].tolist(),
+                          "beta": rows[:, K.T_BETA].tolist()}
+        env.record_substeps(False)
     ledger = info["ledger"]
     entry = {"battery_kj": ledger["battery_kj"], "friction_kj": ledger["friction_kj"],
              "ledger": ledger, "levels": [int(v) for v in tr["level"]]}

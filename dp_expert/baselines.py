@@ -112,6 +112,26 @@ def replay(model: VehicleModel, profile: Profile, plan: Sequence[int] | np.ndarr
     return states, energy
 
 
+def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,
+                initial_level: int = 0) -> np.ndarray:
+    """Battery energy of several plans on one profile, simulated together [J]. Shape: (P,).
+
+    Args:
+        model: the env's model.
+        profile: the profile every plan drives.
+        plans: applied levels. Shape: (P, K).
+        initial_level: the applied level at reset.
+    """
+    batch = model.new_batch(plans.shape[0], profile.t_s.size)
+    model.load_copies(batch, np.arange(plans.shape[0]), profile, initial_level)
+    energy = np.zeros(plans.shape[0])
+    for k in range(plans.shape[1]):
+        batch.command[:] = plans[:, k]
+        model.step(batch)
+        energy += batch.out[:, K.O_BATT]
+    return energy
+
+
 def controller_plan(model: VehicleModel, profile: Profile, controller: Controller,
                     initial_level: int = 0) -> np.ndarray:
     """Run a closed-loop controller in the kernel; return the applied levels. Shape: (K,)."""

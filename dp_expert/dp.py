@@ -16,18 +16,31 @@ is the replayed energy. Near-tied plans can creep or cycle (each looks 0.03 % be
 other's trajectory); the solver then stops and returns the best plan it replayed, whose
 prediction is again its own replayed energy.
 
+Where the DP is exact, and where not. The recursion treats the trajectory as given while
+it ranks the levels; the fixed point makes that exact for the plan it returns, but it
+cannot see a plan whose *own* trajectory is much better. In straight-line braking the split
+moves the car by a fraction of a percent and the fixed point is the optimum (tests compare
+it with brute force). With steering it is not: braking the rear axle in a curve can make
+the car slide, which changes every later stage. So after the iteration the solver replays
+rival plans in one batched call: the constant front levels 0, N/2 and N - 1 (ramped to
+under a rate limit). If one stores more, the iteration is restarted from its trajectory
+and the best plan replayed on the way is returned, with ``converged=False`` and
+``dominated=True``: the level-only DP is not the optimum of that profile
+(docs: "The DP").
+
 Unreachable cells get a finite penalty, never NaN; a profile without any feasible path
 raises ``ValueError``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from dp_expert.baselines import n_stages, replay
+from dp_expert.baselines import n_stages, replay, replay_many
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
@@ -37,6 +50,10 @@ CHUNK_CELLS = 8192
 
 INFEASIBLE_J = -1e18
 """Stage reward of an unreachable cell [J]: finite, so no NaN can arise."""
+
+RIVAL_MARGIN = 1e-9
+"""A rival plan must store this fraction more than the DP's plan to count as better (their
+energies are replays of the same kernel, so only rounding separates equal plans)."""
 
 
 @dataclass(frozen=True)
@@ -58,10 +75,15 @@ class DPResult:
     iterations: int
     """Evaluate-solve-replay rounds run."""
     converged: bool
-    """Whether the plan is optimal on its own trajectory (the exact fixed point). If not
-    (a cycle of near-tied plans, or the iteration limit), the result is the best replayed
-    plan met on the way; its ``predicted_j`` is still exactly its replayed energy, and the
-    stage rewards and values are those evaluated along its trajectory."""
+    """Whether the plan is optimal on its own trajectory (the exact fixed point) and no
+    rival plan stored more. If not (a cycle of near-tied plans, the iteration limit, or a
+    rival that won), the result is the best replayed plan met on the way; its
+    ``predicted_j`` is still exactly its replayed energy, and the stage rewards and values
+    are those evaluated along its trajectory."""
+    dominated: bool = False
+    """Whether a rival plan (a constant front level) stored more than the DP's fixed point:
+    the trajectory depends on the split so much (a car sliding in a curve) that the DP over
+    levels is not the optimum here. The result is then the best of the restarted search."""
 
 
 @njit(cache=True)
@@ -150,6 +172,25 @@ class DPSolver:
                 else np.asarray(initial_plan, np.int64))
         if plan.shape != (n_stages_,):
             raise ValueError(f"initial_plan: needs {n_stages_} levels, got shape {plan.shape}")
+        result = self._iterate(profile, plan, initial_level, reach)
+        rivals = self.rival_plans(n_stages_, initial_level)
+        energies = replay_many(self.model, profile, rivals, initial_level)
+        best = int(np.argmax(energies))
+        if energies[best] <= result.predicted_j * (1.0 + RIVAL_MARGIN):
+            return result
+        restarted = self._iterate(profile, rivals[best], initial_level, reach, keep_best=True)
+        top = restarted if restarted.predicted_j >= result.predicted_j else result
+        return dataclasses.replace(top, converged=False, dominated=True,
+                                   iterations=result.iterations + restarted.iterations)
+
+    def _iterate(self, profile: Profile, plan: np.ndarray, initial_level: int,
+                 reach: np.ndarray, keep_best: bool = False) -> DPResult:
+        """Evaluate-solve-replay from ``plan`` to a fixed point (or a cycle, or the limit).
+
+        A fixed point is returned as the answer; with ``keep_best``, the best plan replayed
+        on the way if that stored more (a restart from a rival's trajectory must not end
+        below the rival).
+        """
         states, energy = self.replay(profile, plan, initial_level)
         best: DPResult | None = None
         seen: set[bytes] = {plan.tobytes()}
@@ -166,15 +207,30 @@ class DPSolver:
                 best = DPResult(plan, float(energy.sum()), rewards, value, decision, it,
                                 False)
             if np.array_equal(new_plan, plan):  # optimal on its own trajectory: done
-                return DPResult(plan, float(energy.sum()), rewards, value, decision, it, True)
+                fixed = DPResult(plan, float(energy.sum()), rewards, value, decision, it, True)
+                if keep_best and best.predicted_j > fixed.predicted_j:
+                    return dataclasses.replace(best, iterations=it)
+                return fixed
             if new_plan.tobytes() in seen:  # a cycle of near-tied plans: keep the best
                 break
             seen.add(new_plan.tobytes())
             plan = new_plan
             states, energy = self.replay(profile, plan, initial_level)
         assert best is not None
-        return DPResult(best.plan, best.predicted_j, best.stage_rewards_j, best.value_j,
-                        best.decision, it, False)
+        return dataclasses.replace(best, iterations=it)
+
+    def rival_plans(self, n_k: int, initial_level: int) -> np.ndarray:
+        """The plans the DP's answer is checked against. Shape: (3, K).
+
+        The constant levels 0, N/2 and N - 1, ramped from the initial level as fast as the
+        rate limit allows.
+        """
+        top, d = self.model.n_levels - 1, self.model.max_level_step
+        targets = np.array([0, top // 2, top])[:, None]
+        if d is None:
+            return np.repeat(targets, n_k, axis=1).astype(np.int64)
+        reach = d * np.arange(1, n_k + 1)[None, :]
+        return np.clip(targets, initial_level - reach, initial_level + reach).astype(np.int64)
 
     def initial_guess(self, n_k: int, initial_level: int) -> np.ndarray:
         """First plan, whose trajectory the first round evaluates: the fastest ramp up.

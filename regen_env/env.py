@@ -11,9 +11,16 @@ import numpy as np
 from gymnasium import spaces
 
 from regen_env import kernel as K
-from regen_env.model import Batch, VehicleModel, ledger_dict
+from regen_env.model import Batch, SubstepTrace, VehicleModel, ledger_dict
 from regen_env.params import get_preset, with_overrides
-from regen_env.profiles import MAX_DURATION_S, MAX_GRADE_RAD, MAX_MU, Profile, resolve_profile
+from regen_env.profiles import (
+    MAX_DURATION_S,
+    MAX_GRADE_RAD,
+    MAX_MU,
+    Profile,
+    RandomProfileConfig,
+    resolve_profile,
+)
 
 OBSERVATION_NAMES = ("speed_mps", "pedal_mm", "pedal_rate_mm_per_s", "demand_torque_nm",
                      "braking_intensity", "applied_level_frac", "time_s", "mu",
@@ -22,6 +29,10 @@ OBSERVATION_NAMES = ("speed_mps", "pedal_mm", "pedal_rate_mm_per_s", "demand_tor
 """Names of the observation entries, in order (the table in the env docstring)."""
 
 ACTION_TYPES = ("discrete", "box")
+
+TRACE_MARGIN = 1024
+"""Substeps a recording env keeps free before a step (an interval has about ten; a step's
+substeps never outgrow the trace)."""
 
 
 def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
@@ -149,11 +160,13 @@ class RegenBrakingEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._fixed = self._resolve_fixed(profile)
         self._batch: Batch | None = None
+        self._trace: SubstepTrace | None = None
         self.profile: Profile | None = None
 
     def _resolve_fixed(self, spec: Any) -> Profile | None:
         """The profile of a fixed spec (checked now, not at reset); None for "random"."""
         if isinstance(spec, str) and spec == "random":
+            self.model.check_random(RandomProfileConfig())
             return None
         profile = resolve_profile(spec)
         self.model.conditions(profile)
@@ -173,6 +186,8 @@ class RegenBrakingEnv(gym.Env):
             self._batch = self.model.new_batch(1, max(n, 16))
         self.model.load(self._batch, 0, self.profile, options.get("initial_level", 0))
         self.model.observe(self._batch)
+        if self._trace is not None:
+            self._trace.length[:] = 0
         return self._batch.obs[0].copy(), {"profile": self.profile.name,
                                            "applied_level": int(self._batch.applied[0])}
 
@@ -182,7 +197,10 @@ class RegenBrakingEnv(gym.Env):
         if b is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         b.command[0] = self._to_level(action)
-        self.model.step(b)
+        if self._trace is not None and self._trace.rows.shape[1] - self._trace.length[0] < \
+                TRACE_MARGIN:
+            self._trace = self._trace.grown(2 * self._trace.rows.shape[1])
+        self.model.step(b, self._trace)
         out = b.out[0].tolist()
         terminated = out[K.O_STOPPED] > 0.0
         truncated = out[K.O_TRUNC] > 0.0 and not terminated
@@ -224,6 +242,26 @@ class RegenBrakingEnv(gym.Env):
             "time_s": float(st[K.S_T]),
             "speed_mps": out[K.O_SPEED],
         }
+
+    def record_substeps(self, on: bool = True) -> None:
+        """Keep (or stop keeping) a trace of every physics substep of the episode.
+
+        The rows (:meth:`substep_trace`) hold what each substep applied: time, the demanded
+        and applied braking intensity, the ECE R13-H band and beta, the four torques, speed,
+        slips and the ABS (columns ``regen_env.kernel.T_*``), so the band and beta can be
+        compared where they are computed.
+        """
+        self._trace = self.model.new_trace(1, 4 * TRACE_MARGIN) if on else None
+
+    def substep_trace(self) -> np.ndarray:
+        """The substeps since the last reset (see :meth:`record_substeps`). Shape: (S, N_TRACE).
+
+        Raises:
+            ValueError: if the trace is not being recorded.
+        """
+        if self._trace is None:
+            raise ValueError("substep_trace: call record_substeps() first")
+        return self._trace.of(0).copy()
 
     def action_masks(self) -> np.ndarray:
         """Levels the rate limit lets the next step reach (bool, shape (n_levels,))."""

@@ -14,7 +14,7 @@ import numpy as np
 from regen_env import kernel as K
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
-from regen_env.profiles import Profile
+from regen_env.profiles import Profile, RandomProfileConfig
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,12 @@ class SubstepTrace:
     def of(self, b: int) -> np.ndarray:
         """The rows of car ``b``. Shape: (length[b], N_TRACE)."""
         return self.rows[b, :self.length[b]]
+
+    def grown(self, capacity: int) -> SubstepTrace:
+        """A copy with room for ``capacity`` rows per car."""
+        rows = np.zeros((self.rows.shape[0], capacity, self.rows.shape[2]))
+        rows[:, :self.rows.shape[1]] = self.rows
+        return SubstepTrace(rows, self.length.copy())
 
 
 class VehicleModel:
@@ -133,6 +139,21 @@ class VehicleModel:
                              f"sim.stop_speed_mps={self.preset.sim.stop_speed_mps}")
         return (v0, sc.mu if profile.mu is None else profile.mu,
                 sc.grade_rad if profile.grade_rad is None else profile.grade_rad, load)
+
+    def check_random(self, config: RandomProfileConfig) -> None:
+        """Reject a random-profile generator whose draws the model would reject at reset.
+
+        Raises:
+            ValueError: if the generator's smallest v0 does not exceed the stop speed or its
+                largest payload exceeds the vehicle's.
+        """
+        stop, payload = self.preset.sim.stop_speed_mps, self.preset.vehicle.max_payload_kg
+        if config.v0_mps[0] <= stop:
+            raise ValueError(f"profile 'random': v0_mps from {config.v0_mps[0]} must exceed "
+                             f"sim.stop_speed_mps={stop}")
+        if config.load_kg[1] > payload:
+            raise ValueError(f"profile 'random': load_kg up to {config.load_kg[1]} exceeds "
+                             f"vehicle.max_payload_kg={payload}")
 
     def new_batch(self, size: int, max_points: int) -> Batch:
         """Allocate the arrays for ``size`` cars with profiles of up to ``max_points``."""

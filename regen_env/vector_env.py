@@ -19,10 +19,10 @@ from gymnasium.vector.utils import batch_space
 from regen_env import kernel as K
 from regen_env.env import ACTION_TYPES, box_to_level, build_model, observation_bounds
 from regen_env.model import ledger_dict
-from regen_env.profiles import Profile, resolve_profile
+from regen_env.profiles import Profile, RandomProfileConfig, resolve_profile
 
 MAX_PROFILE_POINTS = 512
-"""Breakpoints a sub-env's profile may have (the batch's profile buffer width)."""
+"""Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
 
 
 class RegenBrakingVectorEnv(VectorEnv):
@@ -53,18 +53,40 @@ class RegenBrakingVectorEnv(VectorEnv):
                                     else spaces.Box(-1.0, 1.0, (1,), np.float32))
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._fixed = None if profile == "random" else resolve_profile(profile)
-        if self._fixed is not None:
-            self.model.conditions(self._fixed)
-        self._batch = self.model.new_batch(num_envs, MAX_PROFILE_POINTS)
+        self._fixed = self._resolve(profile)
+        width = MAX_PROFILE_POINTS if self._fixed is None else max(MAX_PROFILE_POINTS,
+                                                                    self._fixed.t_s.size)
+        self._batch = self.model.new_batch(num_envs, width)
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self.profiles: list[Profile | None] = [None] * num_envs
+
+    def _resolve(self, spec: Any) -> Profile | None:
+        """The profile of a fixed spec, checked against the model now; None for "random"."""
+        if isinstance(spec, str) and spec == "random":
+            self.model.check_random(RandomProfileConfig())
+            return None
+        fixed = resolve_profile(spec)
+        self.model.conditions(fixed)
+        return fixed
+
+    def _fit(self, n_points: int) -> None:
+        """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
+        old = self._batch
+        if n_points <= old.profile.shape[2]:
+            return
+        new = self.model.new_batch(self.num_envs, n_points)
+        for name in ("state", "applied", "command", "params", "out", "obs"):
+            getattr(new, name)[:] = getattr(old, name)
+        new.profile[:, :, :old.profile.shape[2]] = old.profile
+        new.profile[:, :, old.profile.shape[2]:] = old.profile[:, :, -1:]  # padding holds
+        self._batch = new
 
     # --- shared with the SB3 adapter ------------------------------------------------------
     def load_rows(self, rows: np.ndarray | range) -> None:
         """Start a new episode in the given sub-envs (new random profile if random)."""
         if self._fixed is not None:
+            self._fit(self._fixed.t_s.size)
             self.model.load_copies(self._batch, np.asarray(rows), self._fixed)
             for i in rows:
                 self.profiles[i] = self._fixed
@@ -72,6 +94,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         for i in rows:
             prof = resolve_profile("random", self._rngs[i])
             self.profiles[i] = prof
+            self._fit(prof.t_s.size)
             self.model.load(self._batch, int(i), prof)
 
     def levels(self, actions: Any) -> np.ndarray:
@@ -153,8 +176,7 @@ class RegenBrakingVectorEnv(VectorEnv):
             seeds = seed if isinstance(seed, list) else [seed + i for i in range(self.num_envs)]
             self._rngs = [np.random.default_rng(s) for s in seeds]
         if options and "profile" in options:
-            spec = options["profile"]
-            self._fixed = None if spec == "random" else resolve_profile(spec)
+            self._fixed = self._resolve(options["profile"])
         self.load_rows(range(self.num_envs))
         self._autoreset[:] = False
         self.model.observe(self._batch)

@@ -372,6 +372,61 @@ def test_baselines_never_beat_the_dp(seed: int, family: str, max_step: int | Non
     assert np.all(energy <= bound)
 
 
+def _curves(n: int, seed: int) -> list[Profile]:
+    """Braking in a curve near the grip limit: v0 16-24 m/s, steer ramped to 0.03-0.08 rad
+    with the pedal ramped to 18 mm, mu 0.3-1.0. Braking the rear axle there can make the
+    car slide, which changes every later stage."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 8.0, 17)
+    out = []
+    for i in range(n):
+        v0, steer, mu = rng.uniform(16, 24), rng.uniform(0.03, 0.08), rng.uniform(0.3, 1.0)
+        ramp = np.clip(t / rng.uniform(1.0, 4.0), 0.0, 1.0)
+        out.append(Profile(f"curve_{i}", t, 18.0 * ramp, v0_mps=v0, mu=mu,
+                           steer_rad=steer * ramp))
+    return out
+
+
+@pytest.mark.parametrize("max_step", [3, None])
+def test_dp_in_a_curve_is_at_or_above_every_rival_or_says_it_is_not(
+        max_step: int | None) -> None:
+    # The level-only DP assumes the trajectory barely depends on the split. In a curve it
+    # does: without a rate limit, holding a middle level stored twice the DP's fixed point
+    # on some of these. The solver now checks its fixed point against the constant levels
+    # 0, N/2 and N - 1, restarts from a better one and reports it (dominated, not
+    # converged); no baseline beats what it returns.
+    model = _model(N_PAPER, max_step)
+    solver = DPSolver(model)
+    dominated = 0
+    for profile in _curves(8, seed=0):
+        result = solver.solve(profile)
+        dp_j = _replayed_j(model, profile, result.plan)
+        assert dp_j == pytest.approx(result.predicted_j, rel=1e-12)
+        n_k = n_stages(model, profile)
+        rivals = {f"const_{lvl}": controller_plan(model, profile, lambda obs, lvl=lvl: lvl)
+                  for lvl in (0, N_PAPER // 2, N_PAPER - 1)}
+        rivals |= {"fixed_beta": controller_plan(model, profile, FixedBeta(model)),
+                   "ideal_beta": controller_plan(model, profile, IdealBeta(model)),
+                   "greedy": greedy_plan(model, profile)}
+        for name, plan in rivals.items():
+            assert plan.shape == (n_k,)
+            assert _replayed_j(model, profile, plan) <= dp_j * (1 + 1e-9), (profile.name, name)
+        if result.dominated:
+            dominated += 1
+            assert not result.converged
+    if max_step is None:
+        assert dominated >= 4  # the check is what keeps the DP on top here
+    else:
+        assert dominated == 0  # the rate limit keeps the split from moving the car much
+
+
+@pytest.mark.parametrize("scenario", [1, 2, 3])
+def test_dp_is_not_dominated_in_straight_line_braking(scenario: int) -> None:
+    for max_step in (3, None):
+        result = DPSolver(_model(N_PAPER, max_step)).solve(paper_profile(scenario))
+        assert result.converged and not result.dominated
+
+
 # --- 6. greedy is optimal when the trajectory does not depend on the split ----------------
 
 STIFF = (("tire.long_stiffness_front_n", 1e9), ("tire.long_stiffness_rear_n", 1e9),

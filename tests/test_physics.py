@@ -943,9 +943,8 @@ def test_demand_is_met_where_the_road_allows_it(params: dict | None,
     assert met > 500 and limited > 10  # the check saw real braking, and both cases
     out = ep.out
     braking = (out[..., K.O_DT] > 0.0) & (out[..., K.O_TTOT] > 0.0)
-    np.testing.assert_allclose(out[..., K.O_DEMAND_MET][braking],
-                               np.minimum(out[..., K.O_APPLIED] / out[..., K.O_TTOT],
-                                          1.0)[braking])
+    np.testing.assert_allclose(out[..., K.O_DEMAND_MET][braking], np.minimum(
+        out[..., K.O_APPLIED][braking] / out[..., K.O_TTOT][braking], 1.0))
     assert np.all(out[..., K.O_DEMAND_MET][~braking] == 1.0)  # nothing asked, nothing missed
 
 

@@ -50,7 +50,23 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
 
         evaluation_figures(results, traces, out)
     log(summary_table(results))
+    warning = dp_warning(results)
+    if warning:
+        log(warning)
     return results
+
+
+def dp_warning(results: dict[str, Any]) -> str:
+    """A warning naming the profiles where the DP is not the optimum ("" if none)."""
+    names = [p["name"] for p in results["profiles"]
+             if p["agents"].get("dp", {}).get("dp_dominated")]
+    if not names:
+        return ""
+    shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+    return (f"warning: on {len(names)} profile(s) ({shown}) a constant front level stored "
+            f"more than the DP's fixed point: the trajectory depends on the split (steering "
+            f"near the grip limit), so 'dp' there is the best plan found, not the optimum, "
+            f"and % of DP is relative to it (results.json: dp_dominated)")
 
 
 def _check_models(agents: list[Any], max_level_step: int | None, n_levels: int,

@@ -138,10 +138,13 @@ def level_and_beta(name: str, traces: dict[str, Any], path: Path) -> None:
     ax1.set_ylabel("applied front level")
     ax1.set_title(f"{name}: front torque level and β")
     ax1.legend(fontsize=8)
-    t, lo = _steps(tr, "beta_min")
-    ax2.fill_between(t, lo, _steps(tr, "beta_max")[1], step="post", alpha=0.25, color="C2",
-                     label="ECE R13-H band (at the start of each interval)")
-    ax2.step(*_steps(tr, "beta"), where="post", color="C0", label="β (DP, interval mean)")
+    sub = tr["substeps"]  # the band and beta of the same substeps
+    t = [*sub["t_s"], sub["t_s"][-1] + sub["dt_s"][-1]]
+    ax2.fill_between(t, [*sub["beta_min"], sub["beta_min"][-1]],
+                     [*sub["beta_max"], sub["beta_max"][-1]], step="post", alpha=0.25,
+                     color="C2", label="ECE R13-H band (each substep)")
+    ax2.step(t, [*sub["beta"], sub["beta"][-1]], where="post", color="C0",
+             label="β applied (DP, each substep)")
     ax2.set_ylim(-0.02, 1.02)
     ax2.set_xlabel("time [s]")
     ax2.set_ylabel("front share β")

@@ -1,7 +1,8 @@
 """``regen reproduce``: the paper's three scenarios, DP against the baselines.
 
 Every agent's plan is replayed in ``RegenBrakingEnv`` (the same env any RL agent sees), and
-its ledger, levels and per-step traces are recorded. Writes ``results.json`` (SPEC 4),
+its ledger, levels and per-step traces are recorded. Writes ``results.json`` (the
+documented schema, plus the paper's own Table 2 values under ``paper_table2``),
 ``traces.json`` (per-step series behind the figures) and the figures.
 """
 
@@ -23,9 +24,17 @@ from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile
 
-PAPER_DP_GAIN_PCT = 3.0
-"""DP gain over fixed beta that the paper reports (SPEC: "about 3 %"). Its Table 2 values
-themselves are not in SPEC nor in any source available to us, so we print only this."""
+PAPER_TABLE2 = {
+    "paper_1": {"dp_kj": 586.952, "fixed_beta_kj": 570.334, "dp_kwh": 0.163,
+                "fixed_beta_kwh": 0.158, "gain_pct": 2.91},
+    "paper_2": {"dp_kj": 598.995, "fixed_beta_kj": 580.442, "dp_kwh": 0.166,
+                "fixed_beta_kwh": 0.161, "gain_pct": 3.196},
+    "paper_3": {"dp_kj": 621.935, "fixed_beta_kj": 603.787, "dp_kwh": 0.173,
+                "fixed_beta_kwh": 0.168, "gain_pct": 3.0},
+}
+"""The article's results per scenario: kJ from its text (section "Simulation Study and
+Results"), kWh and gain from its Table 2 (the kWh are the kJ rounded: 586.952 kJ =
+0.16304 kWh)."""
 
 SENSITIVITY_STEPS: tuple[int | None, ...] = (3, 10, 30, None)
 """Rate limits D of the sensitivity table (None = no limit)."""
@@ -37,15 +46,17 @@ REPRO_AGENTS = ("dp", "fixed_beta", "fixed_beta_free", "best_fixed_beta", "ideal
 
 
 def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
-                     agents: list[Agent]) -> tuple[dict[str, Any], dict[str, Any]]:
+                     agents: list[Agent], substeps: tuple[str, ...] = ()
+                     ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Every agent on one profile: (results.json profile entry, traces per agent).
 
-    ``envs[True]`` has the rate limit, ``envs[False]`` none (for ``fixed_beta_free``).
+    ``envs[True]`` has the rate limit, ``envs[False]`` none (for ``fixed_beta_free``);
+    the agents named in ``substeps`` also get their substep traces.
     """
     runs, traces = {}, {}
     for agent in agents:
-        runs[agent.name], traces[agent.name] = run_episode(envs[agent.rate_limited], profile,
-                                                           agent)
+        runs[agent.name], traces[agent.name] = run_episode(
+            envs[agent.rate_limited], profile, agent, substeps=agent.name in substeps)
     return {"name": profile.name, "agents": runs}, traces
 
 
@@ -88,12 +99,13 @@ def reproduce(out_dir: str | os.PathLike, max_level_step: int | None = 3,
     with tqdm(total=len(profiles) * (1 + len(SENSITIVITY_STEPS)), desc="reproduce",
               unit="run") as bar:
         for prof in profiles:
-            entry, traces[prof.name] = evaluate_profile(envs, prof, agents)
+            entry, traces[prof.name] = evaluate_profile(envs, prof, agents, substeps=("dp",))
             entries.append(entry)
             bar.update()
         sens = sensitivity(profiles, n_levels, bar.update)
     results = {"profiles": entries, "summary": summarize(entries),
-               "sensitivity": sens, "max_level_step": max_level_step, "n_levels": n_levels}
+               "sensitivity": sens, "max_level_step": max_level_step, "n_levels": n_levels,
+               "paper_table2": PAPER_TABLE2}
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
     if figures:
@@ -128,23 +140,30 @@ def _format(rows: list[list[str]]) -> str:
 
 
 def table2(profiles: list[dict[str, Any]], max_level_step: int | None) -> str:
-    """The paper's Table 2 layout with our numbers (kJ, kWh, DP gain over fixed beta)."""
-    rows = [["scenario", "DP kJ", "DP kWh", "fixed-β kJ", "fixed-β kWh", "gain %",
-             "greedy kJ", "fixed-β free kJ", "best β", "best-β kJ", "ideal-β kJ"]]
+    """The paper's Table 2 beside ours (kJ, kWh, DP gain over fixed beta), then the rest."""
+    rows = [["scenario", "DP kJ", "paper DP kJ", "fixed-β kJ", "paper fixed-β kJ", "gain %",
+             "paper gain %", "DP kWh", "paper DP kWh"]]
+    rest = [["scenario", "greedy kJ", "fixed-β free kJ", "best β", "best-β kJ",
+             "ideal-β kJ"]]
     for p in profiles:
-        a = p["agents"]
+        a, paper = p["agents"], PAPER_TABLE2.get(p["name"], {})
         dp, fb = a["dp"]["battery_kj"], a["fixed_beta"]["battery_kj"]
-        rows.append([p["name"], f"{dp:.1f}", f"{dp / 3600:.4f}", f"{fb:.1f}",
-                     f"{fb / 3600:.4f}", f"{100 * (dp / fb - 1):+.2f}",
-                     f"{a['greedy']['battery_kj']:.1f}",
+        rows.append([p["name"], f"{dp:.1f}", _paper(paper, "dp_kj", ".1f"), f"{fb:.1f}",
+                     _paper(paper, "fixed_beta_kj", ".1f"), f"{100 * (dp / fb - 1):+.2f}",
+                     _paper(paper, "gain_pct", "+.2f"), f"{dp / 3600:.4f}",
+                     _paper(paper, "dp_kwh", ".3f")])
+        rest.append([p["name"], f"{a['greedy']['battery_kj']:.1f}",
                      f"{a['fixed_beta_free']['battery_kj']:.1f}",
                      f"{a['best_fixed_beta']['beta']:.2f}",
                      f"{a['best_fixed_beta']['battery_kj']:.1f}",
                      f"{a['ideal_beta']['battery_kj']:.1f}"])
-    head = (f"Table 2 (ours, D = {max_level_step}); the paper reports a DP gain of about "
-            f"{PAPER_DP_GAIN_PCT:.0f} % over fixed β (its per-scenario values are not "
-            "available to us)")
-    return head + "\n" + _format(rows)
+    head = (f"Table 2: ours (D = {max_level_step}) beside the paper's (its kJ from the text, "
+            "kWh and gain from its Table 2)")
+    return head + "\n" + _format(rows) + "\nThe other baselines (ours)\n" + _format(rest)
+
+
+def _paper(values: dict[str, float], key: str, fmt: str) -> str:
+    return format(values[key], fmt) if key in values else "-"
 
 
 def sensitivity_table(rows: list[dict[str, Any]]) -> str:
