@@ -76,11 +76,12 @@ class RegenBrakingEnv(gym.Env):
     ## Description
     A driver follows a brake pedal profile. Each step (one control interval, 0.5 s by
     default) the agent picks the front electric motor's torque level; the allocator turns it
-    into front/rear EM and friction torques that always meet the driver's demand and the
-    ECE R13-H braking rules (SPEC 2.4), and the battery stores what the motors regenerate.
-    The model is a 3-DOF single-track car with wheel spin, Dugoff tires, EM efficiency maps
-    and a battery with internal resistance (`regen_env.kernel`). The task is the paper's:
-    put as much of the braking energy into the battery as possible.
+    into front/rear EM and friction torques that meet the driver's demand, as far as the
+    road allows, within the ECE R13-H braking rules, and the battery stores what the motors
+    regenerate. The model is a 3-DOF single-track car with wheel spin, Dugoff tires, an
+    ideal ABS, EM efficiency maps and a battery with internal resistance
+    (`regen_env.kernel`; docs/model.md). The task is the paper's: put as much of the braking
+    energy into the battery as possible.
 
     ## Action Space
     `Discrete(n_levels)`: level i commands a front wheel torque i * T_f,max / (N - 1),
@@ -96,7 +97,7 @@ class RegenBrakingEnv(gym.Env):
 
     | idx | name | unit | min | max |
     |-----|------|------|-----|-----|
-    | 0 | speed_mps | m/s | 0 | 100 (clipped) |
+    | 0 | speed_mps | m/s, planar speed of the centre of gravity | 0 | 100 (clipped) |
     | 1 | pedal_mm | mm | 0 | 80 |
     | 2 | pedal_rate_mm_per_s | mm/s, over the last interval | -80/dt | 80/dt |
     | 3 | demand_torque_nm | N m at the wheels | 0 | 1.4 g r (m + max payload) |
@@ -104,7 +105,7 @@ class RegenBrakingEnv(gym.Env):
     | 5 | applied_level_frac | level / (N - 1) | 0 | 1 |
     | 6 | time_s | s | 0 | 3600 |
     | 7 | mu | - | 0 | 1.5 |
-    | 8, 9 | slip_front, slip_rear | - | -0.99 | 1 |
+    | 8, 9 | slip_front, slip_rear | - (along each wheel's heading) | -0.99 | 1 |
     | 10 | soc | - | 0 | 1 |
     | 11 | grade_rad | rad | -0.3 | 0.3 |
     | 12, 13 | front/rear_em_limit_nm | N m at the wheels | 0 | EM peak wheel torque |
@@ -118,18 +119,24 @@ class RegenBrakingEnv(gym.Env):
     from the generator at every reset, seeded by `reset(seed=...)`.
 
     ## Episode End
-    `terminated` when the car has stopped: the substep that crosses `sim.stop_speed_mps` is
-    shortened to end there (using the last deceleration, so the final speed is within a few
-    percent of it); `truncated`
-    at the end of the pedal profile (no `TimeLimit` is needed: the profile is the horizon).
+    `terminated` when the car has stopped: its planar speed sqrt(v_x^2 + v_y^2) has fallen
+    to `sim.stop_speed_mps`; the substep that crosses it is shortened until it ends within
+    0.1 % of that speed. A car sliding sideways or spinning (v_x may pass through zero or
+    turn negative) goes on until then. `truncated` at the end of the pedal profile (no
+    `TimeLimit` is needed: the profile is the horizon).
 
     ## Info
-    Every step: `applied_level`, `beta` (front axle brake torque over the demanded total,
-    interval means; with a locked wheel the axles sum to less than the demand),
-    `battery_kj` (this step), `allocation` (interval-mean front/rear EM and friction torques
-    and the driver's demand `demand_nm`, in N m, and `cut_frac`: how much of the command the
-    allocator could not apply, as a fraction of T_f,max, in [0, 1]), `ledger` (the
-    cumulative energy ledger in kJ, see `regen_env.model.ledger_kj`), `time_s`, `speed_mps`.
+    Every step: `applied_level`, `beta` (front share of the brake torque applied at the
+    wheels, interval means), `battery_kj` (this step), `allocation` (interval-mean front/rear
+    EM and friction torques, the driver's demand `demand_nm` and the torque applied
+    `applied_nm`, in N m, and `cut_frac`: how much of the command the allocator could not
+    apply, as a fraction of T_f,max, in [0, 1]), `demand_met` (applied over demanded
+    torque, in [0, 1]: below 1 where the demand exceeds what the road allows or the ABS
+    releases torque), `abs_active_frac` (the fraction of the interval with the ABS
+    releasing torque), `ledger` (the cumulative energy ledger in kJ, see
+    `regen_env.model.ledger_kj`; every sink in it grows step by step), `time_s`,
+    `speed_mps` (planar, >= 0). `record_substeps()` keeps a trace of every physics substep
+    (`substep_trace()`).
 
     ## Arguments
     `gymnasium.make("regen_env/RegenBraking-v0", preset="paper", profile=1, n_levels=225,
@@ -140,7 +147,11 @@ class RegenBrakingEnv(gym.Env):
     the profile for this and later resets.
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version. Revised physics (same id, the numbers moved by < 0.2 % on the
+      paper's scenarios): dissipative steering dynamics, the adhesion limit and an ABS,
+      the grade term in the load transfer, the stop on the planar speed; `beta` is the
+      share of the applied (was: demanded) torque; new info keys `demand_met`,
+      `abs_active_frac`, `allocation.applied_nm`.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}

@@ -542,6 +542,12 @@ CONSTRUCTORS = pytest.mark.parametrize("make", [RegenBrakingEnv, _make_vec2],
     ("vehicle.cg_to_front_axle_m", -0.5),
     ("vehicle.mass_kg", "heavy"),
     ("vehicle.mass_kg", True),
+    ("scenario.mu", 5.0),  # the scenario defaults have the bounds of a profile's fields
+    ("scenario.mu", 0.0),
+    ("scenario.v0_mps", 500.0),
+    ("scenario.grade_rad", 0.4),
+    ("vehicle.abs_adhesion_use", 0.5),
+    ("vehicle.abs_adhesion_use", 1.2),
 ])
 def test_bad_params_raise_naming_the_path(make, path, value):
     with pytest.raises(ValueError, match=re.escape(path)):
@@ -565,11 +571,35 @@ def test_bad_params_raise_naming_the_path(make, path, value):
     ({"profile": {"name": "x", "t_s": [0.0, 1.0, 2.0], "pedal_mm": [0.0, 1.0]}}, "pedal_mm"),
     ({"profile": {"name": "x", "t_s": [0.0, 1.0], "pedal_mm": [0.0, 1.0], "load_kg": 501.0}},
      "max_payload_kg"),
+    # rejected when the env is made, not at its first reset
+    ({"profile": {"name": "x", "t_s": [0.0, 1.0], "pedal_mm": [0.0, 1.0], "v0_mps": 0.2}},
+     "stop_speed_mps"),
+    ({"profile": "random", "params": {"sim.stop_speed_mps": 15.0}}, "stop_speed_mps"),
 ], ids=["preset", "n_levels1", "n_levels2.5", "max_level_step0", "action_type", "profile4",
-        "profile_nope", "t_s", "nan_pedal", "negative_pedal", "lengths", "load"])
+        "profile_nope", "t_s", "nan_pedal", "negative_pedal", "lengths", "load", "slow_v0",
+        "random_slow_v0"])
 def test_bad_arguments_raise_naming_the_field(make, kwargs, match):
     with pytest.raises(ValueError, match=match):
         make(**kwargs)
+
+
+def test_vector_env_takes_a_profile_longer_than_its_buffer():
+    # 1000 breakpoints, more than the 512 the batch starts with: the buffer widens (at make
+    # for a fixed profile, at reset for one given in the options), and every sub-env drives
+    # the same episode as the single env.
+    t = np.linspace(0.0, 5.0, 1000)
+    long = {"name": "long", "t_s": t.tolist(), "pedal_mm": (30.0 * t / 5.0).tolist()}
+    single = RegenBrakingEnv(profile=long)
+    obs1, _ = single.reset()
+    for venv in (RegenBrakingVectorEnv(3, profile=long), RegenBrakingVectorEnv(3)):
+        obs, _ = venv.reset(options={"profile": long})
+        np.testing.assert_array_equal(obs[2], obs1)
+        for _ in range(4):
+            o1, r1, *_ = single.step(TOP)
+            o, r, *_ = venv.step(np.full(3, TOP))
+            np.testing.assert_array_equal(o[1], o1)
+            assert r[0] == r1
+        single.reset()
 
 
 def test_bad_profile_in_reset_options_raises():

@@ -509,7 +509,7 @@ def test_efficiency_map_reproduces_its_points_and_the_loss_model() -> None:
     # Every grid point of the generated map comes back exactly; between them, the losses
     # (copper ~ T^2, iron ~ w, windage ~ w^3) interpolate to within a fraction of a percent
     # of the loss model, also in the lowest torque cell, where eta falls steeply to its
-    # floor and interpolating eta itself was 6 % off (5.6 N m at 770 rad/s: 0.665 vs 0.71).
+    # floor and interpolating eta itself was 6 % off (5.6 N m at 770.6 rad/s: 0.670 vs 0.712).
     motor = MotorParams()
     emap = loss_model_map(motor)
     w, t = np.meshgrid(emap.speed_rad_s, emap.torque_nm, indexing="ij")
@@ -737,18 +737,17 @@ def _assert_substep_halving(profiles: list[Profile]) -> None:
                 f"z_peak={z_peak(profiles[worst]):.3f}) changes by {rel[worst]:.3%}")
 
 
-def test_substep_halving_near_the_adhesion_limit_stays_first_order() -> None:
-    # Known limit (README): where the demand nears the road's friction, eq. 19 lets the front
-    # axle be asked for mu F_zf, which a Dugoff tire only gives at slip -> -1 (lock-up), and
-    # the lock instant is resolved to first order. Halving the substep then still moves the
-    # battery energy by well under 1 %.
+def test_substep_halving_near_the_adhesion_limit_and_in_emergencies() -> None:
+    # The allocator never asks an axle for more than the ABS's share of mu F_z and the ABS
+    # keeps the wheels rolling, so no wheel locks: halving the substep moves the battery
+    # energy by under 0.1 % near the adhesion limit and in emergency stops too (it moved by
+    # up to 1 % when the front axle was asked for mu F_z and locked).
     pool = non_emergency_profiles(8, seed=2)
     near = [p for p in pool if 0.5 * p.mu < z_peak(p) < p.mu]
     assert len(near) >= 5
-    for max_level_step in (3, None):
-        coarse = _battery_kj(0.05, max_level_step, near, TOP)
-        fine = _battery_kj(0.025, max_level_step, near, TOP)
-        assert np.all(np.abs(coarse - fine) / fine < 1e-2)
+    emergency = [random_profile(np.random.default_rng([9, i]), family="emergency")
+                 for i in range(8)]
+    _assert_substep_halving(near + emergency)
 
 
 def test_substep_halving_well_inside_adhesion() -> None:
@@ -832,18 +831,13 @@ def test_random_episodes_stay_physical(scenario) -> None:
     assert ended.size and ended[0] < out.shape[0] - 1  # ended, and was stepped once more
     assert np.all(s[ended[0] + 1:] == s[ended[0] + 1])  # an ended car stays as it is
     assert np.all(out[ended[0] + 1:, K.O_BATT] == 0.0)
+    previous = {key: 0.0 for key in SINKS}
     for k in range(out.shape[0]):
         led = ep.ledger(k)
         assert_ledger_closes(led)
-        for key in ("battery_kj", "battery_loss_kj", "motor_loss_kj", "friction_kj",
-                    "aero_kj", "rolling_kj"):
-            assert led[key] >= -1e-9, key
-    # Slip dissipation is >= 0 physically; the discrete sum resolves its sign to the ledger's
-    # 0.1 %, except near the 1 m/s slip floor (v0 < 5 m/s) and within the first substep (the
-    # wheels start from a = 0), so only episodes of at least one interval are checked.
-    led = ep.ledger()
-    if prof.v0_mps >= 5.0 and s[-1, K.S_T] >= 0.5:
-        assert led["tire_slip_kj"] >= -1e-3 * given_up_kj(led)
+        for key in SINKS:  # every sink grows in every step (tests/test_dissipation.py)
+            assert led[key] >= previous[key] - 1e-9, key
+            previous[key] = led[key]
 
 
 # --- 11. rate limit -----------------------------------------------------------------------

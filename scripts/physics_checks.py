@@ -1,0 +1,164 @@
+"""The physics studies behind docs/model.md and docs/dp.md, re-runnable.
+
+    .venv/bin/python scripts/physics_checks.py sinks        # sinks that fall, energy gained
+    .venv/bin/python scripts/physics_checks.py emergency    # 80 mm stops at the grip limit
+    .venv/bin/python scripts/physics_checks.py halving      # substep halving near the limit
+    .venv/bin/python scripts/physics_checks.py dp-curves    # the DP against rivals in curves
+
+Each prints a table; the seeds are fixed, so the numbers in the docs come back exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from dp_expert.baselines import FixedBeta, controller_plan, greedy_plan, replay
+from dp_expert.dp import DPSolver
+from regen_env import kernel as K
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset, with_overrides
+from regen_env.profiles import Profile, random_profile
+
+SINKS = list(range(2, 16))
+NAMES = list(K.LEDGER_KEYS) + list(K.LEDGER_DETAIL_KEYS)
+
+
+def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool) -> list[Profile]:
+    out = []
+    for i in range(n):
+        p = random_profile(np.random.default_rng([int(rng.integers(1 << 30)), i]))
+        kw = {"v0_mps": float(rng.uniform(2, 50)), "mu": float(rng.uniform(0.2, 1.2)),
+              "grade_rad": float(rng.uniform(-0.15, 0.15)),
+              "load_kg": float(rng.uniform(0, 500))}
+        s = None
+        if steer:
+            a0, a1 = rng.uniform(-0.45, 0.45, 2) * rng.choice([0.05, 0.2, 1.0])
+            s = np.interp(p.t_s, [p.t_s[0], p.t_s[-1]], [a0, a1])
+        out.append(Profile(f"f{i}", p.t_s, p.pedal_mm, steer_rad=s, **kw))
+    return out
+
+
+def sinks(seeds: int = 8, per_seed: int = 256) -> None:
+    """Random episodes (random levels, random conditions): steps where a sink fell."""
+    for steer in (False, True):
+        fell = gained = total = 0
+        worst = np.zeros(K.N_LEDGER)
+        for seed in range(seeds):
+            for d in (None, 3):
+                rng = np.random.default_rng(seed)
+                model = VehicleModel(get_preset("paper"), 225, d)
+                profs = _fuzz_profiles(rng, per_seed, steer)
+                b = model.new_batch(per_seed, max(p.t_s.size for p in profs))
+                for i, p in enumerate(profs):
+                    model.load(b, i, p)
+                prev = np.zeros((per_seed, K.N_LEDGER))
+                bad = np.zeros(per_seed, bool)
+                for _ in range(400):
+                    b.command[:] = (rng.integers(0, 225, per_seed) if rng.random() < 0.7
+                                    else rng.choice([0, 224]))
+                    model.step(b)
+                    led = b.out[:, K.O_LEDGER:]
+                    step = led - prev
+                    bad |= (step[:, SINKS] < -1e-9).any(axis=1)
+                    worst[SINKS] = np.minimum(worst[SINKS], step[:, SINKS].min(axis=0))
+                    prev = led.copy()
+                    if np.all((b.out[:, K.O_STOPPED] > 0) | (b.out[:, K.O_TRUNC] > 0)):
+                        break
+                fell += int(bad.sum())
+                gained += int(np.sum(led[:, 0] + led[:, 1] < -1e-6))
+                total += per_seed
+        falls = {NAMES[c]: f"{worst[c]:.3g} kJ" for c in SINKS if worst[c] < -1e-9}
+        print(f"{'steering' if steer else 'straight'}: {total} episodes, {fell} with a sink "
+              f"falling in a step (by more than 1e-9 kJ), {gained} that gained energy; "
+              f"worst falls: {falls or 'none'}")
+
+
+def emergency() -> None:
+    """80 mm from 28 m/s: deceleration, tire slip and the wheels' slips, by friction."""
+    print("mu   level  decel/(mu g)  tire slip/KE  deepest slip f/r  ABS active  demand met")
+    for mu in (0.3, 0.6, 0.9, 1.2):
+        for level in (0, 224):
+            model = VehicleModel(get_preset("paper"), 225, None)
+            prof = Profile("e", np.array([0.0, 30.0]), np.array([80.0, 80.0]), v0_mps=28.0,
+                           mu=mu)
+            b = model.new_batch(1, 2)
+            model.load(b, 0, prof)
+            trace = model.new_trace(1, 5000)
+            ke0, met = b.state[0, K.S_KE0], []
+            while not (b.out[0, K.O_STOPPED] or b.out[0, K.O_TRUNC]):
+                b.command[0] = level
+                model.step(b, trace)
+                met.append(b.out[0, K.O_DEMAND_MET])
+            rows = trace.of(0)
+            t, slip = b.state[0, K.S_T], b.out[0, K.O_LEDGER + 8] * 1e3 / ke0
+            print(f"{mu:.1f}  {level:5d}  {28.0 / t / (mu * 9.81):12.3f}  {slip:12.3f}  "
+                  f"{rows[:, K.T_SLIP_F].min():7.3f}/{rows[:, K.T_SLIP_R].min():.3f}  "
+                  f"{rows[:, K.T_ABS].mean():10.2f}  {np.mean(met):10.3f}")
+
+
+def halving() -> None:
+    """Battery energy change when the substep halves (50 -> 25 -> 12.5 ms)."""
+    rng = np.random.default_rng(2)
+    sets = {
+        "near the limit (0.5 mu < z < mu)": [p for p in (random_profile(
+            np.random.default_rng([2, i]), family=f) for f in ("ramp_hold", "press_release")
+            for i in range(12)) if 0.5 * p.mu < K.braking_intensity(p.pedal_mm.max()) < p.mu],
+        "emergency": [random_profile(np.random.default_rng([9, i]), family="emergency")
+                      for i in range(8)],
+    }
+    for name, profs in sets.items():
+        for d in (3, None):
+            cmd = rng.integers(0, 225, (40, len(profs)))
+            energy = {}
+            for sub in (0.05, 0.025, 0.0125):
+                model = VehicleModel(with_overrides(get_preset("paper"),
+                                                    {"sim.substep_s": sub}), 225, d)
+                b = model.new_batch(len(profs), max(p.t_s.size for p in profs))
+                for i, p in enumerate(profs):
+                    model.load(b, i, p)
+                for k in range(40):
+                    b.command[:] = cmd[k]
+                    model.step(b)
+                energy[sub] = b.out[:, K.O_LEDGER + 2].copy()
+            r1 = np.max(np.abs(energy[0.05] / energy[0.025] - 1))
+            r2 = np.max(np.abs(energy[0.025] / energy[0.0125] - 1))
+            print(f"{name}, D = {d}: {len(profs)} profiles, worst change 50->25 ms "
+                  f"{100 * r1:.3f} %, 25->12.5 ms {100 * r2:.3f} %")
+
+
+def dp_curves(n: int = 24) -> None:
+    """The DP against constant levels, fixed beta and greedy when braking in a curve."""
+    for d in (None, 3):
+        rng = np.random.default_rng(0)
+        model = VehicleModel(get_preset("paper"), 225, d)
+        solver = DPSolver(model)
+        dominated = beaten = 0
+        for i in range(n):
+            v0, steer, mu = rng.uniform(16, 24), rng.uniform(0.03, 0.08), rng.uniform(0.3, 1)
+            t = np.linspace(0, 8, 17)
+            ramp = np.clip(t / rng.uniform(1, 4), 0, 1)
+            p = Profile(f"curve{i}", t, 18 * ramp, v0_mps=v0, mu=mu, steer_rad=steer * ramp)
+            res = solver.solve(p)
+            rivals = [controller_plan(model, p, lambda o, lv=lv: lv) for lv in (0, 112, 224)]
+            rivals += [controller_plan(model, p, FixedBeta(model)), greedy_plan(model, p)]
+            best = max(float(replay(model, p, r)[1].sum()) for r in rivals)
+            dominated += res.dominated
+            beaten += best > res.predicted_j * (1 + 1e-9)
+        print(f"D = {d}: {n} curves, DP dominated (restarted from a rival) on {dominated}, "
+              f"beaten by a rival or baseline after that on {beaten}")
+
+
+def main() -> None:
+    """Run one study by name."""
+    studies = {"sinks": sinks, "emergency": emergency, "halving": halving,
+               "dp-curves": dp_curves}
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("study", choices=sorted(studies))
+    studies[parser.parse_args().study]()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
