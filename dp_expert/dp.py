@@ -24,9 +24,9 @@ it with brute force). With steering it is not: braking the rear axle in a curve 
 the car slide, which changes every later stage. So after the iteration the solver replays
 rival plans in one batched call: the constant front levels 0, N/2 and N - 1 (ramped to
 under a rate limit). If one stores more, the iteration is restarted from its trajectory
-and the best plan replayed on the way is returned, with ``converged=False`` and
-``dominated=True``: the level-only DP is not the optimum of that profile
-(docs: "The DP").
+and the best plan replayed on the way is returned (``converged=False``); if the rival won
+by more than ``DOMINANCE_MARGIN``, also ``dominated=True``: the level-only DP is not the
+optimum of that profile (docs/dp.md).
 
 Unreachable cells get a finite penalty, never NaN; a profile without any feasible path
 raises ``ValueError``.
@@ -52,8 +52,14 @@ INFEASIBLE_J = -1e18
 """Stage reward of an unreachable cell [J]: finite, so no NaN can arise."""
 
 RIVAL_MARGIN = 1e-9
-"""A rival plan must store this fraction more than the DP's plan to count as better (their
+"""A rival plan must store this fraction more than the DP's plan to replace it (their
 energies are replays of the same kernel, so only rounding separates equal plans)."""
+
+DOMINANCE_MARGIN = 1e-3
+"""A rival that beats the fixed point by more than this fraction marks the result
+``dominated``: the level-only DP's assumption broke. Smaller wins are the near-ties the
+iteration already knows (plans 0.01-0.03 % apart, e.g. under the ABS in an emergency stop);
+the better plan is returned all the same."""
 
 
 @dataclass(frozen=True)
@@ -81,9 +87,10 @@ class DPResult:
     ``predicted_j`` is still exactly its replayed energy, and the stage rewards and values
     are those evaluated along its trajectory."""
     dominated: bool = False
-    """Whether a rival plan (a constant front level) stored more than the DP's fixed point:
-    the trajectory depends on the split so much (a car sliding in a curve) that the DP over
-    levels is not the optimum here. The result is then the best of the restarted search."""
+    """Whether a rival plan (a constant front level) stored more than the DP's fixed point,
+    by more than ``DOMINANCE_MARGIN``: the trajectory depends on the split so much (a car
+    sliding in a curve) that the DP over levels is not the optimum here. The result is then
+    the best of the restarted search."""
 
 
 @njit(cache=True)
@@ -180,7 +187,8 @@ class DPSolver:
             return result
         restarted = self._iterate(profile, rivals[best], initial_level, reach, keep_best=True)
         top = restarted if restarted.predicted_j >= result.predicted_j else result
-        return dataclasses.replace(top, converged=False, dominated=True,
+        dominated = energies[best] > result.predicted_j * (1.0 + DOMINANCE_MARGIN)
+        return dataclasses.replace(top, converged=False, dominated=bool(dominated),
                                    iterations=result.iterations + restarted.iterations)
 
     def _iterate(self, profile: Profile, plan: np.ndarray, initial_level: int,

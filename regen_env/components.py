@@ -127,19 +127,21 @@ def allocation_bounds(prm: np.ndarray, z: float) -> tuple[float, float, float]:
 
 # --- eq. 6-8: Dugoff tire --------------------------------------------------------------
 @njit()
+def _dugoff_lambda(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
+                   ca: float) -> float:
+    """Lambda of eq. 8 (infinite at zero slip: the linear range)."""
+    s = math.sqrt((cx * sigma) ** 2 + (ca * tan_alpha) ** 2)
+    return mu_fz * (1.0 + sigma) / (2.0 * s) if s >= 1e-12 else math.inf
+
+
+@njit()
 def dugoff_gain(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
                 ca: float) -> float:
     """f(lambda) / (1 + sigma) of eq. 6-8: F_x = C_x sigma g, F_y = C_alpha tan(alpha) g."""
     if mu_fz <= 0.0:
         return 0.0  # no load, no grip
-    p = 1.0 + sigma
-    s = math.sqrt((cx * sigma) ** 2 + (ca * tan_alpha) ** 2)
-    if s < 1e-12:
-        return 1.0 / p  # lambda -> infinity: linear range
-    lam = mu_fz * p / (2.0 * s)
-    if lam >= 1.0:
-        return 1.0 / p
-    return (2.0 - lam) * lam / p
+    lam = _dugoff_lambda(sigma, tan_alpha, mu_fz, cx, ca)
+    return (1.0 if lam >= 1.0 else (2.0 - lam) * lam) / (1.0 + sigma)
 
 
 @njit()
@@ -164,12 +166,12 @@ def dugoff(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
     s = math.sqrt(a * a + b * b)
     if s < 1e-12 or mu_fz <= 0.0:  # zero slip: no force; zero load: no grip
         return 0.0, 0.0, cx if mu_fz > 0.0 else 0.0
-    g = dugoff_gain(sigma, tan_alpha, mu_fz, cx, ca)
-    lam = mu_fz * p / (2.0 * s)
+    lam = mu_fz * p / (2.0 * s)  # eq. 8, as _dugoff_lambda (inline: the solver's hot path)
     if lam >= 1.0:
-        return a * g, b * g, cx / (p * p)
+        return a / p, b / p, cx / (p * p)
+    f = (2.0 - lam) * lam
     dlam = 0.5 * mu_fz * (s - p * cx * a / s) / (s * s)
-    return a * g, b * g, cx / (p * p) * (2.0 - lam) * lam + a / p * (2.0 - 2.0 * lam) * dlam
+    return a / p * f, b / p * f, cx / (p * p) * f + a / p * (2.0 - 2.0 * lam) * dlam
 
 
 @njit()

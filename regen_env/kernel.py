@@ -95,11 +95,14 @@ from regen_env.layout import (
     OBS_T,
     OBS_V,
     OBS_Z,
+    P_COS_GRADE,
     P_DMAX,
     P_DT_CTRL,
     P_DT_SUB,
+    P_FROLL,
     P_G,
     P_GRADE,
+    P_KAERO,
     P_LF,
     P_LR,
     P_MASS,
@@ -107,6 +110,7 @@ from regen_env.layout import (
     P_NLEV,
     P_NPTS,
     P_RW,
+    P_SIN_GRADE,
     P_TLEV,
     P_V_STOP,
     S_DONE,
@@ -200,17 +204,26 @@ def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
 
 
 @njit()
-def _record(trace: np.ndarray, trace_len: np.ndarray, b: int, sub: np.ndarray) -> None:
-    if trace.shape[1] > 0 and trace_len[b] < trace.shape[1]:
-        trace[b, trace_len[b]] = sub
-        trace_len[b] += 1
+def deceleration_bound(v: float, prm: np.ndarray) -> float:
+    """An upper bound on how fast the planar speed v can fall [m/s^2].
+
+    The tires give at most mu F_z each and the loads sum to m g cos a; rolling resistance,
+    the grade and drag add f_r g cos a, g |sin a| and k v^2 / m.
+    """
+    return (prm[P_G] * ((prm[P_MU] + prm[P_FROLL]) * prm[P_COS_GRADE] + abs(prm[P_SIN_GRADE]))
+            + prm[P_KAERO] * v * v / prm[P_MASS])
 
 
 @njit()
 def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: int,
                  prm: np.ndarray, profile: np.ndarray, tables: np.ndarray, out: np.ndarray,
-                 obs: np.ndarray, trace: np.ndarray, trace_len: np.ndarray) -> None:
-    """Advance car ``b`` by one control interval (or what is left of its profile)."""
+                 obs: np.ndarray, trace: np.ndarray | None, trace_len: np.ndarray | None,
+                 scratch: np.ndarray) -> None:
+    """Advance car ``b`` by one control interval (or what is left of its profile).
+
+    ``scratch`` (N_STATE + N_OUT + N_TRACE,) is work space: the state and sums before each
+    substep (for the stop event) and the substep's trace row.
+    """
     out[:] = 0.0
     if st[S_DONE] != 0.0:  # a stopped car stays as it is (and keeps its level)
         out[O_STOPPED] = 1.0
@@ -224,7 +237,9 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
     t_end = profile[0, int(prm[P_NPTS]) - 1]
     t0 = st[S_T]
     t1 = t0 + min(prm[P_DT_CTRL], t_end - t0)
-    st0, out0, sub = np.empty(N_STATE), np.empty(N_OUT), np.zeros(N_TRACE)
+    st0, out0 = scratch[:N_STATE], scratch[N_STATE:N_STATE + N_OUT]
+    sub = scratch[N_STATE + N_OUT:]
+    v_now = planar_speed(st)
     t = t0
     while st[S_DONE] == 0.0 and t < t1 - 1e-12:
         # Substeps never straddle a pedal breakpoint or a stroke where eq. 1 or an ECE
@@ -233,13 +248,21 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
         n_sub = max(1, int(math.ceil((te - t) / prm[P_DT_SUB] - 1e-9)))
         hstep = (te - t) / n_sub
         for _ in range(n_sub):
-            st0[:] = st
-            out0[:] = out
+            # Keep the state before the substep only if it can end at the stop speed.
+            near = v_now - 2.0 * hstep * deceleration_bound(v_now, prm) <= prm[P_V_STOP]
+            if near:
+                st0[:] = st
+                out0[:] = out
             substep(st, prm, profile, tables, t_cmd, hstep, out, sub)
-            if planar_speed(st) <= prm[P_V_STOP]:  # stopped: end the substep at the stop
-                stop_sweep(st, st0, out, out0, prm, profile, tables, t_cmd, hstep, sub)
+            v_now = planar_speed(st)
+            if v_now <= prm[P_V_STOP]:  # stopped: end the substep at the stop
+                if near:
+                    stop_sweep(st, st0, out, out0, prm, profile, tables, t_cmd, hstep, sub)
                 st[S_DONE] = 1.0
-            _record(trace, trace_len, b, sub)
+            # None (the usual call) compiles a version without this branch
+            if trace is not None and trace_len is not None and trace_len[b] < trace.shape[1]:
+                trace[b, trace_len[b]] = sub
+                trace_len[b] += 1
             if st[S_DONE] != 0.0:
                 break
         if st[S_DONE] == 0.0:
@@ -348,33 +371,31 @@ def observe(state: np.ndarray, applied: np.ndarray, params: np.ndarray, profile:
 @njit()
 def _simulate_serial(state, applied, command, params, profile, tables, out, obs,  # noqa: ANN001
                      trace, trace_len):  # noqa: ANN001
+    scratch = np.zeros(N_STATE + N_OUT + N_TRACE)  # one allocation per call, not per car
     for b in range(state.shape[0]):
         simulate_row(state[b], applied, command, b, params[b], profile[b], tables, out[b],
-                     obs[b], trace, trace_len)
+                     obs[b], trace, trace_len, scratch)
 
 
 @njit(parallel=True)
 def _simulate_parallel(state, applied, command, params, profile, tables, out, obs,  # noqa: ANN001
                        trace, trace_len):  # noqa: ANN001
+    scratch = np.zeros((state.shape[0], N_STATE + N_OUT + N_TRACE))
     for b in prange(state.shape[0]):  # the same row function: one physics, two schedules
         simulate_row(state[b], applied, command, b, params[b], profile[b], tables, out[b],
-                     obs[b], trace, trace_len)
+                     obs[b], trace, trace_len, scratch[b])
 
 
 PARALLEL_MIN_BATCH = 64
 """Batches at least this large run on all cores (numba prange); smaller ones serially,
 where thread start-up would cost more than it saves."""
 
-_NO_TRACE = np.zeros((1, 0, N_TRACE))
-_NO_TRACE_LEN = np.zeros(1, np.int64)
-
-
 def simulate(state: np.ndarray, applied: np.ndarray, command: np.ndarray, params: np.ndarray,
              profile: np.ndarray, tables: np.ndarray, out: np.ndarray, obs: np.ndarray,
              trace: np.ndarray | None = None, trace_len: np.ndarray | None = None) -> None:
     """Advance every car of the batch by one control interval (arrays in the module doc)."""
-    if trace is None or trace_len is None:
-        trace, trace_len = _NO_TRACE, _NO_TRACE_LEN
+    if (trace is None) != (trace_len is None):
+        raise ValueError("simulate: trace and trace_len go together")
     if state.shape[0] >= PARALLEL_MIN_BATCH:
         _simulate_parallel(state, applied, command, params, profile, tables, out, obs, trace,
                            trace_len)

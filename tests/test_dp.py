@@ -420,6 +420,19 @@ def test_dp_in_a_curve_is_at_or_above_every_rival_or_says_it_is_not(
         assert dominated == 0  # the rate limit keeps the split from moving the car much
 
 
+def test_evaluate_warns_where_the_dp_is_dominated() -> None:
+    from train.evaluate import dp_warning
+
+    def results(flags: list[bool]) -> dict:
+        return {"profiles": [{"name": f"p{i}", "agents": {"dp": {"dp_dominated": flag}}}
+                             for i, flag in enumerate(flags)]}
+
+    assert dp_warning(results([False, False])) == ""
+    warning = dp_warning(results([False, True, True]))
+    assert "2 profile(s) (p1, p2)" in warning and "dp_dominated" in warning
+    assert "and 2 more" in dp_warning(results([True] * 7))
+
+
 @pytest.mark.parametrize("scenario", [1, 2, 3])
 def test_dp_is_not_dominated_in_straight_line_braking(scenario: int) -> None:
     for max_step in (3, None):

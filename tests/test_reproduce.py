@@ -52,6 +52,18 @@ def test_tables_and_figures_are_written(reproduction: Path) -> None:
     text = (reproduction / "stdout.txt").read_text()
     assert "Table 2" in text and "DP gain vs the rate limit" in text
     assert "Energy ledger" in text
+    # the paper's own values beside ours, as the article prints them
+    data = json.loads((reproduction / "results.json").read_text())
+    assert data["paper_table2"]["paper_1"]["dp_kj"] == 586.952
+    rows = [line.split() for line in text.splitlines() if line.strip().startswith("paper_")]
+    for row, paper_dp_kj in zip(rows[:3], ("587.0", "599.0", "621.9"), strict=True):
+        assert row[2] == paper_dp_kj
+    for prof in data["profiles"]:  # the DP is the optimum on the paper's scenarios
+        assert prof["agents"]["dp"]["dp_converged"] and not prof["agents"]["dp"]["dp_dominated"]
+    traces = json.loads((reproduction / "traces.json").read_text())
+    sub = traces["paper_3"]["dp"]["substeps"]  # the band and beta of the same substeps
+    for beta, lo, hi in zip(sub["beta"], sub["beta_min"], sub["beta_max"], strict=True):
+        assert beta == 0.0 or lo - 1e-9 <= beta <= hi + 1e-9
     pngs = sorted(p.name for p in reproduction.glob("*.png"))
     for scenario in (1, 2, 3):
         for kind in ("pedal_torque", "energy", "level_beta", "ledger"):

@@ -64,9 +64,10 @@ def dp_warning(results: dict[str, Any]) -> str:
         return ""
     shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
     return (f"warning: on {len(names)} profile(s) ({shown}) a constant front level stored "
-            f"more than the DP's fixed point: the trajectory depends on the split (steering "
-            f"near the grip limit), so 'dp' there is the best plan found, not the optimum, "
-            f"and % of DP is relative to it (results.json: dp_dominated)")
+            f"more than the DP's fixed point: the trajectory depends on the split (a car "
+            f"sliding near the grip limit), so 'dp' there is the best plan found, not the "
+            f"optimum, and % of DP is relative to it (results.json: dp_dominated; "
+            f"docs/dp.md)")
 
 
 def _check_models(agents: list[Any], max_level_step: int | None, n_levels: int,
