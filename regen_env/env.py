@@ -18,7 +18,6 @@ from regen_env.profiles import (
     MAX_GRADE_RAD,
     MAX_MU,
     Profile,
-    RandomProfileConfig,
     resolve_profile,
 )
 
@@ -169,19 +168,10 @@ class RegenBrakingEnv(gym.Env):
                              else spaces.Box(-1.0, 1.0, (1,), np.float32))
         low, high = observation_bounds(self.model)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._fixed = self._resolve_fixed(profile)
+        self._fixed = self.model.fixed_profile(profile)
         self._batch: Batch | None = None
         self._trace: SubstepTrace | None = None
         self.profile: Profile | None = None
-
-    def _resolve_fixed(self, spec: Any) -> Profile | None:
-        """The profile of a fixed spec (checked now, not at reset); None for "random"."""
-        if isinstance(spec, str) and spec == "random":
-            self.model.check_random(RandomProfileConfig())
-            return None
-        profile = resolve_profile(spec)
-        self.model.conditions(profile)
-        return profile
 
     # --- Gymnasium API --------------------------------------------------------------
     def reset(self, *, seed: int | None = None,
@@ -190,7 +180,7 @@ class RegenBrakingEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         if "profile" in options:
-            self._fixed = self._resolve_fixed(options["profile"])
+            self._fixed = self.model.fixed_profile(options["profile"])
         self.profile = self._fixed or resolve_profile("random", self.np_random)
         n = self.profile.t_s.size
         if self._batch is None or self._batch.profile.shape[2] < n:

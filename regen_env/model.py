@@ -8,13 +8,14 @@ env and the DP all build one and call :meth:`VehicleModel.step`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from regen_env import kernel as K
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
-from regen_env.profiles import Profile, RandomProfileConfig
+from regen_env.profiles import Profile, RandomProfileConfig, resolve_profile
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,20 @@ class VehicleModel:
                              f"sim.stop_speed_mps={self.preset.sim.stop_speed_mps}")
         return (v0, sc.mu if profile.mu is None else profile.mu,
                 sc.grade_rad if profile.grade_rad is None else profile.grade_rad, load)
+
+    def fixed_profile(self, spec: Any) -> Profile | None:
+        """The profile of an env's ``profile`` argument, checked now; None for "random".
+
+        Raises:
+            ValueError: for a spec :func:`regen_env.profiles.resolve_profile` rejects, or
+                conditions this model rejects (:meth:`conditions`, :meth:`check_random`).
+        """
+        if isinstance(spec, str) and spec == "random":
+            self.check_random(RandomProfileConfig())
+            return None
+        profile = resolve_profile(spec)
+        self.conditions(profile)
+        return profile
 
     def check_random(self, config: RandomProfileConfig) -> None:
         """Reject a random-profile generator whose draws the model would reject at reset.

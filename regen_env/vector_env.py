@@ -19,7 +19,7 @@ from gymnasium.vector.utils import batch_space
 from regen_env import kernel as K
 from regen_env.env import ACTION_TYPES, box_to_level, build_model, observation_bounds
 from regen_env.model import ledger_dict
-from regen_env.profiles import Profile, RandomProfileConfig, resolve_profile
+from regen_env.profiles import Profile, resolve_profile
 
 MAX_PROFILE_POINTS = 512
 """Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
@@ -53,22 +53,13 @@ class RegenBrakingVectorEnv(VectorEnv):
                                     else spaces.Box(-1.0, 1.0, (1,), np.float32))
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._fixed = self._resolve(profile)
+        self._fixed = self.model.fixed_profile(profile)
         width = MAX_PROFILE_POINTS if self._fixed is None else max(MAX_PROFILE_POINTS,
                                                                     self._fixed.t_s.size)
         self._batch = self.model.new_batch(num_envs, width)
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self.profiles: list[Profile | None] = [None] * num_envs
-
-    def _resolve(self, spec: Any) -> Profile | None:
-        """The profile of a fixed spec, checked against the model now; None for "random"."""
-        if isinstance(spec, str) and spec == "random":
-            self.model.check_random(RandomProfileConfig())
-            return None
-        fixed = resolve_profile(spec)
-        self.model.conditions(fixed)
-        return fixed
 
     def _fit(self, n_points: int) -> None:
         """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
@@ -176,7 +167,7 @@ class RegenBrakingVectorEnv(VectorEnv):
             seeds = seed if isinstance(seed, list) else [seed + i for i in range(self.num_envs)]
             self._rngs = [np.random.default_rng(s) for s in seeds]
         if options and "profile" in options:
-            self._fixed = self._resolve(options["profile"])
+            self._fixed = self.model.fixed_profile(options["profile"])
         self.load_rows(range(self.num_envs))
         self._autoreset[:] = False
         self.model.observe(self._batch)
