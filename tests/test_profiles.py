@@ -19,6 +19,7 @@ from regen_env.profiles import (
     MAX_STROKE_MM,
     Profile,
     RandomProfileConfig,
+    generator,
     load_profiles,
     paper_profile,
     random_profile,
@@ -317,7 +318,7 @@ def test_press_release_has_several_presses(many):
 def test_press_release_releases_faster_than_presses():
     """On average a release takes less time than a press."""
     rng = np.random.default_rng(5)
-    shapes = [P._press_release(rng, 10.0, 0.0) for _ in range(200)]
+    shapes = [generator._press_release(rng, 10.0, 0.0) for _ in range(200)]
     # Breakpoints: 0, onset, peak reached, hold end, back at 0, ... (first cycle only).
     press = [t[2] - t[1] for t, _ in shapes]
     release = [t[4] - t[3] for t, _ in shapes]

@@ -1,0 +1,113 @@
+"""Profile files: JSON (one profile or a list) and CSV (one profile); JSON writes atomic.
+
+The formats are in :mod:`regen_env.profiles`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from regen_env.atomic import atomic_write_text
+from regen_env.profiles.profile import Profile
+
+
+def load_profiles(path: str | os.PathLike) -> list[Profile]:
+    """Load the profiles of a JSON or CSV file (format in the module docstring).
+
+    Args:
+        path: A ``.json`` or ``.csv`` file.
+
+    Returns:
+        The profiles in file order (a CSV file gives exactly one).
+
+    Raises:
+        ValueError: Unsupported extension or malformed content; the message names the file.
+        OSError: The file cannot be read (e.g. FileNotFoundError).
+
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".csv"):
+        raise ValueError(
+            f"{path}: unsupported profile file extension {path.suffix!r} (expected .json or .csv)"
+        )
+    text = path.read_text(encoding="utf-8-sig")
+    return _parse_json(path, text) if suffix == ".json" else [_parse_csv(path, text)]
+
+
+def _parse_json(path: Path, text: str) -> list[Profile]:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: invalid JSON ({exc})") from exc
+    if isinstance(data, dict):
+        return [Profile.from_dict(data, source=str(path))]
+    if not isinstance(data, list) or not data:
+        raise ValueError(
+            f"{path}: expected a profile object or a non-empty list of them, "
+            f"got {'an empty list' if data == [] else type(data).__name__}"
+        )
+    return [Profile.from_dict(d, source=f"{path}[{i}]") for i, d in enumerate(data)]
+
+
+def _parse_csv(path: Path, text: str) -> Profile:
+    rows = [
+        (line, row)
+        for line, row in enumerate(csv.reader(text.splitlines()), start=1)
+        if any(cell.strip() for cell in row)
+    ]
+    if not rows:
+        raise ValueError(f"{path}: empty CSV file (expected a header t_s,pedal_mm)")
+    header = [cell.strip() for cell in rows[0][1]]
+    allowed = ({"t_s", "pedal_mm"}, {"t_s", "pedal_mm", "steer_rad"})
+    if len(set(header)) != len(header) or set(header) not in allowed:
+        raise ValueError(
+            f"{path}: CSV header must be the columns t_s,pedal_mm (optionally "
+            f"steer_rad), got {','.join(header)!r}"
+        )
+    columns: dict[str, list[float]] = {key: [] for key in header}
+    for line, row in rows[1:]:
+        if len(row) != len(header):
+            raise ValueError(f"{path}: line {line} has {len(row)} cells, expected {len(header)}")
+        for key, cell in zip(header, row, strict=True):
+            try:
+                columns[key].append(float(cell))
+            except ValueError as exc:
+                raise ValueError(
+                    f"{path}: line {line}, column {key}: {cell!r} is not a number"
+                ) from exc
+    try:
+        return Profile(name=path.stem, **columns)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def save_profiles(path: str | os.PathLike, profiles: Profile | Sequence[Profile]) -> None:
+    """Write profiles to a JSON file atomically.
+
+    The data goes to a temporary ``.tmp`` file in the same directory, is flushed and fsynced,
+    and then renamed over ``path``; an interrupted write leaves ``path`` as it was and removes
+    the temporary file.
+
+    Args:
+        path: Target file; must end in ``.json``.
+        profiles: One profile (written as one object) or a non-empty sequence (a list).
+
+    Raises:
+        ValueError: Wrong extension, empty sequence or an element that is not a Profile.
+
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        raise ValueError(f"{path}: profiles are saved as JSON; the file must end in .json")
+    if isinstance(profiles, Profile):
+        payload: dict | list = profiles.to_dict()
+    else:
+        if not profiles or not all(isinstance(p, Profile) for p in profiles):
+            raise ValueError(f"{path}: profiles must be a Profile or a non-empty sequence of them")
+        payload = [p.to_dict() for p in profiles]
+    atomic_write_text(path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
