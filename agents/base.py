@@ -232,12 +232,12 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
     if name in LEARNED:
         if models_dir is None:
             raise ValueError(f"agent {name!r}: needs --models DIR (written by regen train)")
-        from agents.policy import coding_for, load_policy, policy_config
+        from agents.policy import checkpoint_env, coding_for, load_policy, policy_config
 
         path = Path(models_dir) / name
         policy, meta = load_policy(path)
-        return PolicyAgent(name, policy, coding_for(meta["env_kwargs"], policy_config(meta)),
-                           meta=meta)
+        return PolicyAgent(name, policy, coding_for(checkpoint_env(meta, f"policy {path}"),
+                                                    policy_config(meta)), meta=meta)
     raise ValueError(f"agent {name!r}: unknown; known: {', '.join(AGENT_NAMES)}")
 
 

@@ -1,8 +1,9 @@
 """DP demonstrations: the DP solved on random profiles, replayed in the env, recorded.
 
 The dataset is one NPZ file (readable without the ``data`` extra) holding every transition
-of every episode, plus a JSON header with the format version, the env's keyword arguments
-and the observation layout. It is written to a temporary file and renamed, and its header
+of every episode, plus a JSON header with the format version, the env's config
+(:meth:`regen_env.config.EnvConfig.to_dict`), the observation layout and the number of
+off-path labels per stage. It is written to a temporary file and renamed, and its header
 carries a SHA-256 of the arrays, so an interrupted or altered file never loads as complete.
 :func:`export_minari` writes the same episodes as a Minari dataset (``data`` extra).
 
@@ -11,8 +12,7 @@ Arrays (T transitions in E episodes): ``obs`` (T, N_OBS) float32, ``actions`` (T
 ``episode_starts`` (E + 1,) int64 offsets, ``dp_kj`` (E,) the DP's energy per episode,
 ``final_obs`` (E, N_OBS) the observation after each episode's last step. The rate-feasible
 levels of a state are not stored: they follow from its observation's applied level
-(``agents.policy.ActionCoding.masks``, the env's own rule, tested against
-``action_masks()``).
+(:func:`regen_env.levels.feasible_levels`, the env's own rule).
 
 Action values (``q_kj``, (T, N) float32 [kJ]): for the stage of each transition, the DP's
 value of applying level j in it, Q_k(j) = R_k(j) + V_{k+1}(j) (stage reward plus the optimal
@@ -52,11 +52,14 @@ import numpy as np
 from dp_expert.dp import INFEASIBLE_J, DPSolver
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write
+from regen_env.config import EnvConfig
 from regen_env.env import OBSERVATION_NAMES, RegenBrakingEnv
+from regen_env.levels import reachable_levels
 from regen_env.profiles import Profile, random_profiles
 
-FORMAT_VERSION = 3
-"""Bumped whenever the arrays or their meaning change; loading another version fails."""
+FORMAT_VERSION = 4
+"""Bumped whenever the arrays or their meaning change; loading another version fails (4: the
+header holds the whole env config and the off-path labels per stage)."""
 
 ARRAY_KEYS = ("obs", "actions", "rewards", "terminations", "truncations", "episode_starts",
               "dp_kj", "final_obs", "q_kj", "aug_obs", "aug_actions", "aug_rows")
@@ -84,8 +87,10 @@ class Demonstrations:
     aug_obs: np.ndarray
     aug_actions: np.ndarray
     aug_rows: np.ndarray
-    env_kwargs: dict[str, Any]
-    """Keyword arguments of the env that produced it."""
+    env: EnvConfig
+    """The env that produced it."""
+    augment_per_stage: int = AUGMENT_PER_STAGE
+    """Off-path labels drawn per stage (at most; fewer where fewer levels are reachable)."""
     profile_seed: int | None = None
     """Seed of ``random_profiles(n_episodes, profile_seed)``, the episodes' profiles in
     order (None: not recorded, e.g. a dataset written before it was)."""
@@ -126,60 +131,6 @@ class Demonstrations:
                 acc = float(self.rewards[t]) + gamma * acc
                 out[t] = acc
         return out
-
-
-NEIGHBOUR_SCALES = {K.OBS_PEDAL: 5.0, K.OBS_PEDAL_RATE: 10.0, K.OBS_V: 5.0, K.OBS_MU: 0.1}
-"""Distance scales of :func:`neighbour_regrets` per observation column: 5 mm of stroke,
-10 mm/s of pedal rate, 5 m/s of speed and 0.1 of friction count as one unit each. Under a
-rate limit the applied level joins them, 3 levels to a unit (one interval's reach with
-D = 3); without one it is left out (it does not change what is feasible)."""
-
-
-def neighbour_regrets(demos: Demonstrations, obs: np.ndarray, levels: Sequence[int],
-                      k: int = 50, off_path: bool = True) -> tuple[np.ndarray, float]:
-    """Mean regret [kJ] of commanding each level in the k labelled states nearest ``obs``.
-
-    A diagnostic for a causal policy's choice at one observation: the labelled states near
-    it stand for the futures it may be in, and their mean regret, max Q - Q(level) over the
-    levels feasible there, is what expected-regret BC minimises (``agents.policy``). A
-    level that is not feasible from a neighbour's applied level is left out of that
-    neighbour's mean (NaN where no neighbour can reach it).
-
-    Args:
-        demos: the dataset.
-        obs: one observation, shape (N_OBS,).
-        levels: the levels to score.
-        k: number of neighbours.
-        off_path: whether the off-path labels count as states (else transitions only).
-
-    Returns:
-        (mean regret of each level [kJ], shape (len(levels),); the distance of the k-th
-        neighbour, in units of ``NEIGHBOUR_SCALES``).
-    """
-    states = np.concatenate([demos.obs, demos.aug_obs]) if off_path else demos.obs
-    rows = np.arange(demos.obs.shape[0])
-    if off_path:
-        rows = np.concatenate([rows, demos.aug_rows])
-    d_max = demos.env_kwargs.get("max_level_step", 3)
-    n = demos.q_kj.shape[1]
-    scales = dict(NEIGHBOUR_SCALES)
-    if d_max is not None:
-        scales[K.OBS_LEVEL] = 3.0 / (n - 1)
-    cols = np.array(list(scales))
-    dist = np.linalg.norm((states[:, cols] - np.asarray(obs)[cols]) / np.array(
-        list(scales.values())), axis=1)
-    near = np.argsort(dist, kind="stable")[:k]
-    from agents.policy import ActionCoding, coded_action_values  # here: policy imports us
-
-    q, feasible = coded_action_values(demos.q_kj, rows[near], states[near],
-                                      ActionCoding(n, d_max, delta=False))
-    q = q.astype(np.float64)
-    best = np.where(feasible, q, -np.inf).max(axis=1, keepdims=True)
-    cols_l = list(levels)
-    ok = feasible[:, cols_l]
-    total = np.where(ok, (best - q)[:, cols_l], 0.0).sum(axis=0)
-    with np.errstate(invalid="ignore"):  # a level no neighbour can reach: NaN
-        return total / ok.sum(axis=0), float(dist[near[-1]])
 
 
 def record_episode(env: RegenBrakingEnv, profile: Profile,
@@ -234,7 +185,8 @@ class OffPathLabels:
         """Label AUGMENT_PER_STAGE reachable previous levels at stage k."""
         n, d = self.env.n_levels, self.env.model.max_level_step
         rng = np.random.default_rng([self.seed, k])
-        reach = n if d is None else min(n, k * d + 1)  # from level 0 after k stages
+        # the previous levels reachable from level 0 (a prefix of the levels)
+        reach = 1 if k == 0 else int(reachable_levels(k, n, d, 0)[-1].sum())
         for i in rng.choice(reach, size=min(AUGMENT_PER_STAGE, reach), replace=False):
             o = obs.copy()
             o[K.OBS_LEVEL] = i / (n - 1)
@@ -252,23 +204,23 @@ class OffPathLabels:
 
 def _record_chunk(args: tuple[dict[str, Any], list[tuple[int, dict]]]
                   ) -> list[dict[str, np.ndarray]]:
-    env_kwargs, profiles = args
-    env = RegenBrakingEnv(**env_kwargs)
+    env_dict, profiles = args
+    env = RegenBrakingEnv(**env_dict)
     return [record_episode(env, Profile.from_dict(p), seed=i) for i, p in profiles]
 
 
 def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
-                  env_kwargs: dict[str, Any] | None = None, workers: int = 2,
+                  env: EnvConfig | None = None, workers: int = 2,
                   progress: Callable[[int], None] | None = None) -> Path:
     """Record DP demonstrations on ``random_profiles(n_episodes, seed)`` into an NPZ file.
 
-    Episodes are solved in ``workers`` processes (chunks of 8). Returns the path written.
+    Episodes are solved in ``workers`` processes (chunks of 8). ``env``'s profile is
+    replaced by the generator (the episodes' profiles). Returns the path written.
     """
-    env_kwargs = dict(env_kwargs or {})
-    env_kwargs.pop("profile", None)
+    env = (env or EnvConfig()).replace(profile="random")
     profiles = [(seed * 100_003 + i, p.to_dict())
                 for i, p in enumerate(random_profiles(n_episodes, seed))]
-    chunks = [(env_kwargs, profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
+    chunks = [(env.to_dict(), profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
     episodes: list[dict[str, np.ndarray]] = []
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -282,11 +234,11 @@ def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
             episodes += chunk
             if progress:
                 progress(len(chunk))
-    return save_dataset(path, episodes, env_kwargs, profile_seed=seed)
+    return save_dataset(path, episodes, env, profile_seed=seed)
 
 
 def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarray]],
-                 env_kwargs: dict[str, Any], profile_seed: int | None = None) -> Path:
+                 env: EnvConfig, profile_seed: int | None = None) -> Path:
     """Write episodes atomically with a checksummed header; return the path.
 
     ``profile_seed``: the episodes are ``random_profiles(len(episodes), profile_seed)`` in
@@ -312,8 +264,9 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
         ]).astype(np.int64),
     }
     header = {"format": "regen-demonstrations", "version": FORMAT_VERSION,
-              "env_kwargs": env_kwargs, "observation_names": list(OBSERVATION_NAMES),
-              "profile_seed": profile_seed, "sha256": _digest(arrays)}
+              "env": env.to_dict(), "observation_names": list(OBSERVATION_NAMES),
+              "augment_per_stage": AUGMENT_PER_STAGE, "profile_seed": profile_seed,
+              "sha256": _digest(arrays)}
     return atomic_write(path, lambda fh: np.savez_compressed(
         fh, header=np.array(json.dumps(header)), **arrays))  # type: ignore[arg-type]
 
@@ -346,12 +299,13 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
         raise ValueError(f"dataset {p}: not a regen demonstrations file")
     if header.get("version") != FORMAT_VERSION:
         raise ValueError(f"dataset {p}: format version {header.get('version')}, this code "
-                         f"reads version {FORMAT_VERSION}")
+                         f"reads version {FORMAT_VERSION}; rebuild it with regen dataset")
     if header.get("observation_names") != list(OBSERVATION_NAMES):
         raise ValueError(f"dataset {p}: recorded with another observation layout")
     if header.get("sha256") != _digest(arrays):
         raise ValueError(f"dataset {p}: checksum mismatch (incomplete or altered file)")
-    return Demonstrations(**arrays, env_kwargs=header["env_kwargs"],
+    return Demonstrations(**arrays, env=EnvConfig.from_dict(header["env"], f"dataset {p}"),
+                          augment_per_stage=int(header["augment_per_stage"]),
                           profile_seed=header.get("profile_seed"), path=str(p))
 
 
@@ -367,7 +321,7 @@ def export_minari(demos: Demonstrations, dataset_id: str) -> Any:
 
     import regen_env
 
-    env = gym.make(regen_env.ENV_ID, **demos.env_kwargs)
+    env = gym.make(regen_env.ENV_ID, **demos.env.to_dict())
     buffers = []
     for e in range(demos.n_episodes):
         a, b = demos.episode_starts[e], demos.episode_starts[e + 1]

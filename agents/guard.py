@@ -38,7 +38,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dp_expert.baselines import Controller, FixedBeta, n_stages, pedal_into
+from dp_expert.baselines import FixedBeta
+from dp_expert.rollout import Controller, n_stages
 from regen_env import kernel as K
 from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import Profile
@@ -94,9 +95,6 @@ def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
     cars = model.new_batch(2, profile.t_s.size)  # row 0: the car, row 1: its shadow
     model.load_copies(cars, np.arange(2), profile, initial_level)
     model.observe(cars)
-    n_scen = scenario_ends_mm(cars.obs[0], 0.0).size
-    cand = model.new_batch((model.n_levels + 1) * n_scen, max(profile.t_s.size, 2))
-    model.load_copies(cand, np.arange(cand.size), profile)  # the profile's conditions
     dt = model.preset.sim.control_interval_s
     plan = np.empty(n_stages(model, profile), dtype=np.int64)
     lead_j = 0.0
@@ -108,12 +106,12 @@ def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
             raise ValueError(f"controller: level {wanted} at t = {float(obs[K.OBS_T]):.2f} s "
                              f"of {profile.name!r} is outside [0, {model.n_levels - 1}]")
         levels = np.arange(min(wanted, fallback), max(wanted, fallback) + 1)
-        gain = _scenario_gains(model, cand, cars, levels, shadow, profile, dt)
+        gain = _scenario_gains(model, cars, levels, shadow, profile, dt)
         cars.command[:] = (levels[_safe_choice(levels, gain, lead_j, wanted, fallback,
                                                loss_factor)], shadow)
         model.step(cars)
         plan[k] = cars.applied[0]
-        lead_j += float(cars.out[0, K.O_BATT] - cars.out[1, K.O_BATT])
+        lead_j += float(cars.energy_j[0] - cars.energy_j[1])
     return plan
 
 
@@ -132,31 +130,25 @@ def _safe_choice(levels: np.ndarray, gain_j: np.ndarray, lead_j: float, wanted: 
     return int(safe[np.argmin(np.abs(levels[safe] - wanted))])
 
 
-def _scenario_gains(model: VehicleModel, cand: Batch, cars: Batch, levels: np.ndarray,
+def _scenario_gains(model: VehicleModel, cars: Batch, levels: np.ndarray,
                     shadow_level: int, profile: Profile, dt_s: float) -> np.ndarray:
     """Battery energy of each level minus the shadow's over the coming interval [J].
 
-    One batched kernel call: for each scenario, ``levels.size`` copies of the car and one
-    of the shadow, all on a two-point pedal from the present stroke to the scenario's end
-    (steering held at its present angle). One row per scenario. Shape: (S, levels.size).
+    One batch of branches (:meth:`regen_env.model.VehicleModel.branch`): for each scenario,
+    ``levels.size`` copies of the car and one of the shadow, all on a two-point pedal from
+    the present stroke to the scenario's end (steering held at its present angle). One row
+    per scenario. Shape: (S, levels.size).
     """
     obs = cars.obs[0]
     t0 = float(obs[K.OBS_T])
     t1 = min(t0 + dt_s, float(profile.t_s[-1]))
     ends = scenario_ends_mm(obs, t1 - t0)
     m, n_scen = levels.size, ends.size
-    rows = (m + 1) * n_scen
-    x_pts = np.full((cand.size, 2), float(obs[K.OBS_PEDAL]))  # rows past `rows`: held
-    x_pts[:rows, 1] = np.repeat(ends, m + 1)
-    pedal_into(cand, profile, np.array([t0, t1]), x_pts)
-    car_rows = np.ones(rows, bool)
-    car_rows[m::m + 1] = False
-    cand.state[:rows][car_rows] = cars.state[0]
-    cand.applied[:rows][car_rows] = levels[np.arange(rows)[car_rows] % (m + 1)]
-    cand.state[:rows][~car_rows] = cars.state[1]
-    cand.applied[:rows][~car_rows] = shadow_level
-    cand.command[:rows] = cand.applied[:rows]
-    cand.state[rows:, K.S_DONE] = 1.0
-    model.step(cand)
-    energy = cand.out[:rows, K.O_BATT].reshape(n_scen, m + 1)
+    states = np.tile(np.concatenate([np.repeat(cars.state[:1], m, axis=0), cars.state[1:2]]),
+                     (n_scen, 1))
+    applied = np.tile(np.r_[levels, shadow_level], n_scen)
+    strokes = np.column_stack([np.full(states.shape[0], float(obs[K.OBS_PEDAL])),
+                               np.repeat(ends, m + 1)])
+    energy, _ = model.branch(profile, states, applied, (np.array([t0, t1]), strokes))
+    energy = energy.reshape(n_scen, m + 1)
     return energy[:, :m] - energy[:, m:]

@@ -30,6 +30,7 @@ from torch.nn import functional as F
 
 from agents.base import PolicyAgent, run_episode
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
+from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import Profile
 from regen_env.sb3 import RegenBrakingSB3VecEnv
@@ -268,7 +269,7 @@ def _set_actor_trainable(policy: MaskableActorCriticPolicy, trainable: bool) -> 
             p.requires_grad_(trainable)
 
 
-def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config: PolicyConfig,
+def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfig,
              config: PPOConfig, validation: list[Profile], out_dir: str | Path,
              resume: bool = False, log: Callable[[str], None] | None = None,
              progress_bar: bool = True) -> tuple[dict, dict[str, Any]]:
@@ -280,11 +281,11 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     if not config.anchor_coef >= 0:
         raise ValueError(f"ppo.anchor_coef: must be >= 0, got {config.anchor_coef!r}")
     out = Path(out_dir)
-    coding = coding_for(env_kwargs, policy_config)
+    coding = coding_for(env, policy_config)
     # VecMonitor inside the scaling: TensorBoard's rollout/ep_rew_mean is in kJ
     venv = CodedActions(ScaleReward(VecMonitor(RegenBrakingSB3VecEnv(
-        config.n_envs, seed=config.seed, profile="random", **env_kwargs)), REWARD_SCALE),
-        coding)
+        config.n_envs, seed=config.seed, **env.replace(profile="random").to_dict())),
+        REWARD_SCALE), coding)
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if resume else None
     if latest is not None:
@@ -306,7 +307,7 @@ def finetune(init_state: dict | None, env_kwargs: dict[str, Any], policy_config:
     frozen.set_training_mode(False)
     if init_state is not None and config.anchor_coef > 0:
         model.anchor, model.anchor_coef = frozen, config.anchor_coef
-    eval_env = RegenBrakingEnv(**env_kwargs)
+    eval_env = RegenBrakingEnv(**env.to_dict())
     start_kj = evaluate_policy_kj(frozen, coding, eval_env, validation)
     keep = KeepBest(eval_env, coding, validation, config.eval_every, start_kj, start_policy,
                     log, config.min_gain if init_state is not None else 0.0)

@@ -38,15 +38,12 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
-from dp_expert.baselines import n_stages, replay, replay_many
-from regen_env import kernel as K
+from dp_expert.rollout import n_stages, replay, replay_many
+from regen_env.jit import njit
+from regen_env.levels import feasible_range, kernel_max_step, reachable_levels
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
-
-CHUNK_CELLS = 8192
-"""Cells simulated per kernel call (about 2 MB of state)."""
 
 INFEASIBLE_J = -1e18
 """Stage reward of an unreachable cell [J]: finite, so no NaN can arise."""
@@ -93,7 +90,7 @@ class DPResult:
     the best of the restarted search."""
 
 
-@njit(cache=True)
+@njit()
 def backward(rewards: np.ndarray, max_step: int) -> tuple[np.ndarray, np.ndarray]:
     """Backward recursion V[k, i] = max_{|j - i| <= D} R[k, j] + V[k + 1, j] (eq. 27-29).
 
@@ -115,7 +112,7 @@ def backward(rewards: np.ndarray, max_step: int) -> tuple[np.ndarray, np.ndarray
             decision[k, :] = best
             continue
         for i in range(n):
-            lo, hi = max(i - max_step, 0), min(i + max_step, n - 1)
+            lo, hi = feasible_range(i, n, max_step)
             best = lo
             for j in range(lo + 1, hi + 1):
                 if w[j] > w[best]:
@@ -138,10 +135,7 @@ def forward(decision: np.ndarray, initial_level: int) -> np.ndarray:
 def reachable(n_k: int, n_levels: int, max_step: int | None,
               initial_level: int) -> np.ndarray:
     """Levels reachable after each of n_k stages from the initial level. Shape: (K, N)."""
-    if max_step is None:
-        return np.ones((n_k, n_levels), dtype=bool)
-    k = np.arange(1, n_k + 1)[:, None]
-    return np.abs(np.arange(n_levels)[None, :] - initial_level) <= k * max_step
+    return reachable_levels(n_k, n_levels, max_step, initial_level)
 
 
 class DPSolver:
@@ -204,8 +198,7 @@ class DPSolver:
         seen: set[bytes] = {plan.tobytes()}
         for it in range(1, self.max_iterations + 1):
             rewards = self.stage_rewards(profile, states, reach)  # along `plan`'s trajectory
-            value, decision = backward(rewards, -1 if self.model.max_level_step is None
-                                       else self.model.max_level_step)
+            value, decision = backward(rewards, kernel_max_step(self.model.max_level_step))
             if not np.isfinite(value[0, initial_level]) or value[0, initial_level] <= \
                     INFEASIBLE_J / 2:
                 raise ValueError(f"profile {profile.name!r}: the DP found no feasible path")
@@ -254,30 +247,17 @@ class DPSolver:
 
     def replay(self, profile: Profile, plan: np.ndarray,
                initial_level: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """Simulate a plan with the env's kernel (see :func:`dp_expert.baselines.replay`)."""
+        """Simulate a plan with the env's kernel (see :func:`dp_expert.rollout.replay`)."""
         return replay(self.model, profile, plan, initial_level)
 
     def stage_rewards(self, profile: Profile, states: np.ndarray,
                       reach: np.ndarray) -> np.ndarray:
         """R[k, j] for every reachable cell, batched over cells. Shape: (K, N).
 
-        Cells go through the kernel in chunks of ``CHUNK_CELLS`` rows, which bounds memory
-        on fine grids.
+        Every cell (k, j) is one branch (:meth:`regen_env.model.VehicleModel.branch`): level
+        j applied from the trajectory's state at the start of stage k.
         """
         ks, js = np.nonzero(reach)
         rewards = np.full(reach.shape, INFEASIBLE_J)
-        batch = self.model.new_batch(min(ks.size, CHUNK_CELLS), profile.t_s.size)
-        self.model.load(batch, 0, profile)
-        batch.params[:] = batch.params[0]
-        batch.profile[:] = batch.profile[0]
-        for start in range(0, ks.size, CHUNK_CELLS):
-            k, j = ks[start:start + CHUNK_CELLS], js[start:start + CHUNK_CELLS]
-            m = k.size
-            batch.state[:m] = states[k]
-            batch.applied[:m] = j  # applied = commanded: the DP's transitions hold the limit
-            batch.command[:m] = j
-            if m < batch.size:
-                batch.state[m:, K.S_DONE] = 1.0  # unused rows of the last chunk
-            self.model.step(batch)
-            rewards[k, j] = batch.out[:m, K.O_BATT]
+        rewards[ks, js] = self.model.branch(profile, states[ks], js)[0]
         return rewards

@@ -11,14 +11,16 @@ import numpy as np
 from gymnasium import spaces
 
 from regen_env import kernel as K
+from regen_env.config import ACTION_TYPES, EnvConfig
+from regen_env.levels import feasible_levels
 from regen_env.model import Batch, SubstepTrace, VehicleModel, ledger_dict
-from regen_env.params import get_preset, with_overrides
 from regen_env.profiles import (
     MAX_DURATION_S,
     MAX_GRADE_RAD,
     MAX_MU,
     Profile,
-    resolve_profile,
+    profile_source,
+    random_profile,
 )
 
 OBSERVATION_NAMES = ("speed_mps", "pedal_mm", "pedal_rate_mm_per_s", "demand_torque_nm",
@@ -27,7 +29,8 @@ OBSERVATION_NAMES = ("speed_mps", "pedal_mm", "pedal_rate_mm_per_s", "demand_tor
                      "rear_em_limit_nm")
 """Names of the observation entries, in order (the table in the env docstring)."""
 
-ACTION_TYPES = ("discrete", "box")
+__all__ = ["ACTION_TYPES", "OBSERVATION_NAMES", "RegenBrakingEnv", "box_to_level",
+           "observation_bounds"]
 
 TRACE_MARGIN = 1024
 """Substeps a recording env keeps free before a step (an interval has about ten; a step's
@@ -48,14 +51,6 @@ def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
     # float32 rounding must not put a valid value outside: widen by one ulp
     return (np.nextafter(np.array(low, np.float32), np.float32(-np.inf)),
             np.nextafter(np.array(high, np.float32), np.float32(np.inf)))
-
-
-def build_model(preset: str, n_levels: int, max_level_step: int | None,
-                params: dict | None) -> VehicleModel:
-    """The model behind the env's keyword arguments (validated)."""
-    if not isinstance(preset, str):
-        raise ValueError(f"preset: must be a preset name, got {preset!r}")
-    return VehicleModel(with_overrides(get_preset(preset), params), n_levels, max_level_step)
 
 
 def box_to_level(value: float, n_levels: int) -> int:
@@ -155,20 +150,23 @@ class RegenBrakingEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, preset: str = "paper", profile: Any = 1, n_levels: int = 225,
-                 max_level_step: int | None = 3, params: dict | None = None,
-                 action_type: str = "discrete") -> None:
+    def __init__(self, preset: str = EnvConfig.preset, profile: Any = EnvConfig.profile,
+                 n_levels: int = EnvConfig.n_levels,
+                 max_level_step: int | None = EnvConfig.max_level_step,
+                 params: dict | None = None,
+                 action_type: str = EnvConfig.action_type) -> None:
         """Build the model and spaces; see the class docstring for the arguments."""
-        self.model = build_model(preset, n_levels, max_level_step, params)
-        if action_type not in ACTION_TYPES:
-            raise ValueError(f"action_type: must be one of {ACTION_TYPES}, got {action_type!r}")
+        self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
+                                action_type)
+        self.model = self.config.model
         self.action_type = action_type
         self.n_levels = self.model.n_levels
         self.action_space = (spaces.Discrete(self.n_levels) if action_type == "discrete"
                              else spaces.Box(-1.0, 1.0, (1,), np.float32))
         low, high = observation_bounds(self.model)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
-        self._fixed = self.model.fixed_profile(profile)
+        self._source = self.config.source
+        self.model.check_source(self._source)
         self._batch: Batch | None = None
         self._trace: SubstepTrace | None = None
         self.profile: Profile | None = None
@@ -180,8 +178,10 @@ class RegenBrakingEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         if "profile" in options:
-            self._fixed = self.model.fixed_profile(options["profile"])
-        self.profile = self._fixed or resolve_profile("random", self.np_random)
+            self._source = profile_source(options["profile"])
+            self.model.check_source(self._source)
+        self.profile = (self._source if isinstance(self._source, Profile)
+                        else random_profile(self.np_random, self._source))
         n = self.profile.t_s.size
         if self._batch is None or self._batch.profile.shape[2] < n:
             self._batch = self.model.new_batch(1, max(n, 16))
@@ -266,10 +266,7 @@ class RegenBrakingEnv(gym.Env):
 
     def action_masks(self) -> np.ndarray:
         """Levels the rate limit lets the next step reach (bool, shape (n_levels,))."""
-        d = self.model.max_level_step
-        if d is None or self._batch is None:
+        if self._batch is None:
             return np.ones(self.n_levels, dtype=bool)
-        i = int(self._batch.applied[0])
-        mask = np.zeros(self.n_levels, dtype=bool)
-        mask[max(i - d, 0):i + d + 1] = True
-        return mask
+        return feasible_levels(int(self._batch.applied[0]), self.n_levels,
+                               self.model.max_level_step)

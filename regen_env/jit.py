@@ -20,16 +20,18 @@ from typing import Any
 from numba import njit as _numba_njit
 from numba.core import config
 
-PHYSICS_MODULES = ("layout.py", "components.py", "powertrain.py", "integrator.py",
-                   "kernel.py", "jit.py")
-"""The modules whose compiled functions call each other, hence share one cache key."""
+PHYSICS_MODULES = ("regen_env/layout.py", "regen_env/components.py",
+                   "regen_env/powertrain.py", "regen_env/integrator.py", "regen_env/levels.py",
+                   "regen_env/kernel.py", "regen_env/jit.py", "dp_expert/dp.py")
+"""The modules (relative to the packages' parent) whose compiled functions call each other,
+hence share one cache key."""
 
 
 def _cache_dir() -> str:
-    here = Path(__file__).resolve().parent
+    root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     for name in PHYSICS_MODULES:
-        digest.update((here / name).read_bytes())
+        digest.update((root / name).read_bytes())
     key = digest.hexdigest()[:16]
     if os.environ.get("NUMBA_CACHE_DIR"):
         return str(Path(os.environ["NUMBA_CACHE_DIR"]) / "regen_env" / key)

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from regen_env import kernel as K
+from regen_env.levels import kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
-from regen_env.profiles import Profile, RandomProfileConfig, resolve_profile
+from regen_env.profiles import Profile, RandomProfileConfig
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,31 @@ class Batch:
     def size(self) -> int:
         """Number of cars B."""
         return self.state.shape[0]
+
+    @property
+    def stopped(self) -> np.ndarray:
+        """Which cars have stopped (their episode ended by the stop event). Shape: (B,)."""
+        return self.state[:, K.S_DONE] != 0.0
+
+    @property
+    def energy_j(self) -> np.ndarray:
+        """Battery energy each car stored in the last control interval [J]. Shape: (B,)."""
+        return self.out[:, K.O_BATT]
+
+
+def check_levels(n_levels: Any, max_level_step: Any) -> None:
+    """Validate the level grid: N an integer >= 2, D an integer >= 1 or None.
+
+    Raises:
+        ValueError: naming ``n_levels`` or ``max_level_step``.
+    """
+    if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) \
+            or n_levels < 2:
+        raise ValueError(f"n_levels: must be an integer >= 2, got {n_levels!r}")
+    if max_level_step is not None and (isinstance(max_level_step, bool) or not isinstance(
+            max_level_step, (int, np.integer)) or max_level_step < 1):
+        raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
+                         f"got {max_level_step!r}")
 
 
 @dataclass(frozen=True)
@@ -67,13 +93,7 @@ class VehicleModel:
 
     def __init__(self, preset: Preset, n_levels: int, max_level_step: int | None) -> None:
         """Validate the control settings and pack the preset."""
-        if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) \
-                or n_levels < 2:
-            raise ValueError(f"n_levels: must be an integer >= 2, got {n_levels!r}")
-        if max_level_step is not None and (isinstance(max_level_step, bool) or not isinstance(
-                max_level_step, (int, np.integer)) or max_level_step < 1):
-            raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
-                             f"got {max_level_step!r}")
+        check_levels(n_levels, max_level_step)
         self.preset = preset
         self.n_levels = int(n_levels)
         self.max_level_step = None if max_level_step is None else int(max_level_step)
@@ -113,7 +133,7 @@ class VehicleModel:
         row[K.P_ABS_USE] = v.abs_adhesion_use
         row[[K.P_NLEV, K.P_TLEV, K.P_DMAX]] = [
             self.n_levels, self.top_level_torque_nm,
-            -1 if self.max_level_step is None else self.max_level_step]
+            kernel_max_step(self.max_level_step)]
         for key, col in (("fmap_ns", K.P_FMAP_NS), ("fmap_nt", K.P_FMAP_NT),
                          ("fmap_off", K.P_FMAP_OFF), ("rmap_ns", K.P_RMAP_NS),
                          ("rmap_nt", K.P_RMAP_NT), ("rmap_off", K.P_RMAP_OFF),
@@ -141,19 +161,16 @@ class VehicleModel:
         return (v0, sc.mu if profile.mu is None else profile.mu,
                 sc.grade_rad if profile.grade_rad is None else profile.grade_rad, load)
 
-    def fixed_profile(self, spec: Any) -> Profile | None:
-        """The profile of an env's ``profile`` argument, checked now; None for "random".
+    def check_source(self, source: Profile | RandomProfileConfig) -> None:
+        """Reject a profile, or a generator's draws, that this model would reject at reset.
 
         Raises:
-            ValueError: for a spec :func:`regen_env.profiles.resolve_profile` rejects, or
-                conditions this model rejects (:meth:`conditions`, :meth:`check_random`).
+            ValueError: as :meth:`conditions` or :meth:`check_random`.
         """
-        if isinstance(spec, str) and spec == "random":
-            self.check_random(RandomProfileConfig())
-            return None
-        profile = resolve_profile(spec)
-        self.conditions(profile)
-        return profile
+        if isinstance(source, Profile):
+            self.conditions(source)
+        else:
+            self.check_random(source)
 
     def check_random(self, config: RandomProfileConfig) -> None:
         """Reject a random-profile generator whose draws the model would reject at reset.
@@ -245,10 +262,74 @@ class VehicleModel:
         """An empty substep trace for ``size`` cars of up to ``capacity`` substeps each."""
         return SubstepTrace(np.zeros((size, capacity, K.N_TRACE)), np.zeros(size, np.int64))
 
+    def branch(self, profile: Profile, states: np.ndarray, levels: np.ndarray,
+               pedal: tuple[np.ndarray, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """One control interval from each of many states, each with its own applied level.
+
+        The DP's stage rewards, the greedy candidates and the guard's scenarios are all such
+        branches: every row is simulated in one batched kernel call (in chunks of
+        ``BRANCH_CHUNK``), from a state of ``profile`` (a row of :meth:`replay`'s states or
+        of a batch's ``state``) with the level applied as it is (the caller's transitions
+        respect the rate limit).
+
+        Args:
+            profile: the profile the states come from (its conditions and pedal).
+            states: kernel state rows. Shape: (B, N_STATE).
+            levels: the applied level of each row. Shape: (B,).
+            pedal: instead of the profile's pedal, breakpoints (t_s (P,), stroke (P,) or
+                (B, P)) for the interval, the steering held at its value at t_s[0].
+
+        Returns:
+            (battery energy of the interval [J], shape (B,); the states after it, (B, N_STATE)).
+        """
+        states = np.asarray(states, np.float64)
+        levels = np.asarray(levels, np.int64)
+        n_rows = states.shape[0]
+        energy, after = np.empty(n_rows), np.empty_like(states)
+        n_pts = max(profile.t_s.size, 2 if pedal is None else pedal[0].size)
+        batch = self.new_batch(min(max(n_rows, 1), BRANCH_CHUNK), n_pts)
+        self.load_copies(batch, np.arange(batch.size), profile)
+        for start in range(0, n_rows, BRANCH_CHUNK):
+            rows = slice(start, min(start + BRANCH_CHUNK, n_rows))
+            m = rows.stop - rows.start
+            if pedal is not None:
+                strokes = np.broadcast_to(pedal[1], (n_rows, pedal[0].size))[rows]
+                _pedal_into(batch, profile, pedal[0], strokes, m)
+            batch.state[:m] = states[rows]
+            batch.state[m:, K.S_DONE] = 1.0  # unused rows of the last chunk stay as they are
+            batch.applied[:m] = levels[rows]
+            batch.command[:m] = levels[rows]
+            self.step(batch)
+            energy[rows] = batch.out[:m, K.O_BATT]
+            after[rows] = batch.state[:m]
+        return energy, after
+
     def observe(self, batch: Batch) -> None:
         """Fill batch.obs from the current state (at reset)."""
         K.observe(batch.state, batch.applied, batch.params, batch.profile, self.tables,
                   batch.obs)
+
+
+BRANCH_CHUNK = 8192
+"""Rows of :meth:`VehicleModel.branch` simulated per kernel call (about 2 MB of state), which
+bounds memory on fine DP grids."""
+
+
+def _pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndarray,
+                m: int) -> None:
+    """Give the first ``m`` rows a hypothetical pedal: breakpoints t_pts (P,), x_pts (m, P).
+
+    The steering is held at the true profile's angle at t_pts[0] (the present).
+    """
+    p = t_pts.size
+    batch.profile[:m, 0, :] = t_pts[-1]  # the padding repeats the last point, as load does
+    batch.profile[:m, 1, :] = x_pts[:, -1:]
+    batch.profile[:m, 0, :p] = t_pts
+    batch.profile[:m, 1, :p] = x_pts
+    batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else float(
+        np.interp(t_pts[0], profile.t_s, profile.steer_rad))
+    batch.params[:m, K.P_NPTS] = p
 
 
 def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,

@@ -34,6 +34,7 @@ from regen_env.layout import (
     P_SOC_N,
     P_SOC_OFF,
 )
+from regen_env.levels import feasible_range
 
 
 # --- eq. 20-23: electric machines ----------------------------------------------------------
@@ -154,11 +155,12 @@ def charge_current(p_w: float, u_oc: float, r_chg: float) -> float:
 # --- section 2.4: allocator ---------------------------------------------------------------
 @njit()
 def rate_limit(command: int, previous: int, n_levels: int, max_step: int) -> int:
-    """Applied level: the command moved at most ``max_step`` from ``previous`` (eq. 27-28)."""
-    level = min(max(command, 0), n_levels - 1)
-    if max_step >= 0:
-        level = min(max(level, previous - max_step), previous + max_step)
-    return level
+    """Applied level: the command clamped to what may follow ``previous`` (eq. 27-28).
+
+    The rule is :func:`regen_env.levels.feasible_range`.
+    """
+    lo, hi = feasible_range(previous, n_levels, max_step)
+    return min(max(command, lo), hi)
 
 
 @njit()

@@ -17,9 +17,11 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
-from regen_env.env import ACTION_TYPES, box_to_level, build_model, observation_bounds
+from regen_env.config import EnvConfig
+from regen_env.env import box_to_level, observation_bounds
+from regen_env.levels import feasible_levels
 from regen_env.model import ledger_dict
-from regen_env.profiles import Profile, resolve_profile
+from regen_env.profiles import Profile, profile_source, random_profile
 
 MAX_PROFILE_POINTS = 512
 """Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
@@ -35,15 +37,17 @@ class RegenBrakingVectorEnv(VectorEnv):
 
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, preset: str = "paper", profile: Any = 1,
-                 n_levels: int = 225, max_level_step: int | None = 3,
-                 params: dict | None = None, action_type: str = "discrete") -> None:
+    def __init__(self, num_envs: int = 1, preset: str = EnvConfig.preset,
+                 profile: Any = EnvConfig.profile, n_levels: int = EnvConfig.n_levels,
+                 max_level_step: int | None = EnvConfig.max_level_step,
+                 params: dict | None = None,
+                 action_type: str = EnvConfig.action_type) -> None:
         """Build the model, spaces and batch; see ``RegenBrakingEnv`` for the arguments."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
-        if action_type not in ACTION_TYPES:
-            raise ValueError(f"action_type: must be one of {ACTION_TYPES}, got {action_type!r}")
-        self.model = build_model(preset, n_levels, max_level_step, params)
+        self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
+                                action_type)
+        self.model = self.config.model
         self.num_envs = num_envs
         self.n_levels = self.model.n_levels
         self.action_type = action_type
@@ -53,9 +57,10 @@ class RegenBrakingVectorEnv(VectorEnv):
                                     else spaces.Box(-1.0, 1.0, (1,), np.float32))
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._fixed = self.model.fixed_profile(profile)
-        width = MAX_PROFILE_POINTS if self._fixed is None else max(MAX_PROFILE_POINTS,
-                                                                    self._fixed.t_s.size)
+        self._source = self.config.source
+        self.model.check_source(self._source)
+        width = MAX_PROFILE_POINTS if not isinstance(self._source, Profile) else max(
+            MAX_PROFILE_POINTS, self._source.t_s.size)
         self._batch = self.model.new_batch(num_envs, width)
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
@@ -76,14 +81,15 @@ class RegenBrakingVectorEnv(VectorEnv):
     # --- shared with the SB3 adapter ------------------------------------------------------
     def load_rows(self, rows: np.ndarray | range) -> None:
         """Start a new episode in the given sub-envs (new random profile if random)."""
-        if self._fixed is not None:
-            self._fit(self._fixed.t_s.size)
-            self.model.load_copies(self._batch, np.asarray(rows), self._fixed)
+        source = self._source
+        if isinstance(source, Profile):
+            self._fit(source.t_s.size)
+            self.model.load_copies(self._batch, np.asarray(rows), source)
             for i in rows:
-                self.profiles[i] = self._fixed
+                self.profiles[i] = source
             return
         for i in rows:
-            prof = resolve_profile("random", self._rngs[i])
+            prof = random_profile(self._rngs[i], source)
             self.profiles[i] = prof
             self._fit(prof.t_s.size)
             self.model.load(self._batch, int(i), prof)
@@ -167,7 +173,8 @@ class RegenBrakingVectorEnv(VectorEnv):
             seeds = seed if isinstance(seed, list) else [seed + i for i in range(self.num_envs)]
             self._rngs = [np.random.default_rng(s) for s in seeds]
         if options and "profile" in options:
-            self._fixed = self.model.fixed_profile(options["profile"])
+            self._source = profile_source(options["profile"])
+            self.model.check_source(self._source)
         self.load_rows(range(self.num_envs))
         self._autoreset[:] = False
         self.model.observe(self._batch)
@@ -185,8 +192,4 @@ class RegenBrakingVectorEnv(VectorEnv):
 
     def action_masks(self) -> np.ndarray:
         """Rate-feasible levels of every sub-env. Shape: (num_envs, n_levels), bool."""
-        d = self.model.max_level_step
-        if d is None:
-            return np.ones((self.num_envs, self.n_levels), dtype=bool)
-        grid = np.arange(self.n_levels)[None, :]
-        return np.abs(grid - self._batch.applied[:, None]) <= d
+        return feasible_levels(self._batch.applied, self.n_levels, self.model.max_level_step)

@@ -34,6 +34,7 @@ def _digest(*arrays: np.ndarray) -> str:
 def reproduction() -> dict[str, Any]:
     """Energies and plans of ``regen reproduce``'s agents on the paper's scenarios."""
     from agents.base import make_agent
+    from regen_env.config import EnvConfig
     from regen_env.env import RegenBrakingEnv
     from regen_env.profiles import paper_profile
     from train.reproduce import REPRO_AGENTS, SENSITIVITY_STEPS, evaluate_profile, sensitivity
@@ -46,7 +47,7 @@ def reproduction() -> dict[str, Any]:
         entry, _ = evaluate_profile(envs, prof, agents)
         out[prof.name] = {name: {"battery_kj": run["battery_kj"], "levels": run["levels"]}
                           for name, run in entry["agents"].items()}
-    sens = sensitivity(profiles, 225, lambda: None)
+    sens = sensitivity(profiles, EnvConfig(), lambda: None)
     out["sensitivity"] = {f"{r['max_level_step']}/{r['profile']}": r["dp_kj"] for r in sens}
     assert len(sens) == len(SENSITIVITY_STEPS) * len(profiles)
     return out
@@ -58,13 +59,14 @@ def learning() -> dict[str, Any]:
 
     from agents.dataset import build_dataset, load_dataset
     from agents.policy import BCConfig, coding_for, train_bc
+    from regen_env.config import EnvConfig
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = build_dataset(Path(tmp) / "demos.npz", 24, seed=11, env_kwargs=ENV_KWARGS,
-                             workers=1)
+        path = build_dataset(Path(tmp) / "demos.npz", 24, seed=11,
+                             env=EnvConfig(**ENV_KWARGS), workers=1)
         demos = load_dataset(path)
     policy, _ = train_bc(demos, BCConfig(epochs=4, seed=0))
-    coding = coding_for(ENV_KWARGS, BCConfig().policy)
+    coding = coding_for(EnvConfig(**ENV_KWARGS), BCConfig().policy)
     obs = demos.obs[:40]
     with torch.no_grad():
         dist = policy.get_distribution(policy.obs_to_tensor(obs)[0],

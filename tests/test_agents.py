@@ -15,20 +15,20 @@ import pytest
 import torch
 
 from agents.base import AGENT_NAMES, GUARDED, make_agent, run_episode
+from agents.bc import _soft_target_loss
 from agents.dataset import (
     FORMAT_VERSION,
     Q_UNREACHABLE_KJ,
     Demonstrations,
     build_dataset,
     load_dataset,
-    neighbour_regrets,
     record_episode,
     save_dataset,
 )
+from agents.diagnostics import neighbour_regrets
 from agents.policy import (
     ActionCoding,
     BCConfig,
-    _soft_target_loss,
     bc_accuracy,
     bc_regret_kj,
     coded_action_values,
@@ -43,25 +43,27 @@ from agents.policy import (
 from agents.ppo import AnchoredPPO, PPOConfig, finetune
 from dp_expert.dp import DPSolver
 from regen_env import kernel as K
+from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import random_profiles, save_profiles
 from train.figures import trace_profiles
 from train.schema import validate_results
 
-ENV_KWARGS = {"max_level_step": 3, "n_levels": 225}
+ENV = EnvConfig(max_level_step=3)
+ENV_KWARGS = ENV.to_dict()
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("ds") / "demos.npz"
-    return build_dataset(path, 24, seed=11, env_kwargs=ENV_KWARGS, workers=1)
+    return build_dataset(path, 24, seed=11, env=ENV, workers=1)
 
 
 @pytest.fixture(scope="module")
 def bc(dataset: Path, tmp_path_factory: pytest.TempPathFactory):
     demos = load_dataset(dataset)
     policy, metrics = train_bc(demos, BCConfig(epochs=25, seed=0))
-    out = save_policy(policy, tmp_path_factory.mktemp("bc") / "bc", demos.env_kwargs,
+    out = save_policy(policy, tmp_path_factory.mktemp("bc") / "bc", demos.env,
                       BCConfig().policy)
     return policy, metrics, out
 
@@ -70,7 +72,7 @@ def bc(dataset: Path, tmp_path_factory: pytest.TempPathFactory):
 def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
     demos = load_dataset(dataset)
     assert demos.n_episodes == 24
-    assert demos.env_kwargs == ENV_KWARGS
+    assert demos.env == ENV.replace(profile="random")
     env = RegenBrakingEnv(**ENV_KWARGS)
     levels_coding = ActionCoding(225, 3, delta=False)  # the masks BC derives from obs
     for e, prof in list(enumerate(random_profiles(24, 11)))[:4]:
@@ -142,7 +144,7 @@ def test_interrupted_or_altered_dataset_does_not_load(dataset: Path, tmp_path: P
 
     monkeypatch.setattr(os, "replace", crash)
     with pytest.raises(KeyboardInterrupt):
-        save_dataset(target, episodes, ENV_KWARGS)
+        save_dataset(target, episodes, ENV)
     monkeypatch.undo()
     assert not target.exists()
     assert not list(tmp_path.glob(".interrupted.npz.*"))  # no temp file left behind
@@ -243,7 +245,7 @@ def _aliased_demos() -> Demonstrations:
         episode_starts=np.arange(4), dp_kj=np.ones(3),
         final_obs=obs, q_kj=q, aug_obs=empty, aug_actions=np.zeros(0, np.int64),
         aug_rows=np.zeros(0, np.int64),
-        env_kwargs={"n_levels": 5, "max_level_step": None})
+        env=EnvConfig(n_levels=5, max_level_step=None))
 
 
 def test_dataset_regenerates_its_profiles(dataset: Path) -> None:
@@ -261,7 +263,7 @@ def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Pa
                                                                      bc) -> None:
     demos = load_dataset(dataset)
     policy = bc[0]
-    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    coding = coding_for(demos.env, BCConfig().policy)
     obs, rows = visited_states(policy, coding, demos, demos.profiles())
     assert np.unique(rows).size == rows.size <= demos.obs.shape[0]
     # each state is labelled by its own episode's stage: the same time as the DP's
@@ -281,11 +283,12 @@ def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Pa
 
 
 def test_bc_labelling_follows_the_rate_limit() -> None:
-    limited = BCConfig().resolved({"max_level_step": 3})
-    free = BCConfig().resolved({"max_level_step": None})
+    limited = BCConfig().resolved(EnvConfig(max_level_step=3))
+    free = BCConfig().resolved(EnvConfig(max_level_step=None))
     assert (limited.dagger_rounds, limited.off_path_weight) == (1, 0.0)
     assert (free.dagger_rounds, free.off_path_weight) == (0, 1 / 8)
-    mine = BCConfig(dagger_rounds=2, off_path_weight=0.5).resolved({"max_level_step": None})
+    mine = BCConfig(dagger_rounds=2, off_path_weight=0.5).resolved(
+        EnvConfig(max_level_step=None))
     assert (mine.dagger_rounds, mine.off_path_weight) == (2, 0.5)  # explicit values stay
 
 
@@ -319,14 +322,14 @@ def test_neighbour_regrets_by_hand() -> None:
     np.testing.assert_allclose(mean, [3.0, 2.5])
     assert far == pytest.approx(0.2)
     # a rate limit of 1 from level 0: level 4 is out of reach, the best is over {0, 1}
-    limited = dataclasses.replace(demos, env_kwargs={"n_levels": 5, "max_level_step": 1})
+    limited = dataclasses.replace(demos, env=EnvConfig(n_levels=5, max_level_step=1))
     mean, _ = neighbour_regrets(limited, query, [0, 1, 4], k=2)
     np.testing.assert_allclose(mean, [(0 + 1) / 2, (5 + 0) / 2, np.nan])
 
 
 def test_cost_sensitive_bc_picks_what_is_good_in_every_future() -> None:
     demos = _aliased_demos()
-    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    coding = coding_for(demos.env, BCConfig().policy)
     picks = {}
     for tau in (None, 0.3):
         policy, metrics = train_bc(demos, BCConfig(epochs=300, q_temperature_kj=tau))
@@ -376,7 +379,7 @@ def test_expected_regret_loss_avoids_the_costly_gamble() -> None:
         terminations=np.array([True] * 5), truncations=np.array([False] * 5),
         episode_starts=np.arange(6), dp_kj=np.ones(5),
         final_obs=obs, q_kj=q)
-    coding = coding_for(demos.env_kwargs, BCConfig().policy)
+    coding = coding_for(demos.env, BCConfig().policy)
     picks = {}
     for loss in ("cross_entropy", "expected_regret"):
         policy, metrics = train_bc(demos, BCConfig(epochs=300, target_loss=loss))
@@ -391,7 +394,7 @@ def test_expected_regret_loss_avoids_the_costly_gamble() -> None:
 def test_bc_fits_the_dp_and_beats_a_random_policy(dataset: Path, bc) -> None:
     policy, metrics, _ = bc
     demos = load_dataset(dataset)
-    coding = coding_for(ENV_KWARGS, BCConfig().policy)
+    coding = coding_for(ENV, BCConfig().policy)
     # Many DP decisions are ties (a level above what the front axle can use changes
     # nothing). Cloning the DP's labels reaches 0.6 exact accuracy (chance: 1/7 under the
     # D = 3 mask); the cost-sensitive default spreads over the ties, so it is held to picking
@@ -428,19 +431,19 @@ def test_bc_fits_the_dp_and_beats_a_random_policy(dataset: Path, bc) -> None:
 
 def test_save_load_gives_identical_predictions(dataset: Path, bc) -> None:
     policy, _, path = bc
-    loaded, meta = load_policy(path, ENV_KWARGS)
+    loaded, meta = load_policy(path, ENV)
     demos = load_dataset(dataset)
-    masks = coding_for(ENV_KWARGS, BCConfig().policy).masks(demos.obs)
+    masks = coding_for(ENV, BCConfig().policy).masks(demos.obs)
     a, _ = policy.predict(demos.obs, deterministic=True, action_masks=masks)
     b, _ = loaded.predict(demos.obs, deterministic=True, action_masks=masks)
     np.testing.assert_array_equal(a, b)
-    assert meta["env_kwargs"] == ENV_KWARGS
+    assert EnvConfig.from_dict(meta["env"]).diff(ENV, MODEL_FIELDS) == []
 
 
 def test_policy_for_another_layout_is_refused(bc, tmp_path: Path) -> None:
     _, _, path = bc
     with pytest.raises(ValueError, match="n_levels"):
-        load_policy(path, {"n_levels": 11})
+        load_policy(path, EnvConfig(n_levels=11))
     meta = json.loads((Path(path) / "policy.json").read_text())
     foreign = tmp_path / "foreign"
     foreign.mkdir()
@@ -449,8 +452,8 @@ def test_policy_for_another_layout_is_refused(bc, tmp_path: Path) -> None:
         meta | {"observation_names": ["speed_mps"]}))
     with pytest.raises(ValueError, match="foreign.*observation layout"):
         load_policy(foreign)
-    (foreign / "policy.json").write_text(json.dumps(meta | {"env_kwargs": {
-        "n_levels": 11, "max_level_step": None}}))
+    (foreign / "policy.json").write_text(json.dumps(meta | {"env": EnvConfig(
+        n_levels=11, max_level_step=None).to_dict()}))
     with pytest.raises(ValueError, match="foreign.*policy.pt"):
         load_policy(foreign)  # 7 level-change actions do not fit an 11-level head
     with pytest.raises(ValueError, match="nowhere"):
@@ -533,16 +536,16 @@ def test_anchor_term_keeps_ppo_near_bc(dataset: Path, bc, tmp_path: Path) -> Non
     policy, _, _ = bc
     demos = load_dataset(dataset)
     pconf = BCConfig().policy
-    masks = coding_for(ENV_KWARGS, pconf).masks(demos.obs)
+    masks = coding_for(ENV, pconf).masks(demos.obs)
     kl = {}
     for coef in (0.0, 30.0):
         cfg = PPOConfig(total_timesteps=4096, n_envs=8, n_steps=64, batch_size=128,
                         n_epochs=4, learning_rate=3e-3, clip_range=0.3, target_kl=None,
                         value_warmup_steps=0, eval_every=10**9, checkpoint_every=10**9,
                         anchor_coef=coef, min_gain=-1.0)  # -1: return the final policy
-        state, _ = finetune(policy.state_dict(), ENV_KWARGS, pconf, cfg,
+        state, _ = finetune(policy.state_dict(), ENV, pconf, cfg,
                             random_profiles(1, 7), tmp_path / str(coef), progress_bar=False)
-        tuned = make_policy(ENV_KWARGS, pconf)
+        tuned = make_policy(ENV, pconf)
         tuned.load_state_dict(state)
         kl[coef] = _kl_to(policy, tuned, demos.obs, masks)
     assert kl[30.0] < 0.5 * kl[0.0], kl

@@ -17,7 +17,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dp_expert import dp
 from dp_expert.baselines import (
     FixedBeta,
     IdealBeta,
@@ -31,7 +30,7 @@ from dp_expert.baselines import (
 )
 from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
 from regen_env import kernel as K
-from regen_env.model import Batch, VehicleModel
+from regen_env.model import BRANCH_CHUNK, Batch, VehicleModel
 from regen_env.params import get_preset, with_overrides
 from regen_env.profiles import FAMILIES, Profile, paper_profile, random_profile, random_profiles
 
@@ -517,7 +516,7 @@ def test_initial_plan_of_wrong_length() -> None:
 
 def test_stage_rewards_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
     n, n_k = 2000, 5
-    assert n * n_k > dp.CHUNK_CELLS  # at least two kernel calls
+    assert n * n_k > BRANCH_CHUNK  # at least two kernel calls
     model = VehicleModel(PAPER, n, None)
     solver = DPSolver(model)
     plan = np.array([0, 700, 1400, 300, 1999])
@@ -533,14 +532,14 @@ def test_stage_rewards_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(model, "new_batch", recording_new_batch)
     rewards = solver.stage_rewards(PRESS_RELEASE, states, reachable(n_k, n, None, 0))
     monkeypatch.undo()
-    assert sizes and max(sizes) <= dp.CHUNK_CELLS  # memory bounded by the chunk
+    assert sizes and max(sizes) <= BRANCH_CHUNK  # memory bounded by the chunk
     assert rewards.shape == (n_k, n) and np.all(np.isfinite(rewards))
     assert np.all(rewards > FEASIBLE)
     assert np.ptp(rewards[2]) > 1e3  # the level matters
 
     # Cells around the chunk boundary and at the corners, each as the last stage of a
     # single-car replay that follows the plan up to that stage.
-    k_edge, j_edge = divmod(dp.CHUNK_CELLS, n)
+    k_edge, j_edge = divmod(BRANCH_CHUNK, n)
     cells = [(0, 0), (1, n - 1), (2, 1000), (3, 7), (k_edge, j_edge - 1), (k_edge, j_edge),
              (n_k - 1, n - 1)]
     for k, j in cells:

@@ -12,6 +12,7 @@ from agents.base import GuardedAgent, make_agent, run_episode
 from agents.guard import PEDAL_ENDS_MM, _safe_choice, guarded_plan, scenario_ends_mm
 from dp_expert.baselines import FixedBeta, controller_plan, replay
 from regen_env import kernel as K
+from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
@@ -139,9 +140,10 @@ def test_guard_refuses_a_rate_limit(tmp_path: Path) -> None:
     save_profiles(path, [LOSING[1]])
     with pytest.raises(ValueError, match="max_front_guarded.*rate limit"):
         evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
-                 max_level_step=3, figures=False, log=lambda _: None)
+                 env=EnvConfig(max_level_step=3), figures=False, log=lambda _: None)
     results = evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
-                       max_level_step=None, figures=False, log=lambda _: None)
+                       env=EnvConfig(max_level_step=None), figures=False,
+                       log=lambda _: None)
     runs = results["profiles"][0]["agents"]
     assert runs["max_front_guarded"]["battery_kj"] >= runs["fixed_beta"]["battery_kj"]
     assert json.loads((tmp_path / "o" / "results.json").read_text())["summary"]

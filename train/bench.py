@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import regen_env
+from regen_env.config import EnvConfig
 
 FIRST_STEP_SNIPPET = (
     "import time; t = time.perf_counter(); import gymnasium as gym; import regen_env; "
@@ -83,10 +84,11 @@ def dp_solve_s(n_levels: int, max_level_step: int | None, params: dict | None = 
                profile: Any = 1) -> tuple[float, int, int]:
     """(seconds, stages, iterations) of one DP solve, stage rewards included."""
     from dp_expert.dp import DPSolver
-    from regen_env.env import build_model
+    from regen_env.config import EnvConfig
     from regen_env.profiles import resolve_profile
 
-    model = build_model("paper", n_levels, max_level_step, params)
+    model = EnvConfig(n_levels=n_levels, max_level_step=max_level_step,
+                      params=params or {}).model
     prof = resolve_profile(profile)
     solver = DPSolver(model)
     t0 = time.perf_counter()
@@ -114,8 +116,9 @@ def run_dp_bench(repeats: int = 5) -> dict[str, float]:
     episode_s(ours)
     res: dict[str, float] = {}
     res["episode_s"] = float(np.median([episode_s(ours) for _ in range(repeats * 4)]))
-    dp_solve_s(225, 3)
-    solves = [dp_solve_s(225, 3) for _ in range(repeats)]
+    n, d = EnvConfig.n_levels, EnvConfig.max_level_step  # the paper's grid, the defaults
+    dp_solve_s(n, d)
+    solves = [dp_solve_s(n, d) for _ in range(repeats)]
     res["dp_paper_s"] = float(np.median([s[0] for s in solves]))
     res["dp_paper_iterations"] = float(solves[0][2])
     res["dp_paper_ratio"] = res["dp_paper_s"] / res["episode_s"]
@@ -133,10 +136,10 @@ def guard_decision_s(repeats: int = 3) -> float:
     cost (a network forward pass for a learned agent) is not included.
     """
     from agents.guard import guarded_plan
-    from regen_env.env import build_model
+    from regen_env.config import EnvConfig
     from regen_env.profiles import resolve_profile
 
-    model = build_model("paper", 225, None, None)
+    model = EnvConfig(max_level_step=None).model
     prof = resolve_profile(1)
     top = model.n_levels - 1
     times = []

@@ -10,15 +10,43 @@ from pathlib import Path
 from typing import Any
 
 
-def _rate_limit(args: argparse.Namespace) -> int | None:
-    return None if args.no_rate_limit else args.max_level_step
+def _env(args: argparse.Namespace, base: Any = None) -> Any:
+    """The env config of the command line: ``base`` (the defaults) with the options given."""
+    from regen_env.config import EnvConfig
+
+    env = base if base is not None else EnvConfig()
+    changes: dict[str, Any] = {}
+    if args.preset is not None:
+        changes["preset"] = args.preset
+    if args.n_levels is not None:
+        changes["n_levels"] = args.n_levels
+    if args.no_rate_limit:
+        changes["max_level_step"] = None
+    elif args.max_level_step is not None:
+        changes["max_level_step"] = args.max_level_step
+    if args.param:
+        changes["params"] = dict(env.params) | dict(args.param)
+    return env.replace(**changes) if changes else env
+
+
+def _param(text: str) -> tuple[str, Any]:
+    """``PATH=VALUE`` of --param: VALUE as JSON (a number, true, null, a list) or a string."""
+    import json
+
+    path, sep, value = text.partition("=")
+    if not sep or not path.strip():
+        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, e.g. vehicle.mass_kg=1800, "
+                                         f"got {text!r}")
+    try:
+        return path.strip(), json.loads(value)
+    except ValueError:
+        return path.strip(), value
 
 
 def _reproduce(args: argparse.Namespace) -> None:
     from train.reproduce import reproduce
 
-    reproduce(args.out, max_level_step=_rate_limit(args), n_levels=args.n_levels,
-              figures=not args.no_figures)
+    reproduce(args.out, env=_env(args), figures=not args.no_figures)
 
 
 def _profiles(args: argparse.Namespace) -> None:
@@ -41,10 +69,9 @@ def _dataset(args: argparse.Namespace) -> None:
 
     cfg = dataclasses.replace(TrainConfig(), **_given(
         dataset_episodes=args.episodes, train_seed=args.seed, workers=args.workers))
-    kwargs = {"max_level_step": _rate_limit(args), "n_levels": args.n_levels}
     with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
-        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed, kwargs,
-                             cfg.workers, progress=bar.update)
+        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed,
+                             _env(args, cfg.env), cfg.workers, progress=bar.update)
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:
@@ -68,14 +95,20 @@ def _bc(args: argparse.Namespace) -> None:
         f"epoch {m['epoch']}: loss {m['loss_pi']:.3f}, accuracy {m['accuracy']:.3f}, "
         f"optimal {m['optimal_rate']:.3f}, "
         f"regret {m['regret_kj']:.3f} kJ"))
-    save_policy(policy, args.out, demos.env_kwargs, config.policy, {"metrics": metrics})
+    save_policy(policy, args.out, demos.env, config.policy, {"metrics": metrics})
     print(f"saved the BC policy to {args.out}")
 
 
 def _ppo(args: argparse.Namespace) -> None:
     import json
 
-    from agents.policy import load_policy, make_policy, policy_config, save_policy
+    from agents.policy import (
+        checkpoint_env,
+        load_policy,
+        make_policy,
+        policy_config,
+        save_policy,
+    )
     from agents.ppo import PPOConfig, finetune
     from regen_env.profiles import random_profiles
     from train.pipeline import TrainConfig
@@ -87,11 +120,12 @@ def _ppo(args: argparse.Namespace) -> None:
     split = dataclasses.replace(TrainConfig(), **_given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
     validation = random_profiles(split.validation_episodes, split.validation_seed)
-    state, report = finetune(init.state_dict(), meta["env_kwargs"], pconf, config,
+    env = checkpoint_env(meta, f"policy {args.init}")
+    state, report = finetune(init.state_dict(), env, pconf, config,
                              validation, Path(args.out) / "run", resume=args.resume, log=print)
-    policy = make_policy(meta["env_kwargs"], pconf)
+    policy = make_policy(env, pconf)
     policy.load_state_dict(state)
-    save_policy(policy, args.out, meta["env_kwargs"], pconf, {"report": report})
+    save_policy(policy, args.out, env, pconf, {"report": report})
     print(json.dumps({k: v for k, v in report.items() if k != "history"}))
 
 
@@ -99,8 +133,7 @@ def _train(args: argparse.Namespace) -> None:
     from train.pipeline import load_config, run_training
 
     config = load_config(args.config)
-    if args.no_rate_limit or args.max_level_step is not None:
-        config = dataclasses.replace(config, max_level_step=_rate_limit(args))
+    config = dataclasses.replace(config, env=_env(args, config.env))
     report = run_training(args.out, config, resume=args.resume)
     print(f"done in {report['seconds']:.0f} s; models in {args.out}")
 
@@ -109,8 +142,7 @@ def _evaluate(args: argparse.Namespace) -> None:
     from train.evaluate import evaluate
 
     evaluate(args.profiles, [a.strip() for a in args.agents.split(",") if a.strip()],
-             args.out, models_dir=args.models, max_level_step=_rate_limit(args),
-             n_levels=args.n_levels, figures=not args.no_figures)
+             args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures)
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -123,11 +155,18 @@ def _bench(args: argparse.Namespace) -> None:
         write_json_atomic(Path(args.json), res)
 
 
-def _env_args(p: argparse.ArgumentParser, default_d: int | None = 3) -> None:
-    p.add_argument("--max-level-step", type=int, default=default_d,
-                   help="rate limit D in levels per interval (default 3, the paper's)")
+def _env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
+    """The env options; each left out keeps ``where``'s value."""
+    p.add_argument("--preset", help=f"parameter preset (default: {where}.preset)")
+    p.add_argument("--param", action="append", type=_param, metavar="PATH=VALUE",
+                   help="override a preset value, e.g. --param vehicle.mass_kg=1800 "
+                        "(repeatable)")
+    p.add_argument("--max-level-step", type=int,
+                   help=f"rate limit D in levels per interval (default: "
+                        f"{where}.max_level_step, the paper's 3)")
     p.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
-    p.add_argument("--n-levels", type=int, default=225, help="front torque levels N")
+    p.add_argument("--n-levels", type=int, help=f"front torque levels N (default: "
+                                                 f"{where}.n_levels)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -193,9 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")
     p.add_argument("--out", required=True, help="output directory (models, logs)")
     p.add_argument("--config", help="YAML file overriding the default TrainConfig")
-    p.add_argument("--max-level-step", type=int, default=None,
-                   help="override the config's rate limit D")
-    p.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
+    _env_args(p, "the config's env")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.set_defaults(func=_train)
     p = sub.add_parser("evaluate", help="agents on a profile file: results.json, figures")

@@ -8,40 +8,55 @@ from pathlib import Path
 from typing import Any
 
 from agents.base import GuardedAgent, make_agent
+from agents.checkpoints import checkpoint_env
+from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import load_profiles
-from train.reproduce import evaluate_profile, summarize, write_json_atomic
+from train.scoring import dp_warning, evaluate_profile, summarize, summary_table, write_json_atomic
 
 
 def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
              out_dir: str | os.PathLike, models_dir: str | os.PathLike | None = None,
-             max_level_step: int | None = 3, n_levels: int = 225, figures: bool = True,
+             env: EnvConfig | None = None, figures: bool = True,
              log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the agents; write results.json (SPEC 4), traces.json and figures.
+    """Run the agents; write results.json, traces.json and figures.
+
+    Args:
+        profiles_file: the profiles (JSON or CSV).
+        agent_names: agents (``agents.base.AGENT_NAMES``).
+        out_dir: where the files go.
+        models_dir: a directory written by ``regen train``, for the learned agents.
+        env: the env the agents run in (its profile is replaced by each profile in turn);
+            the default config by default. ``fixed_beta_free`` runs it without a rate limit.
+        figures: whether to draw the figures.
+        log: where the tables go.
 
     Raises:
         ValueError: for a profile file the env rejects, an unknown agent, or a learned
-            agent whose checkpoint is missing or made for another env layout.
+            agent whose checkpoint is missing or made for another env (the message names
+            the fields that differ).
     """
     from tqdm import tqdm
 
+    env = env or EnvConfig()
     profiles = load_profiles(profiles_file)
-    envs = {True: RegenBrakingEnv(max_level_step=max_level_step, n_levels=n_levels),
-            False: RegenBrakingEnv(max_level_step=None, n_levels=n_levels)}
+    envs = {True: RegenBrakingEnv(**env.to_dict()),
+            False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
     for prof in profiles:
         envs[True].model.conditions(prof)  # reject bad payloads before any work
     agents = [make_agent(name, models_dir) for name in agent_names]
     guarded = [a.name for a in agents if isinstance(a, GuardedAgent)]
-    if guarded and max_level_step is not None:
+    if guarded and env.max_level_step is not None:
         raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
-                         f"limit (--no-rate-limit), got max_level_step={max_level_step}")
-    _check_models(agents, max_level_step, n_levels, models_dir)
+                         f"limit (--no-rate-limit), got max_level_step={env.max_level_step}")
+    _check_models(agents, env, models_dir)
     entries, traces = [], {}
     for prof in tqdm(profiles, desc="evaluate", unit="profile"):
         entry, traces[prof.name] = evaluate_profile(envs, prof, agents)
         entries.append(entry)
     results = {"profiles": entries, "summary": summarize(entries),
-               "max_level_step": max_level_step, "n_levels": n_levels}
+               "max_level_step": env.max_level_step, "n_levels": env.n_levels,
+               "env": env.to_dict()}
     out = Path(out_dir)
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
@@ -56,77 +71,15 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
     return results
 
 
-def dp_warning(results: dict[str, Any]) -> str:
-    """A warning naming the profiles where the DP is not the optimum ("" if none)."""
-    names = [p["name"] for p in results["profiles"]
-             if p["agents"].get("dp", {}).get("dp_dominated")]
-    if not names:
-        return ""
-    shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
-    return (f"warning: on {len(names)} profile(s) ({shown}) a constant front level stored "
-            f"more than the DP's fixed point: the trajectory depends on the split (a car "
-            f"sliding near the grip limit), so 'dp' there is the best plan found, not the "
-            f"optimum, and % of DP is relative to it (results.json: dp_dominated; "
-            f"docs/dp.md)")
-
-
-def _check_models(agents: list[Any], max_level_step: int | None, n_levels: int,
+def _check_models(agents: list[Any], env: EnvConfig,
                   models_dir: str | os.PathLike | None) -> None:
+    """Refuse a learned agent trained for another car or other levels, naming the fields."""
     for agent in agents:
         meta = getattr(agent, "meta", None)
         if meta is None:
             continue
-        kw = meta["env_kwargs"]
-        if kw.get("max_level_step", 3) != max_level_step or kw.get("n_levels", 225) != \
-                n_levels:
-            raise ValueError(f"agent {agent.name!r} in {models_dir}: trained for "
-                             f"max_level_step={kw.get('max_level_step', 3)}, n_levels="
-                             f"{kw.get('n_levels', 225)}; evaluating max_level_step="
-                             f"{max_level_step}, n_levels={n_levels}")
-
-
-def summary_table(results: dict[str, Any]) -> str:
-    """Mean energy, % of DP (mean, worst), DP gain captured and profiles below fixed beta."""
-    summary = results["summary"]
-    rows = [["agent", "battery kJ (mean)", "% of DP (mean)", "% of DP (worst)",
-             "DP gain captured %", "profiles below fixed_beta"]]
-    gain = _gain_captured(results)
-    below = _below_fixed_beta(results)
-    for name, s in summary.items():
-        rows.append([name, f"{s['battery_kj_mean']:.2f}",
-                     f"{s.get('pct_of_dp_mean', float('nan')):.2f}",
-                     f"{s.get('pct_of_dp_min', float('nan')):.2f}",
-                     f"{gain.get(name, float('nan')):.1f}",
-                     str(below[name]) if name in below else "-"])
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True))
-                     for r in rows)
-
-
-def _common_agents(profs: list[dict[str, Any]]) -> set[str]:
-    """Agents evaluated on every profile."""
-    return set.intersection(*(set(p["agents"]) for p in profs))
-
-
-def _below_fixed_beta(results: dict[str, Any]) -> dict[str, int]:
-    """Per agent, the profiles where it stores less energy than fixed beta."""
-    profs = results["profiles"]
-    if not all("fixed_beta" in p["agents"] for p in profs):
-        return {}
-    names = _common_agents(profs)
-    return {n: sum(p["agents"][n]["battery_kj"] < p["agents"]["fixed_beta"]["battery_kj"]
-                   for p in profs) for n in names}
-
-
-def _gain_captured(results: dict[str, Any]) -> dict[str, float]:
-    """(agent - fixed beta) / (DP - fixed beta), summed over profiles, in %."""
-    profs = results["profiles"]
-    if not all({"dp", "fixed_beta"} <= set(p["agents"]) for p in profs):
-        return {}
-    dp = sum(p["agents"]["dp"]["battery_kj"] for p in profs)
-    fb = sum(p["agents"]["fixed_beta"]["battery_kj"] for p in profs)
-    if dp - fb <= 0:
-        return {}
-    names = _common_agents(profs)
-    return {n: 100 * (sum(p["agents"][n]["battery_kj"] for p in profs) - fb) / (dp - fb)
-            for n in names}
+        trained = checkpoint_env(meta, f"agent {agent.name!r} in {models_dir}")
+        if trained.diff(env, MODEL_FIELDS):
+            raise ValueError(f"agent {agent.name!r} in {models_dir}: trained for another env "
+                             f"({trained.describe_diff(env, MODEL_FIELDS)}: trained vs "
+                             f"evaluated)")

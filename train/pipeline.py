@@ -34,6 +34,7 @@ from agents.policy import (
     train_bc,
 )
 from agents.ppo import PPOConfig, finetune
+from regen_env.config import EnvConfig
 from regen_env.profiles import random_profiles
 
 
@@ -41,10 +42,9 @@ from regen_env.profiles import random_profiles
 class TrainConfig:
     """Everything ``regen train`` does, in one place."""
 
-    max_level_step: int | None = 3
-    """Rate limit D of the env the agents are trained for (None: no limit)."""
-    n_levels: int = 225
-    """Front torque levels N."""
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(profile="random"))
+    """The env the agents are trained for (car, levels, rate limit; its profile is the
+    generator PPO trains on). In YAML: ``env: {max_level_step: null, params: {...}}``."""
     dataset_episodes: int = 1200
     """DP-labelled random profiles in the demonstration dataset (1200 against 400 lifted
     the D = 3 BC from 99.2 % to 99.4 % of the DP on validation)."""
@@ -83,10 +83,17 @@ class TrainConfig:
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
 
-    @property
-    def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of the env (JSON-serialisable)."""
-        return {"max_level_step": self.max_level_step, "n_levels": self.n_levels}
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (``config.json``): every field, the env's as its own JSON form."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, EnvConfig):
+                value = value.to_dict()
+            elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+                value = dataclasses.asdict(value)
+            out[f.name] = value
+        return out
 
 
 def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> TrainConfig:
@@ -108,8 +115,8 @@ def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
     from agents.ppo import evaluate_policy_kj
     from regen_env.env import RegenBrakingEnv
 
-    env = RegenBrakingEnv(**config.env_kwargs)
-    if config.max_level_step is None:
+    env = RegenBrakingEnv(**config.env.to_dict())
+    if config.env.max_level_step is None:
         codings: tuple[bool, ...] = (False,)
     else:
         codings = (True, False) if config.bc_level_actions_too else (True,)
@@ -121,7 +128,7 @@ def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
             bc_cfg = dataclasses.replace(config.bc, policy=pconf, q_temperature_kj=tau,
                                          seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
-            score = evaluate_policy_kj(policy, coding_for(config.env_kwargs, pconf), env,
+            score = evaluate_policy_kj(policy, coding_for(config.env, pconf), env,
                                        selection)
             tag = (f"{'delta' if delta else 'absolute'} actions, "
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
@@ -145,7 +152,11 @@ def _merge(obj: Any, data: dict[str, Any], where: str) -> Any:
         if key not in names:
             raise ValueError(f"{where}: unknown field {key!r}; fields: {sorted(names)}")
         current = getattr(obj, key)
-        if dataclasses.is_dataclass(current):
+        if isinstance(current, EnvConfig):
+            if not isinstance(value, dict):
+                raise ValueError(f"{where}.{key}: must be a mapping")
+            value = EnvConfig.from_dict(current.to_dict() | value, f"{where}.{key}")
+        elif dataclasses.is_dataclass(current):
             if not isinstance(value, dict):
                 raise ValueError(f"{where}.{key}: must be a mapping")
             value = _merge(current, value, f"{where}.{key}")
@@ -177,14 +188,14 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=1))
-    env_kwargs = config.env_kwargs
-    report: dict[str, Any] = {"env_kwargs": env_kwargs}
+    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    env = config.env
+    report: dict[str, Any] = {"env": env.to_dict()}
     t0 = time.perf_counter()
     ds_path = out / "dataset.npz"
     if not (resume and ds_path.exists()):
         with tqdm(total=config.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
-            build_dataset(ds_path, config.dataset_episodes, config.train_seed, env_kwargs,
+            build_dataset(ds_path, config.dataset_episodes, config.train_seed, env,
                           workers=config.workers, progress=bar.update)
     demos = load_dataset(ds_path)
     report["dataset"] = {"episodes": demos.n_episodes, "transitions": int(demos.obs.shape[0]),
@@ -196,9 +207,9 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
                                 config.validation_seed)
     validation = selection[:config.validation_episodes]  # the same draws (prefix-stable)
     bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
-    save_policy(bc_policy, out / "bc", env_kwargs, bc_pconf, {"metrics": bc_metrics})
+    save_policy(bc_policy, out / "bc", env, bc_pconf, {"metrics": bc_metrics})
     report["bc"] = bc_metrics | {
-        "accuracy_within_1": bc_accuracy(bc_policy, demos, coding_for(env_kwargs, bc_pconf),
+        "accuracy_within_1": bc_accuracy(bc_policy, demos, coding_for(env, bc_pconf),
                                          1),
         "seconds": time.perf_counter() - t1}
     scratch_pconf = dataclasses.replace(config.policy, delta_actions=True)
@@ -212,11 +223,11 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
         if init is None:  # from scratch: SB3's usual step sizes, not fine-tuning's
             ppo_cfg = dataclasses.replace(ppo_cfg, learning_rate=config.scratch_learning_rate,
                                           clip_range=0.2, target_kl=None)
-        state, ppo_report = finetune(init, env_kwargs, pconf, ppo_cfg, validation,
+        state, ppo_report = finetune(init, env, pconf, ppo_cfg, validation,
                                      out / f"{name}_run", resume=resume, log=log)
-        policy = make_policy(env_kwargs, pconf)
+        policy = make_policy(env, pconf)
         policy.load_state_dict(state)
-        save_policy(policy, out / name, env_kwargs, pconf, {"report": ppo_report})
+        save_policy(policy, out / name, env, pconf, {"report": ppo_report})
         report[name] = ppo_report | {"seconds": time.perf_counter() - t2}
         log(f"{name}: best validation {ppo_report['best_validation_kj']:.2f} kJ "
             f"(start {ppo_report['start_validation_kj']:.2f} kJ)")

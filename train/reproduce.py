@@ -8,7 +8,6 @@ documented schema, plus the paper's own Table 2 values under ``paper_table2``),
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -16,13 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent, make_agent, run_episode
-from dp_expert.baselines import FixedBeta, controller_plan, replay
+from agents.base import make_agent
+from dp_expert.baselines import FixedBeta
 from dp_expert.dp import DPSolver
-from regen_env.atomic import atomic_write_text
+from dp_expert.rollout import controller_plan, replay
+from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile
+from train.scoring import evaluate_profile, format_table, summarize, write_json_atomic
 
 PAPER_TABLE2 = {
     "paper_1": {"dp_kj": 586.952, "fixed_beta_kj": 570.334, "dp_kwh": 0.163,
@@ -45,28 +46,13 @@ REPRO_AGENTS = ("dp", "fixed_beta", "fixed_beta_free", "best_fixed_beta", "ideal
 """Agents of the reproduction, in table order."""
 
 
-def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
-                     agents: list[Agent], substeps: tuple[str, ...] = ()
-                     ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Every agent on one profile: (results.json profile entry, traces per agent).
-
-    ``envs[True]`` has the rate limit, ``envs[False]`` none (for ``fixed_beta_free``);
-    the agents named in ``substeps`` also get their substep traces.
-    """
-    runs, traces = {}, {}
-    for agent in agents:
-        runs[agent.name], traces[agent.name] = run_episode(
-            envs[agent.rate_limited], profile, agent, substeps=agent.name in substeps)
-    return {"name": profile.name, "agents": runs}, traces
-
-
-def sensitivity(profiles: list[Profile], n_levels: int,
+def sensitivity(profiles: list[Profile], env: EnvConfig,
                 progress: Callable[[], None]) -> list[dict[str, Any]]:
     """DP gain over fixed beta (same D, and without limit) for each D of SENSITIVITY_STEPS."""
     rows = []
-    free = RegenBrakingEnv(max_level_step=None, n_levels=n_levels).model
+    free = env.replace(max_level_step=None).model
     for d in SENSITIVITY_STEPS:
-        model = RegenBrakingEnv(max_level_step=d, n_levels=n_levels).model
+        model = env.replace(max_level_step=d).model
         solver = DPSolver(model)
         for prof in profiles:
             dp = solver.solve(prof).predicted_j * 1e-3  # exactly its replayed energy
@@ -84,15 +70,20 @@ def _energy_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float
     return float(replay(model, profile, plan)[1].sum()) * 1e-3
 
 
-def reproduce(out_dir: str | os.PathLike, max_level_step: int | None = 3,
-              n_levels: int = 225, figures: bool = True,
+def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures: bool = True,
               log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the reproduction; write results.json, traces.json and figures into out_dir."""
+    """Run the reproduction; write results.json, traces.json and figures into out_dir.
+
+    ``env``: the car and levels (the default config by default; its profile is replaced
+    by the paper's scenarios).
+    """
     from tqdm import tqdm
 
+    env = env or EnvConfig()
+    max_level_step = env.max_level_step
     out = Path(out_dir)
-    envs = {True: RegenBrakingEnv(max_level_step=max_level_step, n_levels=n_levels),
-            False: RegenBrakingEnv(max_level_step=None, n_levels=n_levels)}
+    envs = {True: RegenBrakingEnv(**env.to_dict()),
+            False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
     agents = [make_agent(name) for name in REPRO_AGENTS]
     profiles = [paper_profile(s) for s in (1, 2, 3)]
     entries, traces = [], {}
@@ -102,10 +93,10 @@ def reproduce(out_dir: str | os.PathLike, max_level_step: int | None = 3,
             entry, traces[prof.name] = evaluate_profile(envs, prof, agents, substeps=("dp",))
             entries.append(entry)
             bar.update()
-        sens = sensitivity(profiles, n_levels, bar.update)
+        sens = sensitivity(profiles, env, bar.update)
     results = {"profiles": entries, "summary": summarize(entries),
-               "sensitivity": sens, "max_level_step": max_level_step, "n_levels": n_levels,
-               "paper_table2": PAPER_TABLE2}
+               "sensitivity": sens, "max_level_step": max_level_step,
+               "n_levels": env.n_levels, "env": env.to_dict(), "paper_table2": PAPER_TABLE2}
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
     if figures:
@@ -116,27 +107,6 @@ def reproduce(out_dir: str | os.PathLike, max_level_step: int | None = 3,
     log(sensitivity_table(sens))
     log(ledger_table(entries))
     return results
-
-
-def summarize(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per-agent summary (SPEC 4); %-of-DP fields when a ``dp`` agent ran on every profile."""
-    names = {a for p in profiles for a in p["agents"]}
-    summary: dict[str, dict[str, float]] = {}
-    for name in sorted(names):
-        energies = [p["agents"][name]["battery_kj"] for p in profiles if name in p["agents"]]
-        entry = {"battery_kj_mean": float(np.mean(energies))}
-        if all("dp" in p["agents"] and name in p["agents"] for p in profiles):
-            pct = [100.0 * p["agents"][name]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
-                   for p in profiles]
-            entry |= {"pct_of_dp_mean": float(np.mean(pct)), "pct_of_dp_min": float(min(pct))}
-        summary[name] = entry
-    return summary
-
-
-def _format(rows: list[list[str]]) -> str:
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True))
-                     for r in rows)
 
 
 def table2(profiles: list[dict[str, Any]], max_level_step: int | None) -> str:
@@ -159,7 +129,7 @@ def table2(profiles: list[dict[str, Any]], max_level_step: int | None) -> str:
                      f"{a['ideal_beta']['battery_kj']:.1f}"])
     head = (f"Table 2: ours (D = {max_level_step}) beside the paper's (its kJ from the text, "
             "kWh and gain from its Table 2)")
-    return head + "\n" + _format(rows) + "\nThe other baselines (ours)\n" + _format(rest)
+    return head + "\n" + format_table(rows) + "\nThe other baselines (ours)\n" + format_table(rest)
 
 
 def _paper(values: dict[str, float], key: str, fmt: str) -> str:
@@ -174,7 +144,7 @@ def sensitivity_table(rows: list[dict[str, Any]]) -> str:
         out.append([str(r["max_level_step"]), r["profile"], f"{r['dp_kj']:.1f}",
                     f"{r['fixed_beta_kj']:.1f}", f"{r['gain_pct']:+.2f}",
                     f"{r['fixed_beta_free_kj']:.1f}", f"{r['gain_vs_free_pct']:+.2f}"])
-    return "DP gain vs the rate limit D (levels per 0.5 s)\n" + _format(out)
+    return "DP gain vs the rate limit D (levels per 0.5 s)\n" + format_table(out)
 
 
 LEDGER_COLUMNS = ("kinetic_kj", "battery_kj", "friction_kj", "motor_loss_kj", "battery_loss_kj",
@@ -195,9 +165,6 @@ def ledger_table(profiles: list[dict[str, Any]], agents: tuple[str, ...] = (
             closure = 100.0 * led["detail"]["closure_error_kj"] / given if given else 0.0
             rows.append([p["name"], name, *[f"{led[c]:.1f}" for c in LEDGER_COLUMNS],
                          f"{closure:.1e}"])
-    return "Energy ledger (kJ)\n" + _format(rows)
+    return "Energy ledger (kJ)\n" + format_table(rows)
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON atomically (never a half-written file); NaN is refused."""
-    atomic_write_text(path, json.dumps(data, indent=1, allow_nan=False))

@@ -52,7 +52,13 @@ from regen_env.profiles.profile import (
     MAX_STROKE_MM,
     Profile,
 )
-from regen_env.profiles.spec import ProfileSpec, resolve_profile
+from regen_env.profiles.spec import (
+    ProfileSpec,
+    profile_source,
+    random_config,
+    random_settings,
+    resolve_profile,
+)
 
 __all__ = [
     "EMERGENCY_MIN_PEAK_MM",
@@ -73,6 +79,9 @@ __all__ = [
     "RandomProfileConfig",
     "load_profiles",
     "paper_profile",
+    "profile_source",
+    "random_config",
+    "random_settings",
     "random_profile",
     "random_profiles",
     "resolve_profile",

@@ -2,59 +2,100 @@
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from regen_env.profiles.files import load_profiles
-from regen_env.profiles.generator import random_profile
+from regen_env.profiles.generator import RandomProfileConfig, random_profile
 from regen_env.profiles.paper import PAPER_SCENARIOS, paper_profile
 from regen_env.profiles.profile import Profile
 
 ProfileSpec = int | str | Mapping | Profile | os.PathLike
-"""What the env accepts as a profile: see resolve_profile."""
+"""What the env accepts as a profile: see :func:`profile_source`."""
 
 _ACCEPTED = (
-    "1, 2 or 3 (the paper's scenarios), 'random' (needs an rng), a profile dict, "
-    "a Profile, or the path of an existing .json/.csv profile file"
+    "1, 2 or 3 (the paper's scenarios), 'random' or {'random': {generator settings}}, a "
+    "profile dict, a Profile, or the path of an existing .json/.csv profile file"
 )
 
 
-def resolve_profile(spec: ProfileSpec, rng: np.random.Generator | None = None) -> Profile:
-    """Turn the env's ``profile`` argument into a Profile.
+def profile_source(spec: ProfileSpec) -> Profile | RandomProfileConfig:
+    """What the env's ``profile`` argument stands for: one profile, or a generator's settings.
 
     Args:
-        spec: 1, 2 or 3 (paper scenarios); ``"random"`` (draw with ``rng`` and the default
-            RandomProfileConfig); a mapping in the file form; a Profile (returned as is); or
+        spec: 1, 2 or 3 (paper scenarios); ``"random"`` (the generator with its default
+            :class:`RandomProfileConfig`); ``{"random": {...}}``, the generator with those
+            fields of :class:`RandomProfileConfig` changed (e.g. ``{"random": {"mu": [0.2,
+            0.5], "families": ["emergency"]}}``); a mapping in the file form; a Profile; or
             the path of an existing profile file, of which the FIRST profile is used even if
             the file holds several.
-        rng: Required for ``"random"``, ignored otherwise.
-
-    Returns:
-        The profile.
 
     Raises:
-        ValueError: ``spec`` is none of the accepted forms (the message lists them), or
-            ``"random"`` without an rng, or the profile itself is invalid.
-
+        ValueError: ``spec`` is none of the accepted forms (the message lists them), or the
+            profile or the generator settings are invalid (the message names the field).
     """
     if isinstance(spec, Profile):
         return spec
     if isinstance(spec, numbers.Integral) and not isinstance(spec, bool):
         if int(spec) in PAPER_SCENARIOS:
             return paper_profile(int(spec))
+    elif isinstance(spec, Mapping) and set(spec) == {"random"}:
+        return random_config(spec["random"])
     elif isinstance(spec, Mapping):
         return Profile.from_dict(spec, source="profile spec")
     elif isinstance(spec, str) and spec == "random":
-        if rng is None:
-            raise ValueError("profile 'random' needs an rng (np.random.Generator)")
-        return random_profile(rng)
+        return RandomProfileConfig()
     elif isinstance(spec, str | os.PathLike) and Path(spec).is_file():
         return load_profiles(spec)[0]
     raise ValueError(
         f"unknown profile spec {spec!r} (not a paper scenario, not 'random', "
         f"not an existing file); accepted: {_ACCEPTED}"
     )
+
+
+def random_config(settings: object) -> RandomProfileConfig:
+    """The generator settings of a ``{"random": settings}`` spec (a mapping of fields).
+
+    Raises:
+        ValueError: for a non-mapping, an unknown field (the known ones are listed) or a
+            value :class:`RandomProfileConfig` rejects.
+    """
+    known = [f.name for f in dataclasses.fields(RandomProfileConfig)]
+    if not isinstance(settings, Mapping):
+        raise ValueError(f"profile {{'random': ...}}: expected a mapping of generator "
+                         f"settings ({', '.join(known)}), got {settings!r}")
+    unknown = sorted(str(k) for k in settings if k not in known)
+    if unknown:
+        raise ValueError(f"profile {{'random': ...}}: unknown setting(s) {unknown}; "
+                         f"known: {', '.join(known)}")
+    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                              for k, v in settings.items()}
+    return RandomProfileConfig(**values)
+
+
+def random_settings(config: RandomProfileConfig) -> dict:
+    """The JSON form of generator settings: only the fields that differ from the defaults."""
+    default = RandomProfileConfig()
+    return {f.name: list(v) if isinstance(v, tuple) else v
+            for f in dataclasses.fields(config)
+            if (v := getattr(config, f.name)) != getattr(default, f.name)}
+
+
+def resolve_profile(spec: ProfileSpec, rng: np.random.Generator | None = None) -> Profile:
+    """The profile of the env's ``profile`` argument; random ones are drawn with ``rng``.
+
+    Raises:
+        ValueError: as :func:`profile_source`, or a random spec without an rng.
+    """
+    source = profile_source(spec)
+    if isinstance(source, Profile):
+        return source
+    if rng is None:
+        raise ValueError("profile 'random' needs an rng (np.random.Generator)")
+    return random_profile(rng, source)

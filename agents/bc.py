@@ -1,0 +1,378 @@
+"""Behaviour cloning of the DP: the policy that PPO fine-tunes, trained on the DP's action values.
+
+BC trains the very ``MaskableActorCriticPolicy`` that PPO fine-tunes, through
+``policy.evaluate_actions`` (log-likelihood of the DP's actions under the rate-limit masks,
+plus the value head fitted to the demonstrations' discounted returns), so nothing is
+converted between the two.
+
+Cost-sensitive targets (``BCConfig.q_temperature_kj``, the default): instead of the one level
+the DP picked, the target is a distribution over every feasible action, softmax(-regret / tau)
+with regret = max Q - Q from the DP's action values (``Demonstrations.q_kj``). This is
+imitation with the expert's cost-to-go (AggreVaTe, Ross & Bagnell 2014). It matters because
+the policy is causal: one observation stands for many futures. With the pedal still at 0 the
+DP's label is level 0 when nothing follows (every level ties) and full front torque when an
+emergency press follows within the interval; hard labels average those into level 0 and lose
+a third of the press's energy, while the regrets say that full torque costs nothing in the
+first case, so the cloned policy learns to be ready.
+
+How the policy meets those targets matters for the same reason (``BCConfig.target_loss``).
+Cross-entropy to them makes the greedy action the one that is most *often* near-best over
+the futures an observation stands for; the default, KL(pi || targets) = E_pi[regret] / tau -
+H(pi) + const, makes it the one with the least *expected* regret, which is what a causal
+policy should minimise. On the held-out split the two are within seed noise of each other
+(README, "Learned agents").
+
+Which states are labelled (``BCConfig.resolved``): the DP's transitions always; under a
+rate limit also the states the fitted policy itself visits on the dataset's profiles (one
+DAgger round, :func:`visited_states`), without one the dataset's off-path labels instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import torch
+from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+
+from agents.dataset import AUGMENT_PER_STAGE, Q_UNREACHABLE_KJ, Demonstrations
+from agents.network import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, make_policy
+from regen_env.config import EnvConfig
+from regen_env.profiles import Profile
+
+TARGET_LOSSES = ("expected_regret", "cross_entropy")
+"""Values of ``BCConfig.target_loss``."""
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning hyperparameters."""
+
+    epochs: int = 30
+    """Passes over the demonstrations."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    learning_rate: float = 1e-3
+    """Adam step size."""
+    value_coef: float = 0.5
+    """Weight of the value-head regression (returns scaled by REWARD_SCALE)."""
+    gamma: float = 0.99
+    """Discount of the value targets (PPO's, so the critic starts calibrated)."""
+    q_temperature_kj: float | None = 0.3
+    """Temperature tau [kJ] of the cost-sensitive targets softmax(-regret / tau) (module
+    docstring); None clones the DP's chosen actions (hard labels). 0.3 kJ: below the regret
+    of missing an emergency press (several kJ), above the spread of near-equivalent splits,
+    which then share the target; 0.1-1 kJ scored within 0.3 % of each other on validation
+    (with the cross-entropy loss)."""
+    target_loss: str = "expected_regret"
+    """How the policy meets the cost-sensitive targets q = softmax(-regret / tau).
+    ``"expected_regret"``: minimise KL(pi || q) = E_pi[regret] / tau - H(pi) + const. Where
+    one observation stands for several futures its minimiser is softmax(-E[regret | obs] /
+    tau): the greedy action is the one with the least expected regret. ``"cross_entropy"``:
+    minimise CE(q, pi), whose minimiser E[q | obs] makes the greedy action the one most
+    often near-best, which can be a costly gamble (the synthetic case in the tests)."""
+    off_path_weight: float | None = None
+    """Loss weight of each off-path label relative to a transition; 0 ignores them. None
+    (:meth:`resolved`): 1 / (labels per stage) without a rate limit (a stage's off-path labels
+    weigh as much as its on-path transition), 0 under one. Without a limit the applied
+    level changes nothing, but on the DP's paths it predicts the DP's next level, and BC on
+    the paths alone leans on it; the off-path labels show every level in the same state.
+    Under a limit they teach step-downs that cost on held-out profiles (README)."""
+    dagger_rounds: int | None = None
+    """Rounds of DAgger (:func:`visited_states`): label the states the fitted policy visits
+    on the dataset's profiles with the DP's action values and refit. Needs a dataset that
+    records its profile seed. None (:meth:`resolved`): 1 under a rate limit, where the
+    visited states replace the off-path labels, 0 without one (on top of the off-path
+    labels it added nothing there)."""
+    visited_weight: float = 1.0
+    """Loss weight of each visited state relative to a transition."""
+    seed: int = 0
+    """Torch seed (initial weights, minibatch order)."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Network layout."""
+
+    def resolved(self, env: EnvConfig, augment_per_stage: int = AUGMENT_PER_STAGE
+                 ) -> BCConfig:
+        """This config with its rate-limit-dependent defaults (the None fields) filled in.
+
+        Args:
+            env: the env of the demonstrations.
+            augment_per_stage: their off-path labels per stage (``Demonstrations``).
+        """
+        limited = env.max_level_step is not None
+        weight = self.off_path_weight
+        rounds = self.dagger_rounds
+        return replace(self,
+                       off_path_weight=(0.0 if limited else 1.0 / augment_per_stage)
+                       if weight is None else weight,
+                       dagger_rounds=(1 if limited else 0) if rounds is None else rounds)
+
+
+def train_bc(demos: Demonstrations, config: BCConfig,
+             log: Any = None) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
+    """Fit the policy to the DP (hard or cost-sensitive targets) and its value head.
+
+    With ``config.dagger_rounds`` > 0, each round replays the fitted policy on the dataset's
+    own profiles, labels the states it visits with the DP's action values of the same
+    stage (:func:`visited_states`), and refits from scratch on everything so far.
+
+    Returns:
+        (policy, metrics with the final training accuracy, mean regret and losses).
+    """
+    if config.target_loss not in TARGET_LOSSES:
+        raise ValueError(f"bc.target_loss: must be one of {TARGET_LOSSES}, "
+                         f"got {config.target_loss!r}")
+    if config.q_temperature_kj is not None and not config.q_temperature_kj > 0:
+        raise ValueError(f"bc.q_temperature_kj: must be > 0 or None, "
+                         f"got {config.q_temperature_kj!r}")
+    config = config.resolved(demos.env, demos.augment_per_stage)
+    assert config.dagger_rounds is not None and config.off_path_weight is not None
+    if config.dagger_rounds < 0:
+        raise ValueError(f"bc.dagger_rounds: must be >= 0, got {config.dagger_rounds!r}")
+    if config.off_path_weight < 0:
+        raise ValueError(f"bc.off_path_weight: must be >= 0, got {config.off_path_weight!r}")
+    coding = coding_for(demos.env, config.policy)
+    n_aug = demos.aug_obs.shape[0] if config.off_path_weight > 0 else 0
+    # Trajectory transitions, then the off-path labels (no return: no value target).
+    obs = np.concatenate([demos.obs, demos.aug_obs[:n_aug]])
+    rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
+    levels = np.concatenate([demos.actions, demos.aug_actions[:n_aug]])
+    weight = np.concatenate([np.ones(demos.obs.shape[0]),
+                             np.full(n_aug, config.off_path_weight)])
+    profiles = demos.profiles() if config.dagger_rounds else []
+    def log_round(r: int) -> Any:
+        return None if log is None else lambda m: log(m | {"dagger_round": r})
+
+    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log_round(0))
+    for r in range(1, config.dagger_rounds + 1):
+        v_obs, v_rows = visited_states(policy, coding, demos, profiles)
+        obs, rows = np.concatenate([obs, v_obs]), np.concatenate([rows, v_rows])
+        levels = np.concatenate([levels, dp_best_levels(demos.q_kj, v_rows, v_obs, coding)])
+        weight = np.concatenate([weight, np.full(v_rows.size, config.visited_weight)])
+        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight),
+                               log_round(r))
+    return policy, metrics | {"off_path_weight": config.off_path_weight,
+                              "dagger_rounds": config.dagger_rounds}
+
+
+def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
+         states: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+         log: Any) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
+    """A fresh policy fitted to labelled states; the first T are the transitions.
+
+    Args:
+        demos: the dataset (action values, returns, the metrics' transitions).
+        config: BC settings.
+        coding: the policy's action coding.
+        states: per state, its observation (S, N_OBS), the ``q_kj`` row with its action
+            values (S,), its hard label (a level, S) and its loss weight (S,).
+        log: called with each epoch's metrics, if given.
+    """
+    obs_np, rows, levels, weight_np = states
+    torch.manual_seed(config.seed)
+    policy = make_policy(demos.env, config.policy)
+    opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    obs = torch.as_tensor(obs_np)
+    acts = torch.as_tensor(coding.encode(levels, obs_np))
+    masks = torch.as_tensor(coding.masks(obs_np))
+    log_q = None
+    if config.q_temperature_kj is not None:
+        log_q = torch.as_tensor(log_soft_targets(demos.q_kj, rows, obs_np, coding,
+                                                 config.q_temperature_kj))
+    n_traj = demos.obs.shape[0]
+    target_v = torch.zeros(obs.shape[0])
+    target_v[:n_traj] = torch.as_tensor(demos.returns_to_go(config.gamma) * REWARD_SCALE,
+                                        dtype=torch.float32)
+    has_v = torch.arange(obs.shape[0]) < n_traj
+    weight = torch.as_tensor(weight_np, dtype=torch.float32)
+    gen = torch.Generator().manual_seed(config.seed)
+    n = obs.shape[0]
+    metrics: dict[str, float] = {}
+    table_kj = _regret_table_kj(demos, coding)  # for the per-epoch metrics
+    for epoch in range(config.epochs):
+        perm = torch.randperm(n, generator=gen)
+        for start in range(0, n, config.batch_size):
+            idx = perm[start:start + config.batch_size]
+            if log_q is None:
+                values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
+                                                              action_masks=masks[idx])
+                fit = -log_prob
+            else:
+                dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
+                fit = _soft_target_loss(dist.distribution.logits,  # type: ignore[union-attr]
+                                        log_q[idx], config.target_loss)
+                values = policy.predict_values(obs[idx])
+            loss_pi = (weight[idx] * fit).sum() / weight[idx].sum()
+            sel = has_v[idx]
+            loss_v = (torch.nn.functional.mse_loss(values.flatten()[sel], target_v[idx][sel])
+                      if sel.any() else torch.zeros(()))
+            loss = loss_pi + config.value_coef * loss_v
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
+                   "loss_v": float(loss_v.detach()),
+                   **_scores(policy, demos, coding, table_kj)}
+        if log is not None:
+            log(metrics)
+    return policy, metrics
+
+
+def dp_best_levels(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                   coding: ActionCoding) -> np.ndarray:
+    """The level with the best DP action value among those feasible from each state. (S,)."""
+    values, feasible = coded_action_values(q_kj, rows, obs, coding)
+    best = np.where(feasible, values, -np.inf).argmax(axis=1)
+    return coding.to_level(best, obs)
+
+
+def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,
+                   demos: Demonstrations,
+                   profiles: list[Profile]) -> tuple[np.ndarray, np.ndarray]:
+    """The states the greedy policy visits on the dataset's profiles, and their labels.
+
+    DAgger (Ross et al. 2011) with the expert's cost-to-go (AggreVaTe): every profile is
+    driven by the policy, all in one batched kernel call per stage, and the observation at
+    stage k is labelled by the DP's action values of the same episode's stage k,
+    Q_k(j) = R_k(j) + V_{k+1}(j). Those were evaluated along the DP's own trajectory; the
+    policy's differs only through the split (the same approximation as the off-path labels:
+    the car's speed barely depends on it). Stages past the DP episode's end are left out.
+
+    Returns:
+        (observations, shape (S, N_OBS); their ``q_kj`` rows, shape (S,)).
+    """
+    model = demos.env.model
+    batch = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
+    for b, prof in enumerate(profiles):
+        model.load(batch, b, prof, 0)
+    model.observe(batch)
+    starts = demos.episode_starts
+    lengths = np.diff(starts)
+    obs, rows = [], []
+    for k in range(int(lengths.max())):
+        active = (lengths > k) & ~batch.stopped
+        now = batch.obs.copy()
+        obs.append(now[active])
+        rows.append(starts[:-1][active] + k)
+        with torch.no_grad():
+            action, _ = policy.predict(now, deterministic=True, action_masks=coding.masks(now))
+        batch.command[:] = coding.to_level(action, now)
+        model.step(batch)
+    return np.concatenate(obs), np.concatenate(rows)
+
+
+def coded_action_values(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                        coding: ActionCoding) -> tuple[np.ndarray, np.ndarray]:
+    """The DP's action values of each row's policy actions, and which actions are feasible.
+
+    Args:
+        q_kj: ``Demonstrations.q_kj``, shape (T, N).
+        rows: the ``q_kj`` row of each sample, shape (S,).
+        obs: the samples' observations (their applied level sets the feasible actions).
+        coding: the policy's action coding.
+
+    Returns:
+        (values [kJ], feasible), both of shape (S, coding.n_actions).
+    """
+    feasible = coding.masks(obs)
+    if not coding.relative:
+        values = q_kj[rows]
+    else:
+        level = coding.to_level(np.arange(coding.n_actions)[None, :], obs[:, None, :])
+        values = np.take_along_axis(q_kj[rows], np.clip(level, 0, coding.n_levels - 1),
+                                    axis=1)
+    feasible = feasible & (values > Q_UNREACHABLE_KJ / 2)
+    return values, feasible
+
+
+def log_soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
+                     coding: ActionCoding, temperature_kj: float) -> np.ndarray:
+    """The log targets: log softmax(-regret / tau) on feasible actions, -inf elsewhere; (S, A)."""
+    values, feasible = coded_action_values(q_kj, rows, obs, coding)
+    values = np.where(feasible, values.astype(np.float64), -np.inf)
+    logits = (values - values.max(axis=1, keepdims=True)) / temperature_kj
+    log_z = np.log(np.exp(logits).sum(axis=1, keepdims=True))
+    return (logits - log_z).astype(np.float32)
+
+
+def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: ActionCoding,
+                 temperature_kj: float) -> np.ndarray:
+    """softmax(-regret / temperature) over each sample's feasible actions. Shape (S, A)."""
+    return np.exp(log_soft_targets(q_kj, rows, obs, coding, temperature_kj))
+
+
+def _soft_target_loss(logits: torch.Tensor, log_q: torch.Tensor, kind: str) -> torch.Tensor:
+    """Per-sample loss of masked policy logits against log targets (``BCConfig.target_loss``).
+
+    Infeasible actions have log_q = -inf and (masked) probability 0: they contribute 0.
+    """
+    feasible = torch.isfinite(log_q)
+    # 0 for both where infeasible: every term there is then 0, and no inf * 0 reaches the
+    # gradient
+    log_pi = torch.where(feasible, torch.log_softmax(logits, dim=1), 0.0)
+    log_q = torch.where(feasible, log_q, 0.0)
+    if kind == "cross_entropy":
+        return -(torch.exp(log_q) * log_pi).sum(dim=1)
+    return (torch.exp(log_pi) * (log_pi - log_q)).sum(dim=1)  # KL(pi || q)
+
+
+def _greedy_actions(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                    coding: ActionCoding) -> np.ndarray:
+    """The policy's deterministic, masked actions on the DP's transitions."""
+    with torch.no_grad():
+        actions, _ = policy.predict(demos.obs, deterministic=True,
+                                    action_masks=coding.masks(demos.obs))
+    return np.asarray(actions, np.int64)
+
+
+def bc_accuracy(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                coding: ActionCoding, tolerance: int = 0) -> float:
+    """Share of transitions where the greedy masked level is within ``tolerance`` levels."""
+    return _accuracy(_greedy_actions(policy, demos, coding), demos, coding, tolerance)
+
+
+def _accuracy(actions: np.ndarray, demos: Demonstrations, coding: ActionCoding,
+              tolerance: int = 0) -> float:
+    return float(np.mean(np.abs(coding.to_level(actions, demos.obs) - demos.actions)
+                         <= tolerance))
+
+
+def bc_regret_kj(policy: MaskableActorCriticPolicy, demos: Demonstrations,
+                 coding: ActionCoding) -> float:
+    """Mean one-step regret [kJ] of the policy's greedy action on the DP's transitions.
+
+    Regret is max Q - Q(action) with the DP's action values: 0 when the policy always picks
+    an action as good as the DP's.
+    """
+    return float(np.mean(_regrets_kj(_greedy_actions(policy, demos, coding),
+                                     _regret_table_kj(demos, coding))))
+
+
+OPTIMAL_TOL_KJ = 0.01
+"""An action within this of the best action value counts as optimal (``optimal_rate``)."""
+
+
+def _regret_table_kj(demos: Demonstrations, coding: ActionCoding) -> np.ndarray:
+    """Regret [kJ] of every coded action on the DP's transitions (max Q - Q). (T, A)."""
+    values, feasible = coded_action_values(demos.q_kj, np.arange(demos.obs.shape[0]),
+                                           demos.obs, coding)
+    return np.where(feasible, values, -np.inf).max(axis=1, keepdims=True) - values
+
+
+def _regrets_kj(actions: np.ndarray, table_kj: np.ndarray) -> np.ndarray:
+    return table_kj[np.arange(actions.size), actions]
+
+
+def _scores(policy: MaskableActorCriticPolicy, demos: Demonstrations, coding: ActionCoding,
+            table_kj: np.ndarray) -> dict[str, float]:
+    """Accuracy, optimal rate and mean regret from one prediction pass.
+
+    Accuracy: the DP's very action; optimal rate: an action as good as the DP's (ties count,
+    within OPTIMAL_TOL_KJ). ``table_kj``: :func:`_regret_table_kj` of the same demos.
+    """
+    actions = _greedy_actions(policy, demos, coding)
+    regrets = _regrets_kj(actions, table_kj)
+    return {"accuracy": _accuracy(actions, demos, coding),
+            "optimal_rate": float(np.mean(regrets <= OPTIMAL_TOL_KJ)),
+            "regret_kj": float(np.mean(regrets))}

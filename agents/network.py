@@ -1,0 +1,133 @@
+"""The actor-critic the agents learn, and how its actions map to the env's levels.
+
+One sb3-contrib ``MaskableActorCriticPolicy`` serves behaviour cloning and PPO alike
+(:mod:`agents.bc`, :mod:`agents.ppo`). Observations are scaled to [-1, 1] by the env's own
+bounds inside the policy (:class:`BoundsScaler`), so checkpoints take raw env
+observations. Under a rate limit the policy acts on level changes (:class:`ActionCoding`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from regen_env import kernel as K
+from regen_env.config import EnvConfig
+from regen_env.env import observation_bounds
+from regen_env.levels import feasible_levels
+
+REWARD_SCALE = 0.01
+"""Rewards (kJ) times this are what the value head and PPO see: returns of order 1-5."""
+
+
+class BoundsScaler(BaseFeaturesExtractor):
+    """Affine map of the observation box onto [-1, 1] (the bounds are buffers, saved)."""
+
+    def __init__(self, observation_space: gym.spaces.Box) -> None:
+        """Store the centre and half-width of the box."""
+        super().__init__(observation_space, features_dim=int(observation_space.shape[0]))
+        low = torch.as_tensor(observation_space.low, dtype=torch.float32)
+        high = torch.as_tensor(observation_space.high, dtype=torch.float32)
+        self.register_buffer("centre", (high + low) / 2)
+        self.register_buffer("half_width", torch.clamp((high - low) / 2, min=1e-6))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """Scaled observations."""
+        centre, half_width = self.get_buffer("centre"), self.get_buffer("half_width")
+        return (observations - centre) / half_width
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Network layout of the actor-critic."""
+
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of the policy and value networks (separate, same widths)."""
+    delta_actions: bool = True
+    """Under a rate limit, act on level changes (ActionCoding) instead of levels."""
+
+
+def policy_kwargs(config: PolicyConfig) -> dict[str, Any]:
+    """``policy_kwargs`` for MaskablePPO / MaskableActorCriticPolicy."""
+    return {"net_arch": {"pi": list(config.hidden), "vf": list(config.hidden)},
+            "features_extractor_class": BoundsScaler, "activation_fn": torch.nn.Tanh}
+
+
+@dataclass(frozen=True)
+class ActionCoding:
+    """How the policy's discrete action maps to the env's front torque level.
+
+    With a rate limit D the policy acts on the *change*: action a in [0, 2D] commands the
+    previous applied level + a - D, so "ramp up as fast as allowed" (what the DP mostly does
+    under D = 3) is one constant action instead of a different level every step. Without a
+    limit the action is the level itself. The previous level is read from the observation
+    (``applied_level_frac``), so the coding needs no access to the env.
+    """
+
+    n_levels: int
+    """Number of levels N."""
+    max_step: int | None
+    """Rate limit D (None: no limit, absolute levels)."""
+    delta: bool = True
+    """Act on level changes when there is a rate limit (False: absolute levels, masked)."""
+
+    @property
+    def relative(self) -> bool:
+        """Whether actions are level changes (a rate limit and delta coding)."""
+        return self.delta and self.max_step is not None
+
+    @property
+    def n_actions(self) -> int:
+        """Size of the policy's action space."""
+        return 2 * self.max_step + 1 if self.relative else self.n_levels  # type: ignore
+
+    def previous(self, obs: np.ndarray) -> np.ndarray:
+        """Applied level in the observation(s)."""
+        frac = np.asarray(obs, dtype=np.float64)[..., K.OBS_LEVEL]
+        return np.rint(frac * (self.n_levels - 1)).astype(np.int64)
+
+    def to_level(self, action: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Env level(s) of policy action(s)."""
+        if not self.relative:
+            return np.asarray(action, np.int64)
+        return self.previous(obs) + np.asarray(action, np.int64) - self.max_step
+
+    def encode(self, levels: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Policy action(s) that command the given rate-feasible level(s)."""
+        if not self.relative:
+            return np.asarray(levels, np.int64)
+        return np.asarray(levels, np.int64) - self.previous(obs) + self.max_step
+
+    def masks(self, obs: np.ndarray) -> np.ndarray:
+        """Feasible policy actions. Shape: obs.shape[:-1] + (n_actions,).
+
+        The levels that may follow each observation's applied level
+        (:func:`regen_env.levels.feasible_levels`), as the coding's actions.
+        """
+        obs = np.asarray(obs)
+        levels = feasible_levels(self.previous(obs), self.n_levels, self.max_step)
+        if not self.relative:
+            return levels
+        level = self.to_level(np.arange(self.n_actions), obs[..., None, :])
+        inside = (level >= 0) & (level < self.n_levels)
+        return inside & np.take_along_axis(levels, np.clip(level, 0, self.n_levels - 1), -1)
+
+
+def coding_for(env: EnvConfig, config: PolicyConfig) -> ActionCoding:
+    """The action coding of a policy for an env."""
+    return ActionCoding(env.n_levels, env.max_level_step, config.delta_actions)
+
+
+def make_policy(env: EnvConfig, config: PolicyConfig) -> MaskableActorCriticPolicy:
+    """A fresh policy for an env."""
+    low, high = observation_bounds(env.model)
+    obs_space = gym.spaces.Box(low, high, dtype=np.float32)
+    return MaskableActorCriticPolicy(obs_space,
+                                     gym.spaces.Discrete(coding_for(env, config).n_actions),
+                                     lambda _: 3e-4, **policy_kwargs(config))

@@ -1,0 +1,77 @@
+"""Running plans and controllers in the env's kernel: the layer under the DP and baselines.
+
+A *plan* is the applied level per control interval. Every planner (the DP, the baselines)
+ends with one, and all of them are scored the same way: replayed here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from regen_env.model import VehicleModel
+from regen_env.profiles import Profile
+
+Controller = Callable[[np.ndarray], int]
+"""Maps one observation (the env's layout) to a commanded level."""
+
+
+def n_stages(model: VehicleModel, profile: Profile) -> int:
+    """Control intervals of a profile (the last one may be shorter)."""
+    return int(math.ceil(profile.duration_s / model.preset.sim.control_interval_s - 1e-9))
+
+
+def replay(model: VehicleModel, profile: Profile, plan: Sequence[int] | np.ndarray,
+           initial_level: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Simulate a plan with the kernel (batch of one).
+
+    Returns:
+        (state rows at the start of each stage, shape (K, N_STATE); battery energy per
+        stage [J], shape (K,)). Stages after the car stopped repeat its final state.
+    """
+    batch = model.new_batch(1, profile.t_s.size)
+    model.load(batch, 0, profile, initial_level)
+    states = np.empty((len(plan), batch.state.shape[1]))
+    energy = np.zeros(len(plan))
+    for k, level in enumerate(plan):
+        states[k] = batch.state[0]
+        batch.command[0] = level
+        model.step(batch)
+        energy[k] = batch.energy_j[0]
+    return states, energy
+
+
+def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,
+                initial_level: int = 0) -> np.ndarray:
+    """Battery energy of several plans on one profile, simulated together [J]. Shape: (P,).
+
+    Args:
+        model: the env's model.
+        profile: the profile every plan drives.
+        plans: applied levels. Shape: (P, K).
+        initial_level: the applied level at reset.
+    """
+    batch = model.new_batch(plans.shape[0], profile.t_s.size)
+    model.load_copies(batch, np.arange(plans.shape[0]), profile, initial_level)
+    energy = np.zeros(plans.shape[0])
+    for k in range(plans.shape[1]):
+        batch.command[:] = plans[:, k]
+        model.step(batch)
+        energy += batch.energy_j
+    return energy
+
+
+def controller_plan(model: VehicleModel, profile: Profile, controller: Controller,
+                    initial_level: int = 0) -> np.ndarray:
+    """Run a closed-loop controller in the kernel; return the applied levels. Shape: (K,)."""
+    batch = model.new_batch(1, profile.t_s.size)
+    model.load(batch, 0, profile, initial_level)
+    model.observe(batch)
+    plan = np.empty(n_stages(model, profile), dtype=np.int64)
+    for k in range(plan.size):
+        batch.command[0] = controller(batch.obs[0])
+        model.step(batch)
+        plan[k] = batch.applied[0]
+    return plan

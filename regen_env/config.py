@@ -1,0 +1,159 @@
+"""Every setting of a ``RegenBraking-v0`` env in one validated, frozen dataclass.
+
+:class:`EnvConfig` is the one place the env's defaults live: the single env and the vector
+env take its fields as keyword arguments (their signatures read the defaults from here), and
+everything that records an env (datasets, ``policy.json``, ``regen train``'s configuration)
+stores :meth:`EnvConfig.to_dict` and reads it back with :meth:`EnvConfig.from_dict`.
+Comparing two configs (:meth:`EnvConfig.diff`) names the fields that differ, down to the
+dotted parameter path::
+
+    cfg = EnvConfig(max_level_step=None, params={"vehicle.mass_kg": 1800})
+    env = gymnasium.make("regen_env/RegenBraking-v0", **cfg.to_dict())
+    assert EnvConfig.from_dict(env.spec.kwargs) == cfg
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from regen_env.model import VehicleModel, check_levels
+from regen_env.params import get_preset, with_overrides
+from regen_env.profiles import (
+    Profile,
+    ProfileSpec,
+    RandomProfileConfig,
+    profile_source,
+    random_settings,
+)
+
+ACTION_TYPES = ("discrete", "box")
+"""The env's action spaces: ``Discrete(n_levels)`` or ``Box(-1, 1, (1,))``."""
+
+MODEL_FIELDS = ("preset", "params", "n_levels", "max_level_step")
+"""The fields that make the car and its levels: a policy is valid only where they match."""
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The settings of one ``RegenBraking-v0`` env; invalid values raise ``ValueError``.
+
+    The single env's docstring (``regen_env.env.RegenBrakingEnv``) says what each does.
+    """
+
+    preset: str = "paper"
+    """Named parameter set (``regen_env.params.PRESETS``)."""
+    profile: ProfileSpec = 1
+    """Pedal profile: 1, 2, 3 (the paper's scenarios), ``"random"`` (the generator, a new
+    profile at every reset), ``{"random": {field: value}}`` (the generator with
+    ``RandomProfileConfig`` fields changed), a profile dict, or a JSON/CSV file."""
+    n_levels: int = 225
+    """Front torque levels N (the paper's DP grid)."""
+    max_level_step: int | None = 3
+    """Rate limit D in levels per control interval (the paper's eq. 27-28); None: none."""
+    params: Mapping[str, Any] = field(default_factory=dict)
+    """Overrides of preset values by dotted path, e.g. ``{"vehicle.mass_kg": 1800}``."""
+    action_type: str = "discrete"
+    """``"discrete"`` (a level) or ``"box"`` (a value in [-1, 1] mapped onto the levels)."""
+
+    def __post_init__(self) -> None:
+        """Validate every field; raise ValueError naming it."""
+        if not isinstance(self.preset, str):
+            raise ValueError(f"preset: must be a preset name, got {self.preset!r}")
+        if not isinstance(self.params, Mapping):
+            raise ValueError(f"params: must be a dict of dotted paths to values, "
+                             f"got {self.params!r}")
+        object.__setattr__(self, "params", dict(self.params))
+        with_overrides(get_preset(self.preset), self.params)  # names a bad path or value
+        check_levels(self.n_levels, self.max_level_step)
+        if self.action_type not in ACTION_TYPES:
+            raise ValueError(f"action_type: must be one of {ACTION_TYPES}, "
+                             f"got {self.action_type!r}")
+        self.source  # noqa: B018  (resolving the profile spec validates it)
+
+    @functools.cached_property
+    def source(self) -> Profile | RandomProfileConfig:
+        """The profile this config drives, or the generator settings it draws from."""
+        return profile_source(self.profile)
+
+    @functools.cached_property
+    def model(self) -> VehicleModel:
+        """The car and its levels (built once per config)."""
+        return VehicleModel(with_overrides(get_preset(self.preset), self.params),
+                            self.n_levels, self.max_level_step)
+
+    def replace(self, **changes: Any) -> EnvConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form: every field, also those at their defaults (so a file says all)."""
+        return {"preset": self.preset, "profile": _profile_json(self.profile, self.source),
+                "n_levels": int(self.n_levels), "max_level_step": self.max_level_step,
+                "params": dict(self.params), "action_type": self.action_type}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "env config") -> EnvConfig:
+        """Read a config back; missing fields take the defaults.
+
+        Raises:
+            ValueError: for a non-mapping or an unknown field (the known ones are listed),
+                or an invalid value.
+        """
+        known = [f.name for f in dataclasses.fields(cls)]
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{source}: expected a mapping of {', '.join(known)}, "
+                             f"got {data!r}")
+        unknown = sorted(str(k) for k in data if k not in known)
+        if unknown:
+            raise ValueError(f"{source}: unknown field(s) {unknown}; known: {', '.join(known)}")
+        return cls(**data)
+
+    def diff(self, other: EnvConfig, fields: tuple[str, ...] | None = None) -> list[str]:
+        """The fields (and dotted parameter paths) whose values differ from ``other``'s.
+
+        Args:
+            other: the config to compare with.
+            fields: the fields compared; all by default (``MODEL_FIELDS`` for a policy).
+        """
+        names = fields or tuple(f.name for f in dataclasses.fields(self))
+        out = []
+        for name in names:
+            if name == "params":
+                paths = sorted(set(self.params) | set(other.params))
+                out += [f"params.{p}" for p in paths if self.params.get(p) != other.params.get(p)]
+            elif name == "profile":
+                if self.to_dict()["profile"] != other.to_dict()["profile"]:
+                    out.append(name)
+            elif getattr(self, name) != getattr(other, name):
+                out.append(name)
+        return out
+
+    def describe_diff(self, other: EnvConfig, fields: tuple[str, ...] | None = None) -> str:
+        """``field: mine vs theirs`` for every differing field, for error messages."""
+        mine, theirs = _flat(self), _flat(other)
+        return "; ".join(f"{k}: {mine.get(k)!r} vs {theirs.get(k)!r}"
+                         for k in self.diff(other, fields))
+
+
+def _flat(config: EnvConfig) -> dict[str, Any]:
+    d = config.to_dict()
+    return {k: v for k, v in d.items() if k != "params"} | {
+        f"params.{k}": v for k, v in d["params"].items()}
+
+
+def _profile_json(spec: ProfileSpec, source: Profile | RandomProfileConfig) -> Any:
+    """The JSON form of a profile spec: as given where it is JSON already."""
+    if isinstance(source, RandomProfileConfig):
+        settings = random_settings(source)
+        return {"random": settings} if settings else "random"
+    if isinstance(spec, Profile):
+        return spec.to_dict()
+    if isinstance(spec, os.PathLike):
+        return str(Path(spec))
+    return spec

@@ -1,0 +1,61 @@
+"""The rate limit's one rule: which front levels can follow an applied level.
+
+The paper's eq. 27-28 read literally: from applied level i the next applied level j
+satisfies |j - i| <= D, within [0, N - 1]; without a rate limit every level can follow.
+:func:`feasible_range` is that rule; the kernel's rate limit, the DP's transitions, the
+greedy baseline, every action mask and the off-path labels all call it (through
+:func:`feasible_levels` and :func:`reachable_levels` in Python).
+
+``None`` means "no rate limit" in Python; the kernel's parameter rows carry it as -1
+(:func:`kernel_max_step`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from regen_env.jit import njit
+
+
+@njit()
+def feasible_range(applied: int, n_levels: int, max_step: int) -> tuple[int, int]:
+    """The levels [lo, hi] that may follow ``applied`` (``max_step`` < 0: no limit)."""
+    if max_step < 0:
+        return 0, n_levels - 1
+    return max(applied - max_step, 0), min(applied + max_step, n_levels - 1)
+
+
+def kernel_max_step(max_level_step: int | None) -> int:
+    """The kernel's form of a rate limit: D, or -1 for none."""
+    return -1 if max_level_step is None else int(max_level_step)
+
+
+@njit()
+def _fill_masks(applied: np.ndarray, n_levels: int, max_step: int, out: np.ndarray) -> None:
+    for b in range(applied.size):
+        lo, hi = feasible_range(int(applied[b]), n_levels, max_step)
+        out[b, lo:hi + 1] = True
+
+
+def feasible_levels(applied: int | np.ndarray, n_levels: int,
+                    max_level_step: int | None) -> np.ndarray:
+    """Which levels may follow each applied level. Shape: np.shape(applied) + (n_levels,)."""
+    arr = np.asarray(applied, dtype=np.int64)
+    out = np.zeros((arr.size, n_levels), dtype=bool)
+    _fill_masks(arr.reshape(-1), n_levels, kernel_max_step(max_level_step), out)
+    return out.reshape(arr.shape + (n_levels,))
+
+
+def reachable_levels(n_stages: int, n_levels: int, max_level_step: int | None,
+                     initial_level: int) -> np.ndarray:
+    """Levels reachable after each of ``n_stages`` stages from ``initial_level``.
+
+    The rule applied stage after stage to the reachable interval's ends. Shape: (K, N).
+    """
+    d = kernel_max_step(max_level_step)
+    out = np.zeros((n_stages, n_levels), dtype=bool)
+    lo = hi = int(initial_level)
+    for k in range(n_stages):
+        lo, hi = feasible_range(lo, n_levels, d)[0], feasible_range(hi, n_levels, d)[1]
+        out[k, lo:hi + 1] = True
+    return out
