@@ -21,7 +21,8 @@ from numba import njit as _numba_njit
 from numba.core import config
 
 PHYSICS_MODULES = ("regen_env/layout.py", "regen_env/components.py",
-                   "regen_env/powertrain.py", "regen_env/integrator.py", "regen_env/levels.py",
+                   "regen_env/powertrain.py", "regen_env/wheel.py", "regen_env/body.py",
+                   "regen_env/integrator.py", "regen_env/levels.py", "regen_env/readout.py",
                    "regen_env/kernel.py", "regen_env/jit.py", "dp_expert/dp.py")
 """The modules (relative to the packages' parent) whose compiled functions call each other,
 hence share one cache key."""

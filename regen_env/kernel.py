@@ -47,22 +47,10 @@ from regen_env.components import (  # noqa: F401  (re-exported)
     slip_tangent,
     wheel_slip,
 )
-from regen_env.integrator import _spin_residual, solve_spin, spin_update, substep  # noqa: F401
+from regen_env.integrator import substep
 from regen_env.jit import njit
 from regen_env.layout import *  # noqa: F403  (the column layout, re-exported)
 from regen_env.layout import (
-    L_AERO,
-    L_BATT,
-    L_BATT_LOSS,
-    L_CAP,
-    L_FRIC_F,
-    L_FRIC_R,
-    L_MLOSS_F,
-    L_MLOSS_R,
-    L_POT,
-    L_ROLL,
-    L_SLIP_F,
-    L_SLIP_R,
     N_OUT,
     N_STATE,
     N_TRACE,
@@ -81,48 +69,22 @@ from regen_env.layout import (
     O_TFR_R,
     O_TRUNC,
     O_TTOT,
-    OBS_DEMAND,
-    OBS_GRADE,
-    OBS_LEVEL,
-    OBS_LIM_F,
-    OBS_LIM_R,
-    OBS_MU,
-    OBS_PEDAL,
-    OBS_PEDAL_RATE,
-    OBS_SLIP_F,
-    OBS_SLIP_R,
-    OBS_SOC,
-    OBS_T,
-    OBS_V,
-    OBS_Z,
     P_COS_GRADE,
     P_DMAX,
     P_DT_CTRL,
     P_DT_SUB,
     P_FROLL,
     P_G,
-    P_GRADE,
     P_KAERO,
-    P_LF,
-    P_LR,
     P_MASS,
     P_MU,
     P_NLEV,
     P_NPTS,
-    P_RW,
     P_SIN_GRADE,
     P_TLEV,
     P_V_STOP,
     S_DONE,
-    S_KE0,
-    S_R,
-    S_SOC,
     S_T,
-    S_VX,
-    S_VY,
-    S_WF,
-    S_WR,
-    V_MAX_OBS,
 )
 from regen_env.powertrain import (  # noqa: F401  (re-exported)
     allocate,
@@ -135,6 +97,8 @@ from regen_env.powertrain import (  # noqa: F401  (re-exported)
     rate_limit,
     wheel_torque_limits,
 )
+from regen_env.readout import kinetic_energies, ledger_row, ledgers, observe, observe_row  # noqa: F401
+from regen_env.wheel import _spin_residual, solve_spin, spin_update  # noqa: F401
 
 KINK_STROKES_MM = (0.0, 10.0, 15.0, 20.0, 40.5, 50.0, 80.0)
 """Strokes where the demand or the allocator is not smooth: the clamps of eq. 1 (0, 80),
@@ -288,84 +252,6 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
     out[O_DT] = dt
     out[O_SPEED] = planar_speed(st)
     ledger_row(st, prm, out[O_LEDGER:])
-
-
-@njit()
-def observe_row(st: np.ndarray, level: int, prm: np.ndarray, profile: np.ndarray,
-                tables: np.ndarray, obs: np.ndarray) -> None:
-    """Write the causal observation of one car (no future pedal)."""
-    n = int(prm[P_NPTS])
-    t = st[S_T]
-    dtc = prm[P_DT_CTRL]
-    x = min(max(profile_at(profile, n, 1, t), 0.0), 80.0)
-    x_prev = min(max(profile_at(profile, n, 1, t - dtc), 0.0), 80.0)
-    z = braking_intensity(x)
-    delta = profile_at(profile, n, 2, t)
-    cd, sd = (math.cos(delta), math.sin(delta)) if delta != 0.0 else (1.0, 0.0)
-    uf, _, ur, _ = contact_velocities(st[S_VX], st[S_VY], st[S_R], cd, sd, prm[P_LF], prm[P_LR])
-    lim_f, lim_r = wheel_torque_limits(prm, st[S_WF], st[S_WR])
-    obs[OBS_V] = min(planar_speed(st), V_MAX_OBS)
-    obs[OBS_PEDAL] = x
-    obs[OBS_PEDAL_RATE] = (x - x_prev) / dtc  # backward difference: causal and bounded
-    obs[OBS_DEMAND] = prm[P_MASS] * z * prm[P_G] * prm[P_RW]
-    obs[OBS_Z] = z
-    obs[OBS_LEVEL] = level / (prm[P_NLEV] - 1)
-    obs[OBS_T] = t
-    obs[OBS_MU] = prm[P_MU]
-    obs[OBS_SLIP_F] = wheel_slip(prm, st[S_WF], uf)[0]
-    obs[OBS_SLIP_R] = wheel_slip(prm, st[S_WR], ur)[0]
-    obs[OBS_SOC] = min(max(st[S_SOC], 0.0), 1.0)
-    obs[OBS_GRADE] = prm[P_GRADE]
-    obs[OBS_LIM_F] = lim_f
-    obs[OBS_LIM_R] = lim_r
-
-
-@njit()
-def ledger_row(st: np.ndarray, prm: np.ndarray, dest: np.ndarray) -> None:
-    """Write the cumulative ledger of one car in kJ (LEDGER_KEYS, then LEDGER_DETAIL_KEYS).
-
-    The energy given up comes from the state (kinetic energy at reset minus now, and the
-    height change), the sinks from the integrated flows: so the closure error is a check.
-    """
-    kin = (st[S_KE0] - kinetic_energy(st, prm)) * 1e-3
-    sinks = (L_BATT, L_BATT_LOSS, L_MLOSS_F, L_FRIC_F, L_AERO, L_ROLL, L_SLIP_F)
-    dest[0] = kin
-    dest[1] = st[L_POT] * 1e-3
-    total = 0.0
-    for i in range(7):
-        col = sinks[i]
-        pair = st[col + 1] if col in (L_MLOSS_F, L_FRIC_F, L_SLIP_F) else 0.0
-        dest[2 + i] = (st[col] + pair) * 1e-3
-        total += dest[2 + i]
-    dest[9], dest[10] = st[L_MLOSS_F] * 1e-3, st[L_MLOSS_R] * 1e-3
-    dest[11], dest[12] = st[L_FRIC_F] * 1e-3, st[L_FRIC_R] * 1e-3
-    dest[13] = st[L_CAP] * 1e-3
-    dest[14], dest[15] = st[L_SLIP_F] * 1e-3, st[L_SLIP_R] * 1e-3
-    dest[16] = kin + dest[1] - total
-
-
-@njit()
-def ledgers(state: np.ndarray, params: np.ndarray, dest: np.ndarray) -> None:
-    """Ledger rows of a batch into dest (B, N_LEDGER)."""
-    for b in range(state.shape[0]):
-        ledger_row(state[b], params[b], dest[b])
-
-
-@njit()
-def kinetic_energies(state: np.ndarray, params: np.ndarray) -> np.ndarray:
-    """Kinetic energy of every car of the batch [J]. Shape: (B,)."""
-    out = np.empty(state.shape[0])
-    for b in range(state.shape[0]):
-        out[b] = kinetic_energy(state[b], params[b])
-    return out
-
-
-@njit()
-def observe(state: np.ndarray, applied: np.ndarray, params: np.ndarray, profile: np.ndarray,
-            tables: np.ndarray, obs: np.ndarray) -> None:
-    """Observation of every car of the batch (used at reset)."""
-    for b in range(state.shape[0]):
-        observe_row(state[b], applied[b], params[b], profile[b], tables, obs[b])
 
 
 @njit()

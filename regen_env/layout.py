@@ -85,6 +85,14 @@ L_POT = 23
 L_CAP = 24
 N_STATE = 25
 
+SINK_COLUMNS = ((L_BATT, -1), (L_BATT_LOSS, -1), (L_MLOSS_F, L_MLOSS_R), (L_FRIC_F, L_FRIC_R),
+                (L_AERO, -1), (L_ROLL, -1), (L_SLIP_F, L_SLIP_R))
+"""State columns of the top-level sinks in LEDGER_KEYS order: (column, its pair or -1);
+a sink with a pair is front plus rear."""
+DETAIL_COLUMNS = (L_MLOSS_F, L_MLOSS_R, L_FRIC_F, L_FRIC_R, L_CAP, L_SLIP_F, L_SLIP_R)
+"""State columns of the detail entries, in LEDGER_DETAIL_KEYS order (the closure error
+last, computed)."""
+
 # --- per-interval outputs ---------------------------------------------------------------
 O_BATT = 0
 O_TEM_F = 1
@@ -117,6 +125,16 @@ LEDGER_DETAIL_KEYS = ("motor_loss_front_kj", "motor_loss_rear_kj", "friction_fro
                       "friction_rear_kj", "friction_from_charge_limit_kj",
                       "tire_slip_front_kj", "tire_slip_rear_kj", "closure_error_kj")
 """Finer breakdown, in the ledger's nested ``detail`` dict."""
+LG_KINETIC = 0
+"""Ledger index of the kinetic energy given up (LEDGER_KEYS order)."""
+LG_POTENTIAL = 1
+"""Ledger index of the potential energy given up."""
+LG_SINKS = 2
+"""Ledger index of the first top-level sink (LEDGER_KEYS[2:])."""
+LG_DETAIL = LG_SINKS + 7
+"""Ledger index of the first detail entry (LEDGER_DETAIL_KEYS)."""
+LG_CLOSURE = N_LEDGER - 1
+"""Ledger index of the closure error (the last detail entry)."""
 
 # --- observation columns ----------------------------------------------------------------
 OBS_V = 0

@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -647,6 +648,48 @@ def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path)
     proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "bc", "--out",
                     str(tmp_path / "o"), "--no-rate-limit", "--models", str(tiny_training))
     assert proc.returncode == 2 and "max_level_step" in proc.stderr
+    # trained on the paper car, evaluated on a heavier one: refused, naming the parameter
+    proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "dp,bc", "--out",
+                    str(tmp_path / "o"), "--models", str(tiny_training),
+                    "--param", "vehicle.mass_kg=1800")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "params.vehicle.mass_kg: None vs 1800" in proc.stderr
+    proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "dp", "--out",
+                    str(tmp_path / "o"), "--param", "vehicle.mas_kg=1800")
+    assert proc.returncode == 2 and "vehicle.mas_kg" in proc.stderr
+    proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "dp", "--out",
+                    str(tmp_path / "o"), "--param", "vehicle.mass_kg")
+    assert proc.returncode == 2 and "PATH=VALUE" in proc.stderr
+
+
+def test_cli_env_options_reach_every_command(tmp_path: Path) -> None:
+    # --preset and --param set the env of reproduce, dataset and evaluate (train: the config)
+    from train.cli import _env, build_parser
+
+    for cmd in (["reproduce", "--out", "o"], ["dataset", "--out", "d.npz"],
+                ["evaluate", "--profiles", "p.json", "--out", "o"], ["train", "--out", "o"]):
+        args = build_parser().parse_args([*cmd, "--preset", "paper_uncapped", "--param",
+                                          "vehicle.mass_kg=1800", "--param",
+                                          "front_motor.efficiency_map_file=x.csv",
+                                          "--no-rate-limit"])
+        env = _env(args, EnvConfig(params={"vehicle.mass_kg": 1700.0}))
+        assert env.preset == "paper_uncapped" and env.max_level_step is None
+        assert env.params == {"vehicle.mass_kg": 1800, "front_motor.efficiency_map_file":
+                              "x.csv"}
+    assert _env(build_parser().parse_args(["reproduce", "--out", "o"])) == EnvConfig()
+
+
+def test_a_policy_for_another_car_is_refused_naming_the_parameter(bc) -> None:
+    _, _, path = bc
+    heavy = ENV.replace(params={"vehicle.mass_kg": 1800.0})
+    with pytest.raises(ValueError, match=re.escape("params.vehicle.mass_kg: None vs 1800.0")):
+        load_policy(path, heavy)
+    from train.evaluate import _check_models
+
+    agent = make_agent("bc", Path(path).parent)
+    _check_models([agent], ENV, "models")  # the same car: accepted
+    with pytest.raises(ValueError, match=r"agent 'bc'.*params\.vehicle\.mass_kg"):
+        _check_models([agent], heavy, "models")
 
 
 def test_summary_table_by_hand() -> None:

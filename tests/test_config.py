@@ -1,0 +1,154 @@
+"""EnvConfig (one place for the env's settings) and the rate limit's one rule."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import regen_env
+from agents.network import ActionCoding
+from dp_expert.baselines import greedy_plan
+from dp_expert.dp import DPSolver, backward
+from regen_env import kernel as K
+from regen_env.config import MODEL_FIELDS, EnvConfig
+from regen_env.env import RegenBrakingEnv
+from regen_env.levels import feasible_levels, kernel_max_step, reachable_levels
+from regen_env.profiles import Profile, RandomProfileConfig, random_profile
+from regen_env.vector_env import RegenBrakingVectorEnv
+
+CONFIGS = [
+    EnvConfig(),
+    EnvConfig(max_level_step=None, n_levels=41, params={"vehicle.mass_kg": 1800.0}),
+    EnvConfig(preset="paper_uncapped", profile="random", action_type="box"),
+    EnvConfig(profile={"random": {"mu": [0.2, 0.4], "families": ["emergency"]}}),
+    EnvConfig(profile={"name": "p", "t_s": [0.0, 2.0], "pedal_mm": [0.0, 20.0],
+                       "v0_mps": 15.0}),
+]
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=range(len(CONFIGS)))
+def test_round_trip_json_config_env_spec_config(config: EnvConfig) -> None:
+    text = json.dumps(config.to_dict())
+    back = EnvConfig.from_dict(json.loads(text))
+    assert back == config and back.diff(config) == []
+    env = gym.make(regen_env.ENV_ID, **back.to_dict())
+    assert env.unwrapped.config == config
+    assert EnvConfig.from_dict(env.spec.kwargs) == config
+    assert json.dumps(EnvConfig.from_dict(env.spec.kwargs).to_dict()) == text
+
+
+def test_the_env_signatures_read_their_defaults_from_the_config() -> None:
+    for env in (RegenBrakingEnv(), RegenBrakingVectorEnv(2)):
+        assert env.config == EnvConfig()
+        assert env.n_levels == EnvConfig.n_levels
+        assert env.model.max_level_step == EnvConfig.max_level_step
+
+
+def test_diff_names_fields_and_parameter_paths() -> None:
+    a = EnvConfig(params={"vehicle.mass_kg": 1800.0, "tire.long_stiffness_front_n": 1e5})
+    b = EnvConfig(max_level_step=None, params={"vehicle.mass_kg": 1900.0}, profile=2)
+    assert a.diff(b) == ["profile", "max_level_step", "params.tire.long_stiffness_front_n",
+                         "params.vehicle.mass_kg"]
+    assert a.diff(b, MODEL_FIELDS) == ["params.tire.long_stiffness_front_n",
+                                       "params.vehicle.mass_kg", "max_level_step"]
+    text = a.describe_diff(b, ("params",))
+    assert "params.vehicle.mass_kg: 1800.0 vs 1900.0" in text
+    assert "params.tire.long_stiffness_front_n: 100000.0 vs None" in text
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"preset": 3}, "preset"),
+    ({"n_levels": 1}, "n_levels"),
+    ({"max_level_step": 0}, "max_level_step"),
+    ({"action_type": "multi"}, "action_type"),
+    ({"params": {"vehicle.mas_kg": 1.0}}, re.escape("vehicle.mas_kg")),
+    ({"params": [1, 2]}, "params"),
+    ({"profile": {"random": {"mu": [0.5, 0.2]}}}, "mu"),
+    ({"profile": {"random": {"speed": [1, 2]}}}, "speed"),
+    ({"profile": "nope"}, "'nope'"),
+])
+def test_bad_settings_raise_naming_the_field(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        EnvConfig(**kwargs)
+
+
+def test_from_dict_rejects_unknown_fields() -> None:
+    with pytest.raises(ValueError, match=r"unknown field\(s\) \['max_levelstep'\]"):
+        EnvConfig.from_dict({"max_levelstep": 3})
+
+
+def test_random_profile_settings_reach_the_generator() -> None:
+    # profile={"random": {...}} draws from the generator with those settings, the same
+    # draws as random_profile with that RandomProfileConfig and the env's seed.
+    spec = {"random": {"mu": [0.2, 0.3], "families": ["creep"]}}
+    env = RegenBrakingEnv(profile=spec)
+    env.reset(seed=5)
+    expected = random_profile(np.random.default_rng(5),
+                              RandomProfileConfig(mu=(0.2, 0.3), families=("creep",)))
+    assert isinstance(env.profile, Profile)
+    assert env.profile == expected and 0.2 <= env.profile.mu <= 0.3
+    assert env.profile.name.startswith("random_creep")
+
+
+# --- the rate limit's one rule -------------------------------------------------------------
+def _cases(seed: int, n_cases: int = 60):
+    rng = np.random.default_rng(seed)
+    for _ in range(n_cases):
+        n = int(rng.integers(2, 40))
+        d = None if rng.random() < 0.25 else int(rng.integers(1, 6))
+        yield int(rng.integers(0, n)), d, n
+
+
+def test_every_mask_and_transition_agrees_with_feasible_levels() -> None:
+    for applied, d, n in _cases(0):
+        rule = feasible_levels(applied, n, d)
+        hand = np.ones(n, bool) if d is None else np.abs(np.arange(n) - applied) <= d
+        np.testing.assert_array_equal(rule, hand)
+        # the kernel's rate limit applies exactly the feasible levels
+        applied_by_kernel = [K.rate_limit(c, applied, n, kernel_max_step(d))
+                             for c in range(-3, n + 3)]
+        assert set(applied_by_kernel) == set(np.flatnonzero(rule))
+        # the env's and the vector env's masks
+        env = RegenBrakingEnv(n_levels=n, max_level_step=d)
+        env.reset(options={"initial_level": applied})
+        np.testing.assert_array_equal(env.action_masks(), rule)
+        venv = RegenBrakingVectorEnv(2, n_levels=n, max_level_step=d)
+        venv.reset()
+        venv._batch.applied[:] = applied
+        np.testing.assert_array_equal(venv.action_masks(), np.stack([rule, rule]))
+        # the policy's action masks, in both codings, map onto the same levels
+        obs = np.zeros(K.N_OBS, np.float32)
+        obs[K.OBS_LEVEL] = applied / (n - 1)
+        for delta in (True, False):
+            coding = ActionCoding(n, d, delta)
+            actions = np.flatnonzero(coding.masks(obs))
+            levels = coding.to_level(actions, np.repeat(obs[None], actions.size, axis=0))
+            np.testing.assert_array_equal(np.sort(levels), np.flatnonzero(rule))
+        # the DP's backward recursion decides within the rule
+        rewards = np.random.default_rng(applied).normal(size=(3, n))
+        _, decision = backward(rewards, kernel_max_step(d))
+        assert rule[decision[0, applied]]
+
+
+def test_reachable_levels_is_the_rule_stage_after_stage() -> None:
+    for applied, d, n in _cases(1, 30):
+        reach = reachable_levels(6, n, d, applied)
+        current = np.zeros(n, bool)
+        current[applied] = True
+        for k in range(6):
+            current = feasible_levels(np.flatnonzero(current), n, d).any(axis=0)
+            np.testing.assert_array_equal(reach[k], current)
+
+
+def test_the_dp_and_greedy_move_within_the_rule() -> None:
+    prof = Profile("p", np.array([0.0, 1.0, 4.0]), np.array([0.0, 30.0, 30.0]))
+    for d in (1, 3, None):
+        model = EnvConfig(n_levels=31, max_level_step=d).model
+        for plan in (DPSolver(model).solve(prof).plan, greedy_plan(model, prof)):
+            previous = np.concatenate([[0], plan[:-1]])
+            masks = feasible_levels(previous, 31, d)
+            assert np.all(masks[np.arange(plan.size), plan])
