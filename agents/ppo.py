@@ -85,6 +85,12 @@ def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:
     return th.log_softmax(dist.logits, dim=1)
 
 
+UPSTREAM_TRAIN_SHA256 = "79500464b6a71d5adcfdf10028df56fbaf72b7754952e760f9e377610b9cf809"
+"""SHA-256 of the source of sb3-contrib 2.9.2's ``MaskablePPO.train``, which
+:meth:`AnchoredPPO.train` copies; a test fails when the installed one differs, so an
+upgrade cannot silently leave the copy behind (sb3-contrib has no hook for a loss term)."""
+
+
 class AnchoredPPO(MaskablePPO):
     """MaskablePPO whose loss adds ``anchor_coef`` * KL(pi_anchor || pi) on each minibatch.
 

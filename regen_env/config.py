@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from regen_env.mappings import dataclass_kwargs
 from regen_env.model import VehicleModel, check_levels
 from regen_env.params import get_preset, with_overrides
 from regen_env.profiles import (
@@ -105,14 +106,10 @@ class EnvConfig:
             ValueError: for a non-mapping or an unknown field (the known ones are listed),
                 or an invalid value.
         """
-        known = [f.name for f in dataclasses.fields(cls)]
-        if not isinstance(data, Mapping):
-            raise ValueError(f"{source}: expected a mapping of {', '.join(known)}, "
-                             f"got {data!r}")
-        unknown = sorted(str(k) for k in data if k not in known)
-        if unknown:
-            raise ValueError(f"{source}: unknown field(s) {unknown}; known: {', '.join(known)}")
-        return cls(**data)
+        kwargs = dataclass_kwargs(cls, data, source)
+        if isinstance(kwargs.get("params"), tuple):  # params is a mapping, not a list
+            raise ValueError(f"{source}: params must be a mapping of dotted paths to values")
+        return cls(**kwargs)
 
     def diff(self, other: EnvConfig, fields: tuple[str, ...] | None = None) -> list[str]:
         """The fields (and dotted parameter paths) whose values differ from ``other``'s.

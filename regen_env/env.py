@@ -133,12 +133,14 @@ class RegenBrakingEnv(gym.Env):
     (`substep_trace()`).
 
     ## Arguments
-    `gymnasium.make("regen_env/RegenBraking-v0", preset="paper", profile=1, n_levels=225,
-    max_level_step=3, params=None, action_type="discrete")`. `profile` is 1, 2, 3 (the
-    paper's scenarios), "random", a profile dict, or a path to a profile file (SPEC 4);
-    `params` overrides preset values by dotted path (`{"vehicle.mass_kg": 1800}`);
-    `max_level_step=None` removes the rate limit. `reset(options={"profile": ...})` switches
-    the profile for this and later resets.
+    `gymnasium.make("regen_env/RegenBraking-v0", preset=..., profile=..., n_levels=...,
+    max_level_step=..., params=..., action_type=...)`, the fields of
+    `regen_env.config.EnvConfig` (which holds their defaults and validates them; the env
+    keeps it as `env.unwrapped.config`). `profile` is 1, 2, 3 (the paper's scenarios),
+    "random" or `{"random": {generator settings}}`, a profile dict, or a path to a profile
+    file (`regen_env.profiles`); `params` overrides preset values by dotted path
+    (`{"vehicle.mass_kg": 1800}`); `max_level_step=None` removes the rate limit.
+    `reset(options={"profile": ...})` switches the profile for this and later resets.
 
     ## Version History
     * v0: initial version. Revised physics (same id, the numbers moved by < 0.2 % on the

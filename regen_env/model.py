@@ -350,7 +350,7 @@ def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,
 
 
 def ledger_kj(state: np.ndarray, params: np.ndarray) -> dict:
-    """The cumulative energy ledger in kJ (SPEC 2.7, 4) of one car, from its state row."""
+    """The cumulative energy ledger in kJ (docs/contracts.md) of one car, from its state row."""
     dest = np.empty((1, K.N_LEDGER))
     K.ledgers(state[None], params[None], dest)
     return ledger_dict(dest[0])

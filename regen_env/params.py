@@ -249,7 +249,7 @@ def _real_tuple(owner: str, name: str, value: Any) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class ScenarioParams:
-    """Defaults for the profile fields a profile leaves out (SPEC 4)."""
+    """Defaults for the profile fields a profile leaves out (docs/contracts.md)."""
 
     v0_mps: float = 28.0
     """Initial speed [m/s] (the paper's setup)."""

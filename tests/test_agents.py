@@ -32,10 +32,12 @@ from agents.policy import (
     BCConfig,
     bc_accuracy,
     bc_regret_kj,
+    checkpoint_env,
     coded_action_values,
     coding_for,
     load_policy,
     make_policy,
+    policy_config,
     save_policy,
     soft_targets,
     train_bc,
@@ -509,7 +511,20 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
     report = json.loads((tiny_training / "report.json").read_text())
     for name in ("bc", "ppo", "ppo_scratch"):
         assert (tiny_training / name / "policy.pt").exists()
-    assert report["ppo"]["best_validation_kj"] >= report["ppo"]["start_validation_kj"]
+    # the kept checkpoint follows the rule: a later score replaces the best only if it is
+    # PPOConfig.min_gain higher; and the saved weights score exactly that on validation
+    best = report["ppo"]["start_validation_kj"]
+    for _, score in report["ppo"]["history"]:
+        best = score if score > best * (1 + PPOConfig().min_gain) else best
+    assert report["ppo"]["best_validation_kj"] == best
+    from agents.ppo import evaluate_policy_kj
+
+    policy, meta = load_policy(tiny_training / "ppo")
+    env = checkpoint_env(meta)
+    validation = random_profiles(4, 2000)  # configs/tiny.yaml: 4 of the validation seed
+    assert evaluate_policy_kj(policy, coding_for(env, policy_config(meta)),
+                              RegenBrakingEnv(**env.to_dict()), validation) == pytest.approx(
+        report["ppo"]["best_validation_kj"], rel=1e-9)
     # under the rate limit: one DAgger round, no off-path labels, level-change actions
     assert (report["bc"]["dagger_rounds"], report["bc"]["off_path_weight"]) == (1, 0.0)
     assert report["bc"]["delta_actions"] and len(report["bc"]["selection_kj"]) == 2
@@ -521,6 +536,20 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
     assert {"rollout/ep_rew_mean", "train/anchor_kl", "eval/validation_battery_kj"} <= tags
     # episode returns are logged in kJ, not in the critic's scaled units
     assert np.mean([e.value for e in events.Scalars("rollout/ep_rew_mean")]) > 20.0
+
+
+def test_anchored_ppo_copies_the_installed_maskable_ppo_train() -> None:
+    # AnchoredPPO.train is MaskablePPO.train with the anchor term added: when sb3-contrib's
+    # own changes, the copy must be brought up to date (and this hash with it).
+    import hashlib
+    import inspect
+
+    from sb3_contrib import MaskablePPO
+
+    from agents.ppo import UPSTREAM_TRAIN_SHA256
+
+    source = inspect.getsource(MaskablePPO.train)
+    assert hashlib.sha256(source.encode()).hexdigest() == UPSTREAM_TRAIN_SHA256
 
 
 def _kl_to(reference, policy, obs: np.ndarray, masks: np.ndarray) -> float:

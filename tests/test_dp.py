@@ -36,11 +36,11 @@ from regen_env.profiles import FAMILIES, Profile, paper_profile, random_profile,
 
 PAPER = get_preset("paper")
 N_PAPER = 225
-"""The paper's number of front torque levels (SPEC 2)."""
+"""The paper's number of front torque levels."""
 FEASIBLE = INFEASIBLE_J / 2
 """Values above this are sums of real rewards only (no infeasible cell on the path)."""
-SPEC_REL = 2e-3
-"""SPEC 3: the replayed energy matches the DP's prediction within 0.2 %."""
+REPLAY_REL = 2e-3
+"""The replayed energy matches the DP's prediction within 0.2 %."""
 
 # Tiny profiles of 2.5 s (K = 5 stages of 0.5 s) for brute-force enumeration.
 P1_SHORT = Profile("paper_1_2.5s", np.array([0.0, 2.5]), np.array([0.0, 7.5]), v0_mps=28.0)
@@ -257,7 +257,7 @@ def test_replay_matches_prediction_paper(scenario: int, max_step: int | None) ->
     assert result.plan.shape == (20,) and _rate_feasible(result.plan, max_step)
     replayed = _replayed_j(model, profile, result.plan)
     assert replayed > 0.0
-    assert abs(result.predicted_j - replayed) <= SPEC_REL * abs(replayed)
+    assert abs(result.predicted_j - replayed) <= REPLAY_REL * abs(replayed)
     # At the fixed point the plan's stage rewards are the replay's: exact up to rounding.
     assert result.predicted_j == pytest.approx(replayed, rel=1e-9)
 
@@ -274,7 +274,7 @@ def test_replay_matches_prediction_random(index: int, max_step: int | None) -> N
     assert result.plan.shape == (n_stages(model, profile),)
     assert _rate_feasible(result.plan, max_step)
     replayed = _replayed_j(model, profile, result.plan)
-    assert abs(result.predicted_j - replayed) <= SPEC_REL * abs(replayed)
+    assert abs(result.predicted_j - replayed) <= REPLAY_REL * abs(replayed)
     if result.converged:
         assert result.predicted_j == pytest.approx(replayed, rel=1e-9)
 
@@ -282,7 +282,7 @@ def test_replay_matches_prediction_random(index: int, max_step: int | None) -> N
 @pytest.mark.parametrize("index", range(len(RANDOM)))
 @pytest.mark.parametrize("max_step", [3, 10, None])
 def test_dp_converges_on_random_profiles(index: int, max_step: int | None) -> None:
-    # SPEC 3: the DP re-plans "until the plan stops changing"; with the default iteration
+    # The DP re-plans until the plan stops changing; with the default iteration
     # limit it should get there on ordinary random drivers.
     result = DPSolver(_model(N_PAPER, max_step)).solve(RANDOM[index])
     assert result.converged, (
@@ -345,7 +345,7 @@ def test_baselines_never_beat_the_dp(seed: int, family: str, max_step: int | Non
     profile = random_profile(rng, family=family)
     result = DPSolver(model).solve(profile)
     dp_energy = _replayed_j(model, profile, result.plan)
-    bound = dp_energy + SPEC_REL * abs(dp_energy)
+    bound = dp_energy + REPLAY_REL * abs(dp_energy)
 
     plans = {
         "fixed_beta": controller_plan(model, profile, FixedBeta(model)),

@@ -1,6 +1,6 @@
 """Tests of RegenBraking-v0: the single env, the native vector env and the SB3 adapter.
 
-They check the public contracts of SPEC section 4: registration, keyword arguments, spaces,
+They check the public contracts of docs/contracts.md: registration, keyword arguments, spaces,
 info keys, determinism, single/vector/SB3 parity, the rate limit and action masks, and the
 ValueErrors that bad input must raise.
 """

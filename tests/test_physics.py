@@ -114,7 +114,7 @@ def own_closure_kj(ledger: dict) -> np.ndarray:
 
 def assert_ledger_closes(ledger: dict) -> None:
     given = given_up_kj(ledger)
-    tol = 1e-3 * np.abs(given) + 1e-9  # SPEC 2.7: 0.1 % of the energy given up
+    tol = 1e-3 * np.abs(given) + 1e-9  # docs/model.md: 0.1 % of the energy given up
     own = own_closure_kj(ledger)
     assert np.all(np.abs(own) <= tol), f"closure {own} vs given up {given}"
     reported = np.asarray(ledger["detail"]["closure_error_kj"])
@@ -212,7 +212,7 @@ def test_ece_bounds_level_ground(z: float, mu: float, lo: float, hi: float) -> N
 
 
 def _spec_bounds(z: float, mu: float, c: float) -> tuple[float, float]:
-    """SPEC 2.4 written out independently, with eq. 9 in the implemented /(L cos a) form."""
+    """eq. 9-19 (docs/model.md) written out again, eq. 9 in the implemented /(L cos a) form."""
     front, rear = LR * c + z * H, LF * c - z * H
     lo, hi = 0.0, 1.0
     if 0.15 <= z <= 0.8:
@@ -230,7 +230,7 @@ def test_ece_bounds_on_a_grade() -> None:
     # cos(0.05) = 0.99875026; z = 0.3: front = 1.07 c + 0.1881 = 1.25676278,
     # rear = 1.09 c - 0.1881 = 0.90053778.
     # eq. 9 as implemented: beta >= (l_r c + z h) / (L c) = 1.25676278 / 2.15730056 = 0.582563
-    # (k_f = k_r with F_zf + F_zr = m g cos a); SPEC's /L form would give 1.25676278 / 2.16
+    # (k_f = k_r with F_zf + F_zr = m g cos a); the paper's /L form would give 1.25676278 / 2.16
     # = 0.581835, identical only on level ground. We test the implemented (derived) form.
     # eq. 11: 0.34 * 1.25676278 / 0.4536 = 0.942018; eq. 12: 1 - 0.34 * 0.90053778 / 0.4536
     # = 0.324994 (below eq. 9); eq. 19 (mu 0.9): 1.7455, no effect.
@@ -604,7 +604,7 @@ def test_coast_down_matches_closed_form_with_wheel_inertia() -> None:
 @pytest.mark.parametrize("level", [0, TOP])
 def test_constant_demand_deceleration(level: int) -> None:
     # 30 mm: z = 0.4; demand m z g r at the wheels, wheel inertia: a = z g m / m_eff
-    # = 0.4 * 9.81 * 1623 / 1644.0607 = 3.873733 m/s^2, whatever the split (SPEC 2.4).
+    # = 0.4 * 9.81 * 1623 / 1644.0607 = 3.873733 m/s^2, whatever the split (the demand is met).
     ep = run_episode(model_for(NO_RESISTANCE, None),
                      [profile("hold", [0, 5], [30, 30], v0_mps=28.0)], level)
     t = ep.state[1:, 0, K.S_T]
@@ -699,10 +699,11 @@ def test_energy_ledger_with_binding_charge_limit() -> None:
 
 
 def test_charge_limit_scale_uses_the_whole_current_limit() -> None:
-    # SPEC 2.6: the cap limits regeneration to I_max; the excess, and only the excess, goes to
-    # the friction brakes. cap_charging promises a fixed point (refined twice), so the scaled
-    # torques must draw I_max, not less. At 20 m/s (61.16 rad/s) the shaft power of these
-    # torques (>= 36.7 kW) is far above U I + R I^2 = 363.33 * 50 + 0.1 * 2500 = 18.42 kW.
+    # The charging cap (docs/model.md) limits regeneration to I_max; the excess, and only
+    # the excess, goes to the friction brakes. cap_charging promises a fixed point (refined
+    # twice), so the scaled torques must draw I_max, not less. At 20 m/s (61.16 rad/s) the
+    # shaft power of these torques (>= 36.7 kW) is far above
+    # U I + R I^2 = 363.33 * 50 + 0.1 * 2500 = 18.42 kW.
     model = model_for({"battery.max_charge_current_a": 50.0}, None)
     prm, tables = model.base_row, model.tables
     w, u, soc = 20.0 / R_W, 363.3333, 0.6
@@ -943,7 +944,6 @@ def test_demand_is_met_where_the_road_allows_it(params: dict | None,
 
 
 def test_hard_braking_within_adhesion_meets_demand() -> None:
-    # SPEC 2.4: "the driver's demand and the regulation always hold, whatever the action".
     # 52 / 55 mm: z = 0.84 / 0.9 on a mu = 1.2 road. The ideal split beta = (l_r + z h) / L
     # (0.739 / 0.757) puts both axles at k = z < mu, so no wheel needs to lock and the car
     # can decelerate at z g m / m_eff (eq. 2 with wheel inertia): 0.84 * 9.81 * 0.987190

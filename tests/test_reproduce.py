@@ -39,8 +39,13 @@ def test_results_json_validates_and_is_consistent(reproduction: Path) -> None:
                                                       strict=False)) <= 3
                 assert run["battery_kj"] <= dp * (1 + 2e-3), name  # DP is the optimum
     summary = data["summary"]
-    assert summary["dp"]["pct_of_dp_mean"] == pytest.approx(100.0)
-    assert summary["fixed_beta"]["pct_of_dp_min"] <= summary["fixed_beta"]["pct_of_dp_mean"]
+    for name in ("fixed_beta", "greedy", "best_fixed_beta"):  # the summary from the entries
+        pct = [100 * p["agents"][name]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
+               for p in data["profiles"]]
+        energy = [p["agents"][name]["battery_kj"] for p in data["profiles"]]
+        assert summary[name]["pct_of_dp_mean"] == pytest.approx(sum(pct) / 3, rel=1e-12)
+        assert summary[name]["pct_of_dp_min"] == pytest.approx(min(pct), rel=1e-12)
+        assert summary[name]["battery_kj_mean"] == pytest.approx(sum(energy) / 3, rel=1e-12)
     sens = {(r["max_level_step"], r["profile"]): r for r in data["sensitivity"]}
     assert {d for d, _ in sens} == {3, 10, 30, None}
     for prof in ("paper_1", "paper_2", "paper_3"):  # a looser rate limit never hurts the DP

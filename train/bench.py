@@ -159,7 +159,9 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     cart = gym.make("CartPole-v1")
     ours = gym.make(regen_env.ENV_ID, profile=1)
     res["cartpole_step_us"] = median_step_us(cart, lambda k: k % 2, n_steps)
-    res["regen_step_us"] = median_step_us(ours, lambda k: np.int64((k * 7) % 225), n_steps)
+    n_levels = EnvConfig.n_levels
+    res["regen_step_us"] = median_step_us(ours, lambda k: np.int64((k * 7) % n_levels),
+                                          n_steps)
     res["single_step_ratio"] = res["regen_step_us"] / res["cartpole_step_us"]
     cart_vec = gym.make_vec("CartPole-v1", num_envs=num_envs,
                             vectorization_mode="vector_entry_point")
@@ -191,7 +193,8 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         "(goal >= 0.10x)",
         f"numba warm-up     : first step {res['jit_first_step_cold_s']:.1f} s compiling, "
         f"{res['jit_first_step_cached_s']:.1f} s from the cache (both include imports)",
-        f"DP, paper grid    : 225 levels x 20 intervals, D = 3: {res['dp_paper_s'] * 1e3:.1f} ms"
+        f"DP, paper grid    : {EnvConfig.n_levels} levels x 20 intervals, D = "
+        f"{EnvConfig.max_level_step}: {res['dp_paper_s'] * 1e3:.1f} ms"
         f" ({res['dp_paper_iterations']:.0f} rounds) = {res['dp_paper_ratio']:.1f} episodes of "
         f"{res['episode_s'] * 1e3:.2f} ms (goal <= 5)",
         f"DP, fine grids    : 500 x 250: {res['fine_500x250_s']:.2f} s, "

@@ -42,7 +42,7 @@ LEDGER_SINKS = K.LEDGER_KEYS[2:]
 
 def _setting(results: dict[str, Any]) -> str:
     """The rate limit the results were computed under, for titles."""
-    d = results.get("max_level_step", 3)
+    d = results["max_level_step"]
     return "no rate limit" if d is None else f"rate limit D = {d}"
 
 

@@ -34,7 +34,7 @@ from agents.policy import (
     train_bc,
 )
 from agents.ppo import PPOConfig, finetune
-from regen_env.config import EnvConfig
+from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import random_profiles
 
 
@@ -198,6 +198,10 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
             build_dataset(ds_path, config.dataset_episodes, config.train_seed, env,
                           workers=config.workers, progress=bar.update)
     demos = load_dataset(ds_path)
+    if demos.env.diff(env, MODEL_FIELDS):  # a resumed run with another env
+        raise ValueError(f"dataset {ds_path}: made for another env "
+                         f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
+                         f"use another --out or drop --resume")
     report["dataset"] = {"episodes": demos.n_episodes, "transitions": int(demos.obs.shape[0]),
                          "dp_kj_mean": float(demos.dp_kj.mean()),
                          "seconds": time.perf_counter() - t0}

@@ -1,14 +1,14 @@
-"""Validation of ``results.json`` (SPEC 4), shared by the writers' tests and by readers."""
+"""Validation of ``results.json`` (docs/contracts.md), for the writers' tests and readers."""
 
 from __future__ import annotations
 
 import math
 from typing import Any
 
+from regen_env.layout import LEDGER_KEYS
+
 AGENT_KEYS = ("battery_kj", "friction_kj", "ledger", "levels")
 SUMMARY_KEYS = ("battery_kj_mean", "pct_of_dp_mean", "pct_of_dp_min")
-LEDGER_KEYS = ("kinetic_kj", "potential_kj", "battery_kj", "battery_loss_kj", "motor_loss_kj",
-               "friction_kj", "aero_kj", "rolling_kj", "tire_slip_kj")
 
 
 def _real(value: Any, where: str) -> None:
@@ -18,7 +18,10 @@ def _real(value: Any, where: str) -> None:
 
 
 def validate_results(data: Any) -> None:
-    """Raise ValueError naming the first place where ``data`` breaks the SPEC 4 schema."""
+    """Raise ValueError naming the first place where ``data`` breaks the schema.
+
+    The schema: docs/contracts.md.
+    """
     if not isinstance(data, dict) or not isinstance(data.get("profiles"), list) or not \
             isinstance(data.get("summary"), dict):
         raise ValueError("results.json: needs a 'profiles' list and a 'summary' dict")

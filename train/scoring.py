@@ -35,7 +35,7 @@ def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
 
 
 def summarize(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per-agent summary (SPEC 4); %-of-DP fields when a ``dp`` agent ran on every profile."""
+    """Per-agent summary (docs/contracts.md); % of DP where a ``dp`` agent ran everywhere."""
     names = {a for p in profiles for a in p["agents"]}
     summary: dict[str, dict[str, float]] = {}
     for name in sorted(names):

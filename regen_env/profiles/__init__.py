@@ -8,7 +8,7 @@ A :class:`Profile` is one driver's pedal stroke over time plus the road and vehi
 conditions of one episode. The physics kernel interpolates the stroke linearly between
 breakpoints; eq. 1 of the paper clamps it to [0, 80] mm, so larger strokes are allowed here.
 
-File format (SPEC section 4):
+File format (docs/contracts.md):
 
 * JSON: either one profile object or a non-empty list of them::
 

@@ -219,7 +219,7 @@ class Profile:
         return float(out) if np.ndim(t_s) == 0 else out
 
     def to_dict(self) -> dict:
-        """Return the JSON-serialisable file form (SPEC 4); None fields are left out."""
+        """Return the JSON-serialisable file form (docs/contracts.md); None fields are left out."""
         out: dict = {
             "name": self.name,
             "t_s": self.t_s.tolist(),
@@ -236,7 +236,7 @@ class Profile:
         """Build a profile from its file form.
 
         Args:
-            d: Mapping with the keys of SPEC 4 (see the module docstring).
+            d: Mapping with the keys of the file format (regen_env.profiles).
             source: Where ``d`` came from, used in error messages (e.g. ``"file.json[2]"``).
 
         Returns:

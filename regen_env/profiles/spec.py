@@ -7,10 +7,10 @@ import numbers
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from regen_env.mappings import dataclass_kwargs
 from regen_env.profiles.files import load_profiles
 from regen_env.profiles.generator import RandomProfileConfig, random_profile
 from regen_env.profiles.paper import PAPER_SCENARIOS, paper_profile
@@ -66,17 +66,8 @@ def random_config(settings: object) -> RandomProfileConfig:
         ValueError: for a non-mapping, an unknown field (the known ones are listed) or a
             value :class:`RandomProfileConfig` rejects.
     """
-    known = [f.name for f in dataclasses.fields(RandomProfileConfig)]
-    if not isinstance(settings, Mapping):
-        raise ValueError(f"profile {{'random': ...}}: expected a mapping of generator "
-                         f"settings ({', '.join(known)}), got {settings!r}")
-    unknown = sorted(str(k) for k in settings if k not in known)
-    if unknown:
-        raise ValueError(f"profile {{'random': ...}}: unknown setting(s) {unknown}; "
-                         f"known: {', '.join(known)}")
-    values: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
-                              for k, v in settings.items()}
-    return RandomProfileConfig(**values)
+    return RandomProfileConfig(**dataclass_kwargs(RandomProfileConfig, settings,
+                                                  "profile {'random': ...}", "setting"))
 
 
 def random_settings(config: RandomProfileConfig) -> dict:
