@@ -7,7 +7,6 @@ env and the DP all build one and call :meth:`VehicleModel.step`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,34 +16,7 @@ from regen_env.levels import kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
 from regen_env.profiles import Profile, RandomProfileConfig
-
-
-@dataclass(frozen=True)
-class Batch:
-    """The kernel's arrays for B cars (shapes in :mod:`regen_env.kernel`)."""
-
-    state: np.ndarray
-    applied: np.ndarray
-    command: np.ndarray
-    params: np.ndarray
-    profile: np.ndarray
-    out: np.ndarray
-    obs: np.ndarray
-
-    @property
-    def size(self) -> int:
-        """Number of cars B."""
-        return self.state.shape[0]
-
-    @property
-    def stopped(self) -> np.ndarray:
-        """Which cars have stopped (their episode ended by the stop event). Shape: (B,)."""
-        return self.state[:, K.S_DONE] != 0.0
-
-    @property
-    def energy_j(self) -> np.ndarray:
-        """Battery energy each car stored in the last control interval [J]. Shape: (B,)."""
-        return self.out[:, K.O_BATT]
+from regen_env.state import Batch, SubstepTrace, VehicleState, state_view  # noqa: F401
 
 
 def check_levels(n_levels: Any, max_level_step: Any) -> None:
@@ -60,26 +32,6 @@ def check_levels(n_levels: Any, max_level_step: Any) -> None:
             max_level_step, (int, np.integer)) or max_level_step < 1):
         raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
                          f"got {max_level_step!r}")
-
-
-@dataclass(frozen=True)
-class SubstepTrace:
-    """Per-substep rows (columns ``kernel.T_*``) recorded by :meth:`VehicleModel.step`."""
-
-    rows: np.ndarray
-    """The rows; beyond ``length`` unused. Shape: (B, capacity, N_TRACE)."""
-    length: np.ndarray
-    """Rows recorded per car. Shape: (B,), int64."""
-
-    def of(self, b: int) -> np.ndarray:
-        """The rows of car ``b``. Shape: (length[b], N_TRACE)."""
-        return self.rows[b, :self.length[b]]
-
-    def grown(self, capacity: int) -> SubstepTrace:
-        """A copy with room for ``capacity`` rows per car."""
-        rows = np.zeros((self.rows.shape[0], capacity, self.rows.shape[2]))
-        rows[:, :self.rows.shape[1]] = self.rows
-        return SubstepTrace(rows, self.length.copy())
 
 
 class VehicleModel:

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from regen_env import kernel as K
-from regen_env.model import VehicleModel, ledger_dict
+from regen_env.model import VehicleModel, ledger_dict, state_view
 from regen_env.params import get_preset, with_overrides
 from regen_env.profiles import Profile, paper_profile, random_profiles
 
@@ -144,7 +144,7 @@ def test_a_car_sliding_sideways_is_not_stopped() -> None:
     while not (b.out[0, K.O_STOPPED] or b.out[0, K.O_TRUNC]):
         b.command[0] = 0
         model.step(b)
-        vx.append(b.state[0, K.S_VX])
+        vx.append(state_view(b.state[0]).vx_mps)
         speed.append(b.out[0, K.O_SPEED])
         ledgers.append(b.out[0, K.O_LEDGER:].copy())
     i = int(np.argmin(vx))
@@ -275,3 +275,24 @@ def test_interval_outputs_are_the_substeps_means() -> None:
                              (K.T_DEMAND, K.O_TTOT)):
             assert np.dot(rows[:, t_col], dt) / dt.sum() == pytest.approx(b.out[0, o_col])
     assert ledger_dict(b.out[0, K.O_LEDGER:])["battery_kj"] > 0.0
+
+
+def test_the_named_state_view_reads_the_kernel_row() -> None:
+    # A replayed state, read by name: its planar speed is what the env reports, the time
+    # and the stop flag are the interval's end.
+    from dp_expert.rollout import replay
+
+    model = model_for(max_level_step=None)
+    prof = Profile("c", np.array([0.0, 3.0]), np.array([20.0, 20.0]), v0_mps=15.0,
+                   steer_rad=np.array([0.05, 0.05]))
+    states, _ = replay(model, prof, np.full(6, 100))
+    view = state_view(states[3])
+    assert view.time_s == pytest.approx(1.5) and not view.stopped
+    assert view.vy_mps != 0.0 and view.yaw_rate_rad_s != 0.0  # it turns
+    b = model.new_batch(1, 2)
+    model.load(b, 0, prof)
+    for _ in range(4):
+        b.command[0] = 100
+        model.step(b)
+    assert state_view(b.state[0]).speed_mps == b.out[0, K.O_SPEED]
+    assert state_view(b.state[0]) == state_view(replay(model, prof, np.full(6, 100))[0][4])
