@@ -16,6 +16,7 @@ from regen_env.levels import kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
 from regen_env.profiles import Profile, RandomProfileConfig
+from regen_env.profiles.families import PAYLOAD_KG
 from regen_env.state import Batch, SubstepTrace, VehicleState, state_view  # noqa: F401
 
 
@@ -138,6 +139,9 @@ class VehicleModel:
         if config.load_kg[1] > payload:
             raise ValueError(f"profile 'random': load_kg up to {config.load_kg[1]} exceeds "
                              f"vehicle.max_payload_kg={payload}")
+        if "payload" in config.families and PAYLOAD_KG[1] > payload:
+            raise ValueError(f"profile 'random': family 'payload' draws load_kg up to "
+                             f"{PAYLOAD_KG[1]}, above vehicle.max_payload_kg={payload}")
 
     def new_batch(self, size: int, max_points: int) -> Batch:
         """Allocate the arrays for ``size`` cars with profiles of up to ``max_points``."""

@@ -637,6 +637,11 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
     assert (out / "energy_pct_of_dp.png").exists() and (out / "energy_kj.png").exists()
     assert len(list(out.glob("*_levels.png"))) == 2
     assert "DP gain captured" in proc.stdout
+    # Grouped by the generator's family field; the figure of the groups is drawn.
+    drawn = [p.family for p in random_profiles(2, 3000)]
+    assert [p["family"] for p in data["profiles"]] == drawn
+    assert set(data["families"]) == set(drawn)
+    assert (out / "family_pct_of_dp.png").exists()
 
 
 def test_evaluate_rerun_replaces_its_own_stale_figures_only(tmp_path: Path) -> None:
@@ -660,7 +665,7 @@ def test_evaluate_rerun_replaces_its_own_stale_figures_only(tmp_path: Path) -> N
     assert len(new) == 2 and not new & old  # the first run's traces are gone
     assert (out / "mine.png").exists() and outside.exists()  # nothing it did not write
     assert set(json.loads((out / FIGURES_MANIFEST).read_text())) == new | {
-        "energy_pct_of_dp.png", "energy_kj.png"}
+        "energy_pct_of_dp.png", "energy_kj.png", "family_pct_of_dp.png"}
 
 
 def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path) -> None:

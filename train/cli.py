@@ -141,8 +141,9 @@ def _train(args: argparse.Namespace) -> None:
 def _evaluate(args: argparse.Namespace) -> None:
     from train.evaluate import evaluate
 
-    evaluate(args.profiles, [a.strip() for a in args.agents.split(",") if a.strip()],
-             args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures)
+    evaluate(args.profiles or None, [a.strip() for a in args.agents.split(",") if a.strip()],
+             args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures,
+             cycle=args.cycle)
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -235,8 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     _env_args(p, "the config's env")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.set_defaults(func=_train)
-    p = sub.add_parser("evaluate", help="agents on a profile file: results.json, figures")
-    p.add_argument("--profiles", required=True, help="profile file (JSON or CSV)")
+    p = sub.add_parser("evaluate", help="agents on a profile file or a drive cycle's braking "
+                                        "events: results.json, figures")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--profiles", help="profile file (JSON or CSV)")
+    source.add_argument("--cycle", help="udds, hwfet (pip install 'regen[cycles]') or a drive "
+                                        "cycle CSV (t_s and speed_mps, speed_kmh or speed_mph): "
+                                        "every braking event, and the cycle's total")
     p.add_argument("--agents", default="dp,fixed_beta,fixed_beta_free,greedy",
                    help="comma-separated agent names (agents.base.AGENT_NAMES; *_guarded "
                         "ones need --no-rate-limit)")

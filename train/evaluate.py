@@ -11,18 +11,30 @@ from agents.base import GuardedAgent, make_agent
 from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.env import RegenBrakingEnv
-from regen_env.profiles import load_profiles
-from train.scoring import dp_warning, evaluate_profile, summarize, summary_table, write_json_atomic
+from regen_env.profiles import Profile, load_profiles
+from regen_env.profiles.cycles import cycle_profiles, speed_trace
+from train.scoring import (
+    cycle_table,
+    cycle_total,
+    dp_warning,
+    evaluate_profile,
+    family_summary,
+    family_table,
+    summarize,
+    summary_table,
+    write_json_atomic,
+)
 
 
-def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
+def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
              out_dir: str | os.PathLike, models_dir: str | os.PathLike | None = None,
              env: EnvConfig | None = None, figures: bool = True,
-             log: Callable[[str], None] = print) -> dict[str, Any]:
+             log: Callable[[str], None] = print,
+             cycle: str | os.PathLike | None = None) -> dict[str, Any]:
     """Run the agents; write results.json, traces.json and figures.
 
     Args:
-        profiles_file: the profiles (JSON or CSV).
+        profiles_file: the profiles (JSON or CSV); None with ``cycle``.
         agent_names: agents (``agents.base.AGENT_NAMES``).
         out_dir: where the files go.
         models_dir: a directory written by ``regen train``, for the learned agents.
@@ -30,6 +42,10 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
             the default config by default. ``fixed_beta_free`` runs it without a rate limit.
         figures: whether to draw the figures.
         log: where the tables go.
+        cycle: instead of ``profiles_file``, ``"udds"``, ``"hwfet"`` (the ``cycles`` extra)
+            or a drive-cycle CSV: its braking events
+            (regen_env.profiles.cycles) are the profiles, and results.json adds
+            ``cycle_total``, every agent's energy summed over the events.
 
     Raises:
         ValueError: for a profile file the env rejects, an unknown agent, or a learned
@@ -39,7 +55,7 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
     from tqdm import tqdm
 
     env = env or EnvConfig()
-    profiles = load_profiles(profiles_file)
+    profiles = _profiles(profiles_file, cycle, env)
     envs = {True: RegenBrakingEnv(**env.to_dict()),
             False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
     for prof in profiles:
@@ -54,9 +70,12 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
     for prof in tqdm(profiles, desc="evaluate", unit="profile"):
         entry, traces[prof.name] = evaluate_profile(envs, prof, agents)
         entries.append(entry)
-    results = {"profiles": entries, "summary": summarize(entries),
-               "max_level_step": env.max_level_step, "n_levels": env.n_levels,
-               "env": env.to_dict()}
+    results: dict[str, Any] = {
+        "profiles": entries, "summary": summarize(entries),
+        "families": family_summary(entries),
+        "max_level_step": env.max_level_step, "n_levels": env.n_levels, "env": env.to_dict()}
+    if cycle is not None:
+        results["cycle_total"] = cycle_total(entries)
     out = Path(out_dir)
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
@@ -64,11 +83,35 @@ def evaluate(profiles_file: str | os.PathLike, agent_names: list[str],
         from train.figures import evaluation_figures
 
         evaluation_figures(results, traces, out)
+    _report(results, log)
+    return results
+
+
+def _report(results: dict[str, Any], log: Callable[[str], None]) -> None:
+    """The summary, the cycle's total, the families and the DP warning, as tables."""
     log(summary_table(results))
+    if "cycle_total" in results:
+        log(f"whole cycle ({len(results['profiles'])} braking events):")
+        log(cycle_table(results["cycle_total"]))
+    if len(results["families"]) > 1:
+        log("% of DP by family (mean/worst):")
+        log(family_table(results["families"]))
     warning = dp_warning(results)
     if warning:
         log(warning)
-    return results
+
+
+def _profiles(profiles_file: str | os.PathLike | None, cycle: str | os.PathLike | None,
+              env: EnvConfig) -> list[Profile]:
+    """The profiles of the file, or the braking events of the cycle (exactly one given)."""
+    if profiles_file is not None and cycle is None:
+        return load_profiles(profiles_file)
+    if cycle is None or profiles_file is not None:
+        raise ValueError("evaluate: give exactly one of a profile file and a drive cycle")
+    profiles = cycle_profiles(speed_trace(cycle), env.model.preset)
+    if not profiles:
+        raise ValueError(f"{cycle}: the drive cycle has no braking event")
+    return profiles
 
 
 def _check_models(agents: list[Any], env: EnvConfig,

@@ -220,6 +220,31 @@ def energy_per_profile(results: dict[str, Any], path: Path) -> None:
     _save(fig, path)
 
 
+def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
+    """% of the DP per family per agent: bar = mean, marker = worst profile of the family."""
+    families = results["families"]
+    agents = [a for a in sorted({a for f in families.values() for a in f}) if a != "dp"]
+    names = list(families)
+    width = 0.8 / max(len(agents), 1)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names) * max(len(agents), 2) / 3), 4))
+    lowest = 100.0
+    for j, agent in enumerate(agents):
+        label, colour, _ = AGENT_STYLE.get(agent, (agent, None, "-"))
+        x = np.arange(len(names)) + (j - (len(agents) - 1) / 2) * width
+        mean = [families[f].get(agent, {}).get("pct_of_dp_mean", np.nan) for f in names]
+        worst = [families[f].get(agent, {}).get("pct_of_dp_min", np.nan) for f in names]
+        ax.bar(x, mean, width, color=colour, label=label, alpha=0.8)
+        ax.scatter(x, worst, marker="v", color="k", s=12, zorder=3)
+        lowest = min(lowest, float(np.nanmin(worst)))
+    ax.axhline(100, color="k", lw=1, ls=":")
+    ax.set_ylim(max(0.0, lowest - 2.0), 100.5)
+    ax.set_xticks(range(len(names)), names, rotation=25, fontsize=8)
+    ax.set_ylabel("battery energy, % of DP\n(bar: mean, triangle: worst profile)")
+    ax.set_title(f"by family, {_setting(results)}")
+    ax.legend(fontsize=7, ncol=len(agents), loc="upper center", bbox_to_anchor=(0.5, -0.22))
+    _save(fig, path)
+
+
 def energy_kj_per_profile(results: dict[str, Any], path: Path) -> None:
     """Battery energy [kJ] of each agent on every profile, profiles sorted by the DP's."""
     profs = results["profiles"]
@@ -283,6 +308,10 @@ def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]
     if all("dp" in p["agents"] for p in results["profiles"]):
         path = out / "energy_pct_of_dp.png"
         energy_per_profile(results, path)
+        written.append(path)
+    if results.get("families"):
+        path = out / "family_pct_of_dp.png"
+        family_pct_of_dp(results, path)
         written.append(path)
     path = out / "energy_kj.png"
     energy_kj_per_profile(results, path)

@@ -2,12 +2,14 @@
 
 :func:`evaluate_profile` runs every agent on one profile in the env; :func:`summarize` and
 :func:`summary_table` turn the entries into the ``results.json`` summary and the printed
-table; ``regen reproduce`` and ``regen evaluate`` both use them.
+table; ``regen reproduce`` and ``regen evaluate`` both use them. :func:`family_summary`
+groups the entries by :func:`profile_family` for ``regen evaluate``.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +33,84 @@ def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
     for agent in agents:
         runs[agent.name], traces[agent.name] = run_episode(
             envs[agent.rate_limited], profile, agent, substeps=agent.name in substeps)
-    return {"name": profile.name, "agents": runs}, traces
+    return {"name": profile.name, "family": profile_family(profile), "agents": runs}, traces
+
+
+_NUMBERED = re.compile(r"^(?P<family>.+?)[_-]?[0-9]+$")
+
+
+def profile_family(profile: Profile) -> str:
+    """A profile's family: its ``family`` field, else its name less a trailing number.
+
+    ``"staircase_03"`` and ``"staircase-3"`` are family ``"staircase"``; a name without a
+    trailing number is its own family.
+    """
+    if profile.family is not None:
+        return profile.family
+    match = _NUMBERED.match(profile.name)
+    return match.group("family") if match else profile.name
+
+
+def family_summary(profiles: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """Per family, per agent: % of DP mean and worst, worst profile, profiles below fixed beta.
+
+    The keys are in docs/contracts.md. Needs ``dp`` on every profile; {} without it.
+    """
+    if not profiles or not all("dp" in p["agents"] for p in profiles):
+        return {}
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for p in profiles:
+        groups.setdefault(p["family"], []).append(p)
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for family, members in sorted(groups.items()):
+        out[family] = {}
+        for name in sorted(_common_agents(members)):
+            pct = [100.0 * p["agents"][name]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
+                   for p in members]
+            worst = int(np.argmin(pct))
+            entry: dict[str, Any] = {"n_profiles": len(members),
+                                     "pct_of_dp_mean": float(np.mean(pct)),
+                                     "pct_of_dp_min": float(pct[worst]),
+                                     "worst_profile": members[worst]["name"]}
+            if all("fixed_beta" in p["agents"] for p in members):
+                entry["below_fixed_beta"] = sum(
+                    p["agents"][name]["battery_kj"] < p["agents"]["fixed_beta"]["battery_kj"]
+                    for p in members)
+            out[family][name] = entry
+    return out
+
+
+def cycle_total(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per agent, battery energy summed over all the events [kJ], and % of the DP's sum."""
+    totals = {name: float(sum(p["agents"][name]["battery_kj"] for p in profiles))
+              for name in sorted(_common_agents(profiles))}
+    out: dict[str, dict[str, float]] = {n: {"battery_kj": kj} for n, kj in totals.items()}
+    if totals.get("dp", 0.0) > 0.0:
+        for name, kj in totals.items():
+            out[name]["pct_of_dp"] = 100.0 * kj / totals["dp"]
+    return out
+
+
+def cycle_table(total: dict[str, dict[str, float]]) -> str:
+    """The whole-cycle totals, one row an agent."""
+    rows = [["agent", "battery kJ (cycle)", "% of DP (cycle)"]]
+    rows += [[n, f"{t['battery_kj']:.2f}", f"{t.get('pct_of_dp', float('nan')):.2f}"]
+             for n, t in total.items()]
+    return format_table(rows)
+
+
+def family_table(families: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """% of DP mean / worst of every agent in every family, one row a family."""
+    if not families:
+        return ""
+    agents = sorted({a for f in families.values() for a in f} - {"dp"})
+    rows = [["family", "n"] + [f"{a} mean/worst" for a in agents]]
+    for family, entry in families.items():
+        n = next(iter(entry.values()))["n_profiles"]
+        rows.append([family, str(n)] + [
+            f"{entry[a]['pct_of_dp_mean']:.2f}/{entry[a]['pct_of_dp_min']:.2f}"
+            if a in entry else "-" for a in agents])
+    return format_table(rows)
 
 
 def summarize(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:

@@ -1,8 +1,9 @@
 """Brake pedal profiles: the paper's scenarios, a random driver generator, and profile files.
 
 The package's parts: :mod:`.profile` (the type and its validation), :mod:`.paper`,
-:mod:`.generator`, :mod:`.files` and :mod:`.spec` (the env's ``profile`` argument); their
-public names are all here.
+:mod:`.generator` (with its shift families, :mod:`.families`), :mod:`.files`, :mod:`.spec`
+(the env's ``profile`` argument) and :mod:`.cycles` (braking events of drive cycles); the
+public names of all but the last are here.
 
 A :class:`Profile` is one driver's pedal stroke over time plus the road and vehicle
 conditions of one episode. The physics kernel interpolates the stroke linearly between
@@ -20,7 +21,9 @@ File format (docs/contracts.md):
   same length) are required. ``v0_mps`` (initial speed), ``mu`` (road friction),
   ``grade_rad`` (road grade, positive uphill) and ``steer_rad`` (front steer angle, same
   length as ``t_s``) are optional and take the preset's defaults when absent. ``load_kg``
-  (extra payload at the centre of gravity, default 0) is our extension of the format.
+  (extra payload at the centre of gravity, default 0) and ``family`` (a label such as
+  ``"staircase"``, used by ``regen evaluate`` to group results) are our extensions of the
+  format.
   Unknown keys are an error, so a misspelt key never silently falls back to a default.
 * CSV: a header with the columns ``t_s`` and ``pedal_mm`` (any order) and optionally
   ``steer_rad``, then one row per breakpoint. The file is one profile named after the file
@@ -31,8 +34,10 @@ Files are written as JSON only, atomically (temporary file, fsync, rename).
 
 from __future__ import annotations
 
+from regen_env.profiles.families import SHIFT_FAMILIES, FamilySpec
 from regen_env.profiles.files import load_profiles, save_profiles
 from regen_env.profiles.generator import (
+    ALL_FAMILIES,
     EMERGENCY_MIN_PEAK_MM,
     FAMILIES,
     MAX_NOISE_MM,
@@ -61,8 +66,10 @@ from regen_env.profiles.spec import (
 )
 
 __all__ = [
+    "ALL_FAMILIES",
     "EMERGENCY_MIN_PEAK_MM",
     "FAMILIES",
+    "FamilySpec",
     "MAX_DURATION_S",
     "MAX_GRADE_RAD",
     "MAX_MU",
@@ -77,6 +84,7 @@ __all__ = [
     "Profile",
     "ProfileSpec",
     "RandomProfileConfig",
+    "SHIFT_FAMILIES",
     "load_profiles",
     "paper_profile",
     "profile_source",

@@ -54,20 +54,27 @@ def _parse_json(path: Path, text: str) -> list[Profile]:
     return [Profile.from_dict(d, source=f"{path}[{i}]") for i, d in enumerate(data)]
 
 
-def _parse_csv(path: Path, text: str) -> Profile:
+def read_csv_columns(path: Path, text: str, required: tuple[str, ...],
+                     optional: tuple[str, ...] = ()) -> dict[str, list[float]]:
+    """The numeric columns of a CSV file with a header: ``required`` and any of ``optional``.
+
+    Raises:
+        ValueError: for an empty file, another header, a short row or a cell that is not a
+            number; the message names the file, the line and the column.
+    """
     rows = [
         (line, row)
         for line, row in enumerate(csv.reader(text.splitlines()), start=1)
         if any(cell.strip() for cell in row)
     ]
+    expected = ",".join(required) + (f" (optionally {','.join(optional)})" if optional else "")
     if not rows:
-        raise ValueError(f"{path}: empty CSV file (expected a header t_s,pedal_mm)")
+        raise ValueError(f"{path}: empty CSV file (expected a header {expected})")
     header = [cell.strip() for cell in rows[0][1]]
-    allowed = ({"t_s", "pedal_mm"}, {"t_s", "pedal_mm", "steer_rad"})
-    if len(set(header)) != len(header) or set(header) not in allowed:
+    if (len(set(header)) != len(header) or not set(required) <= set(header)
+            or not set(header) <= set(required) | set(optional)):
         raise ValueError(
-            f"{path}: CSV header must be the columns t_s,pedal_mm (optionally "
-            f"steer_rad), got {','.join(header)!r}"
+            f"{path}: CSV header must be the columns {expected}, got {','.join(header)!r}"
         )
     columns: dict[str, list[float]] = {key: [] for key in header}
     for line, row in rows[1:]:
@@ -80,6 +87,11 @@ def _parse_csv(path: Path, text: str) -> Profile:
                 raise ValueError(
                     f"{path}: line {line}, column {key}: {cell!r} is not a number"
                 ) from exc
+    return columns
+
+
+def _parse_csv(path: Path, text: str) -> Profile:
+    columns = read_csv_columns(path, text, ("t_s", "pedal_mm"), ("steer_rad",))
     try:
         return Profile(name=path.stem, **columns)  # type: ignore[arg-type]
     except ValueError as exc:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from regen_env.profiles.families import SHIFT_FAMILIES
 from regen_env.profiles.profile import (
     MAX_DURATION_S,
     MAX_GRADE_RAD,
@@ -24,7 +25,9 @@ from regen_env.profiles.profile import (
 )
 
 FAMILIES = ("ramp_hold", "press_release", "emergency", "creep")
-"""Driver behaviour families of the random generator."""
+"""The default driver behaviour families of the random generator (the training mixture)."""
+ALL_FAMILIES = FAMILIES + tuple(SHIFT_FAMILIES)
+"""Every family the generator draws: the defaults, then the shift families (.families)."""
 NOISE_SMOOTHING_S = 0.5
 """Moving-average window of the pedal noise [s]: a foot does not tremble faster than ~2 Hz."""
 NOISE_BOUND_STD = 3.0
@@ -54,7 +57,7 @@ class RandomProfileConfig:
     noise_mm: float = 0.6
     """Std of the smoothed pedal noise [mm]: a human foot's tremor of under a millimetre."""
     families: tuple[str, ...] = FAMILIES
-    """Behaviour families to draw from, a subset of FAMILIES."""
+    """Behaviour families to draw from, distinct names from ALL_FAMILIES."""
     family_weights: tuple[float, ...] | None = None
     """Relative probability of each entry of ``families``; None = uniform."""
 
@@ -86,13 +89,13 @@ class RandomProfileConfig:
         if isinstance(fams, str) or not isinstance(fams, Sequence) or not fams:
             raise ValueError(
                 f"RandomProfileConfig: families must be a non-empty sequence of "
-                f"names from {FAMILIES}, got {fams!r}"
+                f"names from {ALL_FAMILIES}, got {fams!r}"
             )
-        unknown = [f for f in fams if f not in FAMILIES]
+        unknown = [f for f in fams if f not in ALL_FAMILIES]
         if unknown or len(set(fams)) != len(fams):
             raise ValueError(
                 f"RandomProfileConfig: families must be distinct names from "
-                f"{FAMILIES}, got {tuple(fams)!r}"
+                f"{ALL_FAMILIES}, got {tuple(fams)!r}"
             )
         object.__setattr__(self, "families", tuple(fams))
         if self.family_weights is None:
@@ -203,12 +206,15 @@ def random_profile(
     The clean stroke of the family is sampled every ``sample_dt_s``; smoothed noise of std
     ``noise_mm`` is added wherever the foot is on the pedal (the pedal at rest stays at
     exactly 0), and the noisy stroke is clipped to [0, MAX_STROKE_MM]. Initial speed,
-    friction, load and grade are drawn uniformly from the config's ranges.
+    friction, load and grade are drawn uniformly from the config's ranges. A shift family
+    (:mod:`.families`) may then scale the length, replace the noise std and redraw some
+    conditions, as its documentation says.
 
     Args:
         rng: Source of randomness; the profile is a pure function of its state.
         config: Ranges and families to draw from.
-        family: Force one of FAMILIES (need not be in ``config.families``); None = draw it.
+        family: Force one of ALL_FAMILIES (need not be in ``config.families``); None = draw
+            it. The profile's ``family`` field records it.
         name: Profile name; None = ``"random_{family}_{8 hex digits}"`` drawn from ``rng``.
 
     Returns:
@@ -219,22 +225,30 @@ def random_profile(
         weights = config.family_weights
         p = None if weights is None else np.asarray(weights) / sum(weights)
         family = config.families[int(rng.choice(len(config.families), p=p))]
-    elif family not in _FAMILY_SHAPES:
-        raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
+    elif family not in ALL_FAMILIES:
+        raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
+    spec = SHIFT_FAMILIES.get(family)
     duration_s = float(rng.uniform(*config.duration_s))
+    noise_mm = config.noise_mm
+    if spec is not None:
+        duration_s = min(duration_s * spec.duration_factor, MAX_DURATION_S)
+        noise_mm = noise_mm if spec.noise_mm is None else spec.noise_mm
     n = max(2, math.ceil(duration_s / config.sample_dt_s - 1e-9) + 1)
     t_s = np.linspace(0.0, duration_s, n)
-    t_knots, x_knots = _FAMILY_SHAPES[family](rng, duration_s, config.noise_mm)
+    shape = _FAMILY_SHAPES[family] if spec is None else spec.shape
+    t_knots, x_knots = shape(rng, duration_s, noise_mm)
     clean = np.interp(t_s, t_knots, x_knots)
-    noisy = clean + config.noise_mm * _smoothed_noise(rng, n, config.sample_dt_s)
+    noisy = clean + noise_mm * _smoothed_noise(rng, n, config.sample_dt_s)
     pedal_mm = np.where(clean > 0.0, np.clip(noisy, 0.0, MAX_STROKE_MM), 0.0)
     conditions = {
         key: float(rng.uniform(*getattr(config, key)))
         for key in ("v0_mps", "mu", "load_kg", "grade_rad")
     }
+    if spec is not None and spec.conditions is not None:
+        conditions = spec.conditions(rng, conditions)
     if name is None:
         name = f"random_{family}_{int(rng.integers(2**32)):08x}"
-    return Profile(name, t_s, pedal_mm, **conditions)  # type: ignore[arg-type]
+    return Profile(name, t_s, pedal_mm, family=family, **conditions)  # type: ignore[arg-type]
 
 
 def random_profiles(

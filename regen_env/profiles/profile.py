@@ -28,7 +28,7 @@ MAX_STEER_RAD = 0.5
 """Largest accepted front steer angle magnitude [rad]."""
 
 _REQUIRED_KEYS = ("name", "t_s", "pedal_mm")
-_OPTIONAL_KEYS = ("v0_mps", "mu", "grade_rad", "steer_rad", "load_kg")
+_OPTIONAL_KEYS = ("v0_mps", "mu", "grade_rad", "steer_rad", "load_kg", "family")
 
 
 # --- validation helpers -------------------------------------------------------------------
@@ -131,6 +131,8 @@ class Profile:
     """Front steer angle at each breakpoint [rad], |δ| <= MAX_STEER_RAD. Shape: (L,); None = 0."""
     load_kg: float | None = None
     """Extra payload at the CG [kg], >= 0 (upper bound checked by the env); None = 0."""
+    family: str | None = None
+    """Behaviour family the profile belongs to, for evaluation by family; None = none."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -138,6 +140,8 @@ class Profile:
         prefix = f"profile {self.name!r}"
         self._validate_arrays(prefix)
         self._validate_scalars(prefix)
+        if self.family is not None and (not isinstance(self.family, str) or not self.family):
+            raise ValueError(f"{prefix}: family must be a non-empty str, got {self.family!r}")
 
     def _validate_arrays(self, prefix: str) -> None:
         t = _check_array(prefix, "t_s", self.t_s)
@@ -183,6 +187,7 @@ class Profile:
             self.grade_rad,
             steer,
             self.load_kg,
+            self.family,
         )
 
     def __eq__(self, other: object) -> bool:
@@ -228,7 +233,8 @@ class Profile:
         for key in _OPTIONAL_KEYS:
             value = getattr(self, key)
             if value is not None:
-                out[key] = value.tolist() if isinstance(value, np.ndarray) else float(value)
+                out[key] = (value.tolist() if isinstance(value, np.ndarray)
+                            else value if isinstance(value, str) else float(value))
         return out
 
     @classmethod

@@ -1,0 +1,34 @@
+"""Write data/heldout_families.json: 5 profiles of every shift family, never trained on.
+
+The learned agents train on the generator's default families (regen_env.profiles.FAMILIES);
+this set draws only the shift families (regen_env.profiles.families), from seed 2026, so it
+shares no pedal shape, road or load distribution with the training mixture. Regenerate with
+``python scripts/make_heldout_families.py`` (the file is kept in the repo so results stay
+comparable if the generator changes).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from regen_env.profiles import SHIFT_FAMILIES, random_profile, save_profiles
+
+PER_FAMILY = 5
+SEED = 2026
+
+
+def main(path: str = "data/heldout_families.json") -> None:
+    """Draw the set and write it to ``path``."""
+    children = iter(np.random.SeedSequence(SEED).spawn(PER_FAMILY * len(SHIFT_FAMILIES)))
+    profiles = [random_profile(np.random.default_rng(next(children)), family=fam,
+                               name=f"{fam}_{k}")
+                for fam in SHIFT_FAMILIES for k in range(PER_FAMILY)]
+    save_profiles(Path(path), profiles)
+    print(f"wrote {len(profiles)} profiles to {path}")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
