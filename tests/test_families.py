@@ -153,3 +153,15 @@ def test_payload_family_refused_for_a_car_that_cannot_carry_it():
     model.check_random(RandomProfileConfig(families=("taps",), load_kg=(0.0, 100.0)))
     with pytest.raises(ValueError, match="family 'payload'"):
         model.check_random(RandomProfileConfig(families=("payload",), load_kg=(0.0, 100.0)))
+
+
+def test_heldout_family_set_holds_only_shift_families():
+    from collections import Counter
+    from pathlib import Path
+
+    from regen_env.profiles import load_profiles
+
+    path = Path(__file__).resolve().parents[1] / "data" / "heldout_families.json"
+    counts = Counter(p.family for p in load_profiles(path))
+    assert counts == dict.fromkeys(SHIFT_FAMILIES, 5)
+    assert not set(counts) & set(FAMILIES)

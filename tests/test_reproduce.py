@@ -93,8 +93,16 @@ def test_schema_rejects_broken_results() -> None:
     del bad_summary["summary"]["dp"]["pct_of_dp_min"]
     bad_ledger = json.loads(json.dumps(good))
     bad_ledger["profiles"][0]["agents"]["dp"]["ledger"]["aero_kj"] = float("nan")
+    good["families"] = {"f": {"dp": {"n_profiles": 1, "pct_of_dp_mean": 100.0,
+                                     "pct_of_dp_min": 100.0, "worst_profile": "p"}}}
+    validate_results(good)
+    bad_worst = json.loads(json.dumps(good))
+    bad_worst["families"]["f"]["dp"]["worst_profile"] = "q"
+    bad_family = json.loads(json.dumps(good))
+    del bad_family["families"]["f"]["dp"]["n_profiles"]
     for bad, where in ((bad_levels, "levels"), (bad_summary, "pct_of_dp_min"),
-                       (bad_ledger, "aero_kj")):
+                       (bad_ledger, "aero_kj"), (bad_worst, "worst_profile"),
+                       (bad_family, r"families\.f\.dp\.n_profiles")):
         with pytest.raises(ValueError, match=where):
             validate_results(bad)
 

@@ -9,6 +9,7 @@ from regen_env.layout import LEDGER_KEYS
 
 AGENT_KEYS = ("battery_kj", "friction_kj", "ledger", "levels")
 SUMMARY_KEYS = ("battery_kj_mean", "pct_of_dp_mean", "pct_of_dp_min")
+FAMILY_KEYS = ("n_profiles", "pct_of_dp_mean", "pct_of_dp_min")
 
 
 def _real(value: Any, where: str) -> None:
@@ -36,6 +37,23 @@ def validate_results(data: Any) -> None:
         keys = SUMMARY_KEYS if has_dp else SUMMARY_KEYS[:1]
         for key in keys:
             _real(entry.get(key), f"summary.{agent}.{key}")
+    _validate_families(data)
+
+
+def _validate_families(data: dict[str, Any]) -> None:
+    """``families`` (regen evaluate): every family's agents with numbers and a worst profile."""
+    families = data.get("families", {})
+    if not isinstance(families, dict):
+        raise ValueError("results.json: 'families' must be a dict")
+    names = {p["name"] for p in data["profiles"]}
+    for family, agents in families.items():
+        for agent, entry in agents.items():
+            where = f"families.{family}.{agent}"
+            for key in FAMILY_KEYS:
+                _real(entry.get(key), f"{where}.{key}")
+            if entry.get("worst_profile") not in names:
+                raise ValueError(f"results.json: {where}.worst_profile must name a profile, "
+                                 f"got {entry.get('worst_profile')!r}")
 
 
 def _validate_run(run: Any, where: str) -> None:
