@@ -226,7 +226,7 @@ def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
     agents = [a for a in sorted({a for f in families.values() for a in f}) if a != "dp"]
     names = list(families)
     width = 0.8 / max(len(agents), 1)
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names) * max(len(agents), 2) / 3), 4))
+    fig, ax = plt.subplots(figsize=(min(11.0, 2.0 + 0.18 * len(names) * len(agents)), 4.2))
     lowest = 100.0
     for j, agent in enumerate(agents):
         label, colour, _ = AGENT_STYLE.get(agent, (agent, None, "-"))
@@ -241,7 +241,8 @@ def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
     ax.set_xticks(range(len(names)), names, rotation=25, fontsize=8)
     ax.set_ylabel("battery energy, % of DP\n(bar: mean, triangle: worst profile)")
     ax.set_title(f"by family, {_setting(results)}")
-    ax.legend(fontsize=7, ncol=len(agents), loc="upper center", bbox_to_anchor=(0.5, -0.22))
+    ax.legend(fontsize=7, ncol=min(len(agents), 4), loc="upper center",
+              bbox_to_anchor=(0.5, -0.2))
     _save(fig, path)
 
 
