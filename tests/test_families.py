@@ -165,3 +165,28 @@ def test_heldout_family_set_holds_only_shift_families():
     counts = Counter(p.family for p in load_profiles(path))
     assert counts == dict.fromkeys(SHIFT_FAMILIES, 5)
     assert not set(counts) & set(FAMILIES)
+
+
+def test_cli_profiles_draws_the_named_families(tmp_path):
+    import subprocess
+    import sys
+
+    from regen_env.profiles import load_profiles, random_profiles
+
+    out = tmp_path / "p.json"
+
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "train.cli", "profiles", "--out", str(out),
+                               *args], capture_output=True, text=True, check=False)
+
+    proc = cli("--n", "12", "--seed", "9", "--families", "staircase,taps",
+               "--family-weights", "1,3")
+    assert proc.returncode == 0, proc.stderr
+    config = RandomProfileConfig(families=("staircase", "taps"), family_weights=(1.0, 3.0))
+    assert load_profiles(out) == random_profiles(12, 9, config)
+    for args, message in ((("--families", "stairs"), "'stairs'"),
+                          (("--families", "taps", "--family-weights", "x"), "--family-weights"),
+                          (("--family-weights", "1,2"), "family_weights must be 4")):
+        proc = cli(*args)
+        assert proc.returncode == 2 and message in proc.stderr
+        assert "Traceback" not in proc.stderr

@@ -50,10 +50,21 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 
 def _profiles(args: argparse.Namespace) -> None:
-    from regen_env.profiles import random_profiles, save_profiles
+    from regen_env.profiles import RandomProfileConfig, random_profiles, save_profiles
 
-    save_profiles(args.out, random_profiles(args.n, args.seed))
-    print(f"wrote {args.n} random profiles (seed {args.seed}) to {args.out}")
+    settings: dict[str, Any] = {}
+    if args.families:
+        settings["families"] = tuple(f.strip() for f in args.families.split(",") if f.strip())
+    if args.family_weights:
+        try:
+            settings["family_weights"] = tuple(float(w) for w in args.family_weights.split(","))
+        except ValueError as exc:
+            raise ValueError(f"--family-weights: comma-separated numbers, got "
+                             f"{args.family_weights!r}") from exc
+    config = RandomProfileConfig(**settings)
+    save_profiles(args.out, random_profiles(args.n, args.seed, config))
+    print(f"wrote {args.n} random profiles (seed {args.seed}; families "
+          f"{', '.join(config.families)}) to {args.out}")
 
 
 def _given(**options: Any) -> dict[str, Any]:
@@ -183,6 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--n", type=int, default=64, help="number of profiles")
     p.add_argument("--seed", type=int, default=3000, help="generator seed (3000: test split)")
+    p.add_argument("--families", help="comma-separated families to draw from "
+                                      "(regen_env.profiles.ALL_FAMILIES; default: the four "
+                                      "training families)")
+    p.add_argument("--family-weights", help="comma-separated relative weights of --families")
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
