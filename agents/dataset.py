@@ -92,8 +92,8 @@ class Demonstrations:
     augment_per_stage: int = AUGMENT_PER_STAGE
     """Off-path labels drawn per stage (at most; fewer where fewer levels are reachable)."""
     profile_seed: int | None = None
-    """Seed of ``random_profiles(n_episodes, profile_seed)``, the episodes' profiles in
-    order (None: not recorded, e.g. a dataset written before it was)."""
+    """Seed of ``random_profiles(n_episodes, profile_seed, env.generator)``, the episodes'
+    profiles in order (None: not recorded, e.g. a dataset written before it was)."""
     path: str | None = None
     """The file it was loaded from (named in error messages)."""
 
@@ -113,7 +113,7 @@ class Demonstrations:
         if self.profile_seed is None:
             raise ValueError(f"{where}: its profiles are not recorded (no profile seed); "
                              "rebuild it with regen dataset, or use no DAgger rounds")
-        profiles = random_profiles(self.n_episodes, self.profile_seed)
+        profiles = random_profiles(self.n_episodes, self.profile_seed, self.env.generator)
         first = self.obs[self.episode_starts[:-1]]
         v0 = np.array([p.v0_mps for p in profiles], np.float32)
         if not np.allclose(first[:, K.OBS_V], v0, rtol=1e-5):
@@ -212,14 +212,15 @@ def _record_chunk(args: tuple[dict[str, Any], list[tuple[int, dict]]]
 def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
                   env: EnvConfig | None = None, workers: int = 2,
                   progress: Callable[[int], None] | None = None) -> Path:
-    """Record DP demonstrations on ``random_profiles(n_episodes, seed)`` into an NPZ file.
+    """Record DP demonstrations on ``random_profiles(n_episodes, seed, env.generator)``.
 
-    Episodes are solved in ``workers`` processes (chunks of 8). ``env``'s profile is
-    replaced by the generator (the episodes' profiles). Returns the path written.
+    Episodes are solved in ``workers`` processes (chunks of 8). A fixed profile of ``env``
+    is replaced by the default generator; generator settings (``{"random": {...}}``) are
+    kept, and are the episodes' distribution. Returns the path written.
     """
-    env = (env or EnvConfig()).replace(profile="random")
+    env = (env or EnvConfig()).randomised()
     profiles = [(seed * 100_003 + i, p.to_dict())
-                for i, p in enumerate(random_profiles(n_episodes, seed))]
+                for i, p in enumerate(random_profiles(n_episodes, seed, env.generator))]
     chunks = [(env.to_dict(), profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
     episodes: list[dict[str, np.ndarray]] = []
     if workers > 1:
@@ -241,8 +242,8 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
                  env: EnvConfig, profile_seed: int | None = None) -> Path:
     """Write episodes atomically with a checksummed header; return the path.
 
-    ``profile_seed``: the episodes are ``random_profiles(len(episodes), profile_seed)`` in
-    order (``Demonstrations.profiles``; DAgger rollouts replay them).
+    ``profile_seed``: the episodes are ``random_profiles(len(episodes), profile_seed,
+    env.generator)`` in order (``Demonstrations.profiles``; DAgger rollouts replay them).
     """
     lengths = [ep["actions"].size for ep in episodes]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)

@@ -290,7 +290,7 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     coding = coding_for(env, policy_config)
     # VecMonitor inside the scaling: TensorBoard's rollout/ep_rew_mean is in kJ
     venv = CodedActions(ScaleReward(VecMonitor(RegenBrakingSB3VecEnv(
-        config.n_envs, seed=config.seed, **env.replace(profile="random").to_dict())),
+        config.n_envs, seed=config.seed, **env.randomised().to_dict())),
         REWARD_SCALE), coding)
     ckpt_dir = out / "checkpoints"
     latest = _latest_checkpoint(ckpt_dir) if resume else None

@@ -82,6 +82,21 @@ class EnvConfig:
         """The profile this config drives, or the generator settings it draws from."""
         return profile_source(self.profile)
 
+    @property
+    def generator(self) -> RandomProfileConfig:
+        """The random generator this config draws from; the default one for a fixed profile.
+
+        Demonstrations, PPO and the selection split of ``regen train`` draw from it, so
+        ``profile={"random": {"families": [...]}}`` trains on that mixture.
+        """
+        return self.source if isinstance(self.source, RandomProfileConfig) \
+            else RandomProfileConfig()
+
+    def randomised(self) -> EnvConfig:
+        """This config if it draws random profiles, else a copy with ``profile="random"``."""
+        return self if isinstance(self.source, RandomProfileConfig) \
+            else self.replace(profile="random")
+
     @functools.cached_property
     def model(self) -> VehicleModel:
         """The car and its levels (built once per config)."""

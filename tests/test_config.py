@@ -152,3 +152,20 @@ def test_the_dp_and_greedy_move_within_the_rule() -> None:
             previous = np.concatenate([[0], plan[:-1]])
             masks = feasible_levels(previous, 31, d)
             assert np.all(masks[np.arange(plan.size), plan])
+
+
+def test_training_draws_from_the_configured_mixture(tmp_path) -> None:
+    from agents.dataset import build_dataset, load_dataset
+    from regen_env.profiles import random_profiles
+
+    fixed = EnvConfig(profile=1)
+    assert fixed.randomised().profile == "random" and fixed.generator == RandomProfileConfig()
+    mixture = EnvConfig(profile={"random": {"families": ["taps", "late_press"]}})
+    assert mixture.randomised() is mixture
+    assert mixture.generator.families == ("taps", "late_press")
+    path = build_dataset(tmp_path / "d.npz", 2, 11, mixture, workers=1)
+    demos = load_dataset(path)
+    assert demos.env == mixture
+    profiles = demos.profiles()  # regenerated from the stored env's generator
+    assert profiles == random_profiles(2, 11, mixture.generator)
+    assert {p.family for p in profiles} <= {"taps", "late_press"}

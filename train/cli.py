@@ -130,8 +130,9 @@ def _ppo(args: argparse.Namespace) -> None:
         total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef))
     split = dataclasses.replace(TrainConfig(), **_given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
-    validation = random_profiles(split.validation_episodes, split.validation_seed)
     env = checkpoint_env(meta, f"policy {args.init}")
+    validation = random_profiles(split.validation_episodes, split.validation_seed,
+                                 env.generator)
     state, report = finetune(init.state_dict(), env, pconf, config,
                              validation, Path(args.out) / "run", resume=args.resume, log=print)
     policy = make_policy(env, pconf)

@@ -208,7 +208,7 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     log(f"dataset: {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions")
     t1 = time.perf_counter()
     selection = random_profiles(max(config.selection_episodes, config.validation_episodes),
-                                config.validation_seed)
+                                config.validation_seed, config.env.generator)
     validation = selection[:config.validation_episodes]  # the same draws (prefix-stable)
     bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
     save_policy(bc_policy, out / "bc", env, bc_pconf, {"metrics": bc_metrics})
