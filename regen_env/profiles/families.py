@@ -9,20 +9,20 @@ documented distribution; a profile of one is drawn by the same
 not change when these exist.
 
 A family is a :class:`FamilySpec`: its clean stroke (breakpoints drawn from the rng), a
-factor on the profile length, a pedal noise std override, and conditions drawn *after* the
-standard ones (so the standard draws keep their place in the rng stream).
+factor on the profile length, a pedal noise std override, and conditions redrawn *after*
+the standard ones (so the standard draws keep their place in the rng stream). The default
+families are FamilySpecs too, with only a shape.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
 Breakpoints = tuple[list[float], list[float]]
 Shape = Callable[[np.random.Generator, float, float], Breakpoints]
-Conditions = Callable[[np.random.Generator, dict[str, float]], dict[str, float]]
 
 NOISY_NOISE_MM = 3.0
 """Pedal noise std of the ``noisy`` family [mm]: five times the default foot tremor."""
@@ -38,7 +38,7 @@ PAYLOAD_KG = (300.0, 500.0)
 
 @dataclass(frozen=True)
 class FamilySpec:
-    """How one shift family draws a profile."""
+    """How one family draws a profile."""
 
     shape: Shape
     """(rng, duration_s, noise_mm) -> clean stroke breakpoints (t [s], x [mm])."""
@@ -46,8 +46,15 @@ class FamilySpec:
     """Factor on the drawn profile length."""
     noise_mm: float | None = None
     """Pedal noise std [mm] instead of the config's; None = the config's."""
-    conditions: Conditions | None = None
-    """Overrides of the drawn conditions, drawn after them; None = keep them."""
+    redraw: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    """Conditions redrawn uniformly from these ranges after the standard draws, in order."""
+
+
+def press_and_hold(onset_s: float, t_peak_s: float, peak_mm: float,
+                   duration_s: float) -> Breakpoints:
+    """At rest until ``onset_s``, linear to ``peak_mm`` at ``t_peak_s``, held past the end."""
+    t = [0.0, onset_s, t_peak_s, max(duration_s, t_peak_s) + 1.0]
+    return t, [0.0, 0.0, peak_mm, peak_mm]
 
 
 def _staircase(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Breakpoints:
@@ -78,8 +85,8 @@ def _late_press(rng: np.random.Generator, duration_s: float, noise_mm: float) ->
     """At rest for 40-70 % of the profile, then a press at 20-60 mm/s to 15-45 mm, held."""
     onset = duration_s * float(rng.uniform(0.4, 0.7))
     peak = float(rng.uniform(15.0, 45.0))
-    t_peak = onset + peak / float(rng.uniform(20.0, 60.0))
-    return [0.0, onset, t_peak, max(duration_s, t_peak) + 1.0], [0.0, 0.0, peak, peak]
+    return press_and_hold(onset, onset + peak / float(rng.uniform(20.0, 60.0)), peak,
+                          duration_s)
 
 
 def _easing(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Breakpoints:
@@ -93,8 +100,7 @@ def _easing(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Bre
 def _light_hold(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Breakpoints:
     """Press in 0.5-2 s to 5-20 mm and hold to the end (speed kept on a descent)."""
     onset, peak = float(rng.uniform(0.2, 1.0)), float(rng.uniform(5.0, 20.0))
-    t_peak = onset + float(rng.uniform(0.5, 2.0))
-    return [0.0, onset, t_peak, max(duration_s, t_peak) + 1.0], [0.0, 0.0, peak, peak]
+    return press_and_hold(onset, onset + float(rng.uniform(0.5, 2.0)), peak, duration_s)
 
 
 def _hold_train(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Breakpoints:
@@ -113,20 +119,8 @@ def _hold_train(rng: np.random.Generator, duration_s: float, noise_mm: float) ->
 def _ramp(rng: np.random.Generator, duration_s: float, noise_mm: float) -> Breakpoints:
     """Press at 5-40 mm/s to 10-45 mm and hold to the end (the shape under new conditions)."""
     onset, peak = float(rng.uniform(0.2, 1.0)), float(rng.uniform(10.0, 45.0))
-    t_peak = onset + peak / float(rng.uniform(5.0, 40.0))
-    return [0.0, onset, t_peak, max(duration_s, t_peak) + 1.0], [0.0, 0.0, peak, peak]
-
-
-def _descent(rng: np.random.Generator, c: dict[str, float]) -> dict[str, float]:
-    return c | {"grade_rad": float(rng.uniform(*DESCENT_GRADE_RAD))}
-
-
-def _low_mu(rng: np.random.Generator, c: dict[str, float]) -> dict[str, float]:
-    return c | {"mu": float(rng.uniform(*LOW_MU))}
-
-
-def _payload(rng: np.random.Generator, c: dict[str, float]) -> dict[str, float]:
-    return c | {"load_kg": float(rng.uniform(*PAYLOAD_KG))}
+    return press_and_hold(onset, onset + peak / float(rng.uniform(5.0, 40.0)), peak,
+                          duration_s)
 
 
 SHIFT_FAMILIES: dict[str, FamilySpec] = {
@@ -134,9 +128,10 @@ SHIFT_FAMILIES: dict[str, FamilySpec] = {
     "taps": FamilySpec(_taps),
     "late_press": FamilySpec(_late_press),
     "easing": FamilySpec(_easing),
-    "descent": FamilySpec(_light_hold, DESCENT_DURATION_FACTOR, None, _descent),
-    "low_mu": FamilySpec(_ramp, conditions=_low_mu),
+    "descent": FamilySpec(_light_hold, DESCENT_DURATION_FACTOR,
+                          redraw={"grade_rad": DESCENT_GRADE_RAD}),
+    "low_mu": FamilySpec(_ramp, redraw={"mu": LOW_MU}),
     "noisy": FamilySpec(_hold_train, noise_mm=NOISY_NOISE_MM),
-    "payload": FamilySpec(_ramp, conditions=_payload),
+    "payload": FamilySpec(_ramp, redraw={"load_kg": PAYLOAD_KG}),
 }
 """The shift families by name, in documentation order (docs/generalisation.md)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from regen_env.profiles.families import SHIFT_FAMILIES
+from regen_env.profiles.families import SHIFT_FAMILIES, FamilySpec, press_and_hold
 from regen_env.profiles.profile import (
     MAX_DURATION_S,
     MAX_GRADE_RAD,
@@ -166,8 +166,7 @@ def _emergency(rng: np.random.Generator, duration_s: float, noise_mm: float) -> 
     # The peak keeps the noise bound clear of 55 mm so the noisy stroke still reaches it.
     low_peak = EMERGENCY_MIN_PEAK_MM + NOISE_BOUND_STD * noise_mm
     onset, peak = rng.uniform(0.2, 2.0), rng.uniform(low_peak, MAX_STROKE_MM)
-    t_peak = onset + peak / rng.uniform(150.0, 400.0)
-    return [0.0, onset, t_peak, max(duration_s, t_peak) + 1.0], [0.0, 0.0, peak, peak]
+    return press_and_hold(onset, onset + peak / rng.uniform(150.0, 400.0), peak, duration_s)
 
 
 def _creep(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Breakpoints:
@@ -179,12 +178,12 @@ def _creep(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Bre
     return t, x
 
 
-_FAMILY_SHAPES = {
-    "ramp_hold": _ramp_hold,
-    "press_release": _press_release,
-    "emergency": _emergency,
-    "creep": _creep,
-}
+_FAMILY_SPECS: dict[str, FamilySpec] = {
+    "ramp_hold": FamilySpec(_ramp_hold),
+    "press_release": FamilySpec(_press_release),
+    "emergency": FamilySpec(_emergency),
+    "creep": FamilySpec(_creep),
+} | SHIFT_FAMILIES
 
 
 def _smoothed_noise(rng: np.random.Generator, n: int, dt_s: float) -> np.ndarray:
@@ -227,16 +226,13 @@ def random_profile(
         family = config.families[int(rng.choice(len(config.families), p=p))]
     elif family not in ALL_FAMILIES:
         raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
-    spec = SHIFT_FAMILIES.get(family)
-    duration_s = float(rng.uniform(*config.duration_s))
-    noise_mm = config.noise_mm
-    if spec is not None:
-        duration_s = min(duration_s * spec.duration_factor, MAX_DURATION_S)
-        noise_mm = noise_mm if spec.noise_mm is None else spec.noise_mm
+    spec = _FAMILY_SPECS[family]
+    duration_s = min(float(rng.uniform(*config.duration_s)) * spec.duration_factor,
+                     MAX_DURATION_S)
+    noise_mm = config.noise_mm if spec.noise_mm is None else spec.noise_mm
     n = max(2, math.ceil(duration_s / config.sample_dt_s - 1e-9) + 1)
     t_s = np.linspace(0.0, duration_s, n)
-    shape = _FAMILY_SHAPES[family] if spec is None else spec.shape
-    t_knots, x_knots = shape(rng, duration_s, noise_mm)
+    t_knots, x_knots = spec.shape(rng, duration_s, noise_mm)
     clean = np.interp(t_s, t_knots, x_knots)
     noisy = clean + noise_mm * _smoothed_noise(rng, n, config.sample_dt_s)
     pedal_mm = np.where(clean > 0.0, np.clip(noisy, 0.0, MAX_STROKE_MM), 0.0)
@@ -244,8 +240,8 @@ def random_profile(
         key: float(rng.uniform(*getattr(config, key)))
         for key in ("v0_mps", "mu", "load_kg", "grade_rad")
     }
-    if spec is not None and spec.conditions is not None:
-        conditions = spec.conditions(rng, conditions)
+    for key, bounds in spec.redraw.items():
+        conditions[key] = float(rng.uniform(*bounds))
     if name is None:
         name = f"random_{family}_{int(rng.integers(2**32)):08x}"
     return Profile(name, t_s, pedal_mm, family=family, **conditions)  # type: ignore[arg-type]
