@@ -127,6 +127,8 @@ def test_csv_round_trip_and_units(tmp_path: Path):
 
 @pytest.mark.parametrize(("text", "match"), [
     ("t_s,speed\n0,1\n1,2\n", "CSV header"),
+    ("t_s,speed_mps,speed_kmh\n0,1,3.6\n1,0,0\n", "t_s and one of speed_mps"),
+    ("t_s\n0\n1\n", "t_s and one of speed_mps"),
     ("t_s,speed_mps\n0,1\n0,2\n", "strictly increasing"),
     ("t_s,speed_mps\n0,1\n1,-2\n", r"speed must be in \[0"),
     ("t_s,speed_mps\n0,1\n1,x\n", "line 3, column speed_mps"),

@@ -82,10 +82,12 @@ def load_speed_trace(path: str | os.PathLike) -> SpeedTrace:
         text = p.read_text()
     except OSError as exc:
         raise ValueError(f"{p}: cannot read the drive cycle ({exc.strerror})") from exc
-    header = next((line for line in text.splitlines() if line.strip()), "")
-    unit = next((c for c in _SPEED_COLUMNS if c in {h.strip() for h in header.split(",")}),
-                "speed_mps")
-    columns = read_csv_columns(p, text, ("t_s", unit))
+    columns = read_csv_columns(p, text, ("t_s",), tuple(_SPEED_COLUMNS))
+    units = [c for c in _SPEED_COLUMNS if c in columns]
+    if len(units) != 1:
+        raise ValueError(f"{p}: CSV header must be t_s and one of "
+                         f"{', '.join(_SPEED_COLUMNS)}, got {', '.join(columns)}")
+    unit = units[0]
     try:
         return SpeedTrace(p.stem, np.array(columns["t_s"]),
                           np.array(columns[unit]) / _SPEED_COLUMNS[unit])
@@ -144,12 +146,17 @@ def braking_intensity_of_trace(trace: SpeedTrace, preset: Preset,
 def braking_events(trace: SpeedTrace, preset: Preset, load_kg: float = 0.0
                    ) -> list[tuple[int, int]]:
     """The braking events as (first segment, one past the last), in order."""
-    z = braking_intensity_of_trace(trace, preset, load_kg)
+    return _event_ranges(braking_intensity_of_trace(trace, preset, load_kg), trace.speed_mps,
+                         preset.sim.stop_speed_mps)
+
+
+def _event_ranges(z: np.ndarray, speed_mps: np.ndarray, stop_mps: float
+                  ) -> list[tuple[int, int]]:
+    """Maximal runs of segments with z > 0 that start above the stop speed."""
     braking = z > 0.0
-    stop = preset.sim.stop_speed_mps
     events, i, n = [], 0, z.size
     while i < n:
-        if braking[i] and trace.speed_mps[i] > stop:
+        if braking[i] and speed_mps[i] > stop_mps:
             j = i
             while j < n and braking[j]:
                 j += 1
@@ -176,7 +183,8 @@ def cycle_profiles(trace: SpeedTrace, preset: Preset, load_kg: float = 0.0,
     """
     z = braking_intensity_of_trace(trace, preset, load_kg)
     out = []
-    for k, (i, j) in enumerate(braking_events(trace, preset, load_kg)):
+    events = _event_ranges(z, trace.speed_mps, preset.sim.stop_speed_mps)
+    for k, (i, j) in enumerate(events):
         t0 = trace.t_s[i]
         mids = 0.5 * (trace.t_s[i:j] + trace.t_s[i + 1:j + 1]) - t0
         t = np.concatenate(([0.0], mids, [trace.t_s[j] - t0]))
