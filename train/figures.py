@@ -16,6 +16,7 @@ import numpy as np
 from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write_text
+from train.scoring import pct_of_dp
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
@@ -207,8 +208,7 @@ def energy_per_profile(results: dict[str, Any], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(1.1 * len(agents) + 2, 4))
     rng = np.random.default_rng(0)
     for i, agent in enumerate(agents):
-        pct = np.array([100 * p["agents"][agent]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
-                        for p in profs])
+        pct = np.array([pct_of_dp(p, agent) for p in profs])
         label, colour, _ = AGENT_STYLE.get(agent, (agent, None, "-"))
         ax.scatter(i + rng.uniform(-0.2, 0.2, pct.size), pct, s=10, color=colour, alpha=0.6)
         ax.plot([i - 0.3, i + 0.3], [pct.mean()] * 2, color="k", lw=2)

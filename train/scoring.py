@@ -63,21 +63,24 @@ def family_summary(profiles: list[dict[str, Any]]) -> dict[str, dict[str, dict[s
         groups.setdefault(p["family"], []).append(p)
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for family, members in sorted(groups.items()):
+        below = _below_fixed_beta({"profiles": members})
         out[family] = {}
         for name in sorted(_common_agents(members)):
-            pct = [100.0 * p["agents"][name]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
-                   for p in members]
+            pct = [pct_of_dp(p, name) for p in members]
             worst = int(np.argmin(pct))
             entry: dict[str, Any] = {"n_profiles": len(members),
                                      "pct_of_dp_mean": float(np.mean(pct)),
                                      "pct_of_dp_min": float(pct[worst]),
                                      "worst_profile": members[worst]["name"]}
-            if all("fixed_beta" in p["agents"] for p in members):
-                entry["below_fixed_beta"] = sum(
-                    p["agents"][name]["battery_kj"] < p["agents"]["fixed_beta"]["battery_kj"]
-                    for p in members)
+            if name in below:
+                entry["below_fixed_beta"] = below[name]
             out[family][name] = entry
     return out
+
+
+def pct_of_dp(profile: dict[str, Any], agent: str) -> float:
+    """An agent's battery energy on a profile entry as % of the DP's."""
+    return 100.0 * profile["agents"][agent]["battery_kj"] / profile["agents"]["dp"]["battery_kj"]
 
 
 def cycle_total(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
@@ -121,8 +124,7 @@ def summarize(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
         energies = [p["agents"][name]["battery_kj"] for p in profiles if name in p["agents"]]
         entry = {"battery_kj_mean": float(np.mean(energies))}
         if all("dp" in p["agents"] and name in p["agents"] for p in profiles):
-            pct = [100.0 * p["agents"][name]["battery_kj"] / p["agents"]["dp"]["battery_kj"]
-                   for p in profiles]
+            pct = [pct_of_dp(p, name) for p in profiles]
             entry |= {"pct_of_dp_mean": float(np.mean(pct)), "pct_of_dp_min": float(min(pct))}
         summary[name] = entry
     return summary
