@@ -37,7 +37,11 @@ LEARNED = ("bc", "ppo", "ppo_scratch")
 GUARDED = ("bc_guarded", "ppo_guarded", "max_front_guarded")
 """An agent behind the baseline guard (:mod:`agents.guard`), which keeps it at or above
 fixed beta; no rate limit only."""
-AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED
+ROLLOUT = ("bc_rollout", "ppo_rollout")
+"""A learned agent behind the rollout arbiter (:mod:`agents.arbiter`): at every interval the
+level whose simulated future, continued by the policy, max_front or fixed beta on causal
+pedal scenarios, is best; any rate limit."""
+AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED + ROLLOUT
 """Every agent name ``regen evaluate`` accepts."""
 
 
@@ -119,17 +123,21 @@ class PolicyAgent:
 
 @dataclass
 class GuardedAgent:
-    """A causal agent behind the baseline guard (:func:`agents.guard.guarded_plan`).
+    """A causal agent behind a safeguard: the baseline guard or the rollout arbiter.
 
-    At reset the guard runs the inner agent in closed loop on the episode's car, reading
-    the pedal only up to each decision (the shadow fixed-beta car), and the episode then
-    replays the levels it applied.
+    At reset the safeguard runs the inner agent in closed loop on the episode's car, reading
+    the pedal only up to each decision (:func:`agents.guard.guarded_plan`,
+    :func:`agents.arbiter.arbitrated_plan`), and the episode then replays the levels it
+    applied.
     """
 
     name: str
     inner: Agent
+    safeguard: str = "guard"
+    """``"guard"`` (no rate limit only: reset raises under one) or ``"rollout"`` (a learned
+    inner agent)."""
     rate_limited: bool = True
-    """It runs in the evaluation's env, which must have no rate limit (reset raises)."""
+    """It runs in the evaluation's env."""
     _plan: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     _k: int = 0
 
@@ -139,15 +147,23 @@ class GuardedAgent:
         return getattr(self.inner, "meta", None)
 
     def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
-        """Run the inner agent behind the guard.
+        """Run the inner agent behind the safeguard.
 
         Raises:
-            ValueError: under a rate limit (the guard needs ``max_level_step=None``).
+            ValueError: the guard under a rate limit (it needs ``max_level_step=None``).
         """
-        from agents.guard import guarded_plan
-
         self.inner.reset(env, profile)
-        self._plan = guarded_plan(env.model, profile, lambda obs: self.inner.act(obs, env))
+        if self.safeguard == "rollout":
+            from agents.arbiter import arbitrated_plan, policy_controller
+
+            inner: Any = self.inner
+            self._plan = arbitrated_plan(env.model, profile,
+                                         policy_controller(inner.policy, inner.coding))
+        else:
+            from agents.guard import guarded_plan
+
+            self._plan = guarded_plan(env.model, profile,
+                                      lambda obs: self.inner.act(obs, env))
         self._k = 0
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
@@ -229,6 +245,9 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
         return ControllerAgent(name, _max_front)
     if name in GUARDED:
         return GuardedAgent(name, make_agent(name.removesuffix("_guarded"), models_dir))
+    if name in ROLLOUT:
+        return GuardedAgent(name, make_agent(name.removesuffix("_rollout"), models_dir),
+                            safeguard="rollout")
     if name in LEARNED:
         if models_dir is None:
             raise ValueError(f"agent {name!r}: needs --models DIR (written by regen train)")

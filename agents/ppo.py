@@ -5,7 +5,8 @@ with the actor frozen; a low learning rate, a small clip range and a target KL k
 updates small; KL(pi_BC || pi) to the frozen BC policy in the loss (:class:`AnchoredPPO`)
 keeps the policy near BC where the PPO gradient is noise; the policy is evaluated on a
 held-out validation split during training and the best one is kept, the BC policy
-included, so fine-tuning never ends worse than BC on that split. TensorBoard logs, a
+included, so fine-tuning never ends worse than BC on that split (ranked by its worst
+family, :mod:`agents.selection`). TensorBoard logs, a
 progress bar, periodic checkpoints (SB3 zip files: trusted input, they may carry pickles)
 and ``resume`` after an interruption.
 """
@@ -28,11 +29,9 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
-from agents.base import PolicyAgent, run_episode
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
+from agents.selection import SelectionScore, SelectionSplit
 from regen_env.config import EnvConfig
-from regen_env.env import RegenBrakingEnv
-from regen_env.profiles import Profile
 from regen_env.sb3 import RegenBrakingSB3VecEnv
 
 
@@ -71,8 +70,8 @@ class PPOConfig:
     """Steps between evaluations on the validation split."""
     min_gain: float = 0.001
     """A checkpoint replaces the kept policy (BC's to begin with) only if it scores more than
-    this fraction above it on validation: smaller gains were within the validation split's
-    noise and did not hold on the test split (README)."""
+    this fraction above it on the validation split's worst family (% of the DP): smaller
+    gains were within the validation split's noise and did not hold on the test split."""
     checkpoint_every: int = 32768
     """Steps between SB3 checkpoints (for ``resume``)."""
     seed: int = 0
@@ -226,25 +225,23 @@ class CodedActions(VecEnvWrapper):
         return self.venv.env_method(method_name, *args, indices=indices, **kwargs)
 
 
-def evaluate_policy_kj(policy: Any, coding: ActionCoding, env: RegenBrakingEnv,
-                       profiles: list[Profile]) -> float:
-    """Mean battery energy of the deterministic policy over the profiles [kJ]."""
-    agent = PolicyAgent("candidate", policy, coding)
-    return float(np.mean([run_episode(env, p, agent)[0]["battery_kj"] for p in profiles]))
-
-
 class KeepBest(BaseCallback):
-    """Evaluate on the validation split every ``every`` steps; keep the best state dict."""
+    """Score on the validation split every ``every`` steps; keep the best state dict.
 
-    def __init__(self, env: RegenBrakingEnv, coding: ActionCoding, profiles: list[Profile],
-                 every: int, best_kj: float, best_state: dict | None,
+    Scores rank by the worst family (:class:`agents.selection.SelectionScore`); a checkpoint
+    replaces the kept one only if it :meth:`~agents.selection.SelectionScore.beats` it by
+    ``min_gain``.
+    """
+
+    def __init__(self, split: SelectionSplit, coding: ActionCoding, every: int,
+                 best: SelectionScore, best_state: dict | None,
                  log: Callable[[str], None] | None = None, min_gain: float = 0.0) -> None:
         """Start from a known best (the BC policy's score and weights)."""
         super().__init__()
-        self.env, self.coding, self.profiles, self.every = env, coding, profiles, every
+        self.split, self.coding, self.every = split, coding, every
         self.min_gain = min_gain
-        self.best_kj, self.best_state = best_kj, best_state
-        self.history: list[tuple[int, float]] = []
+        self.best, self.best_state = best, best_state
+        self.history: list[tuple[int, dict[str, Any]]] = []
         self._next = every
         self._log = log
 
@@ -255,18 +252,20 @@ class KeepBest(BaseCallback):
         return True
 
     def evaluate(self) -> None:
-        """Score the current policy; keep it if it is the best so far."""
+        """Score the current policy; keep it if it beats the best so far."""
         policy = self.model.policy
         policy.set_training_mode(False)
-        score = evaluate_policy_kj(policy, self.coding, self.env, self.profiles)
-        self.history.append((self.num_timesteps, score))
+        score = self.split.score(policy, self.coding)
+        self.history.append((self.num_timesteps, score.to_dict()))
         if getattr(self.model, "_logger", None) is not None:  # none before any learn()
-            self.logger.record("eval/validation_battery_kj", score)
-        if score > self.best_kj * (1.0 + self.min_gain):
-            self.best_kj, self.best_state = score, copy.deepcopy(policy.state_dict())
+            self.logger.record("eval/validation_battery_kj", score.mean_kj)
+            self.logger.record("eval/validation_worst_family_pct", score.worst_family_pct)
+        if score.beats(self.best, self.min_gain):
+            self.best, self.best_state = score, copy.deepcopy(policy.state_dict())
         if self._log:
-            self._log(f"step {self.num_timesteps}: validation {score:.2f} kJ "
-                      f"(best {self.best_kj:.2f})")
+            self._log(f"step {self.num_timesteps}: validation worst family "
+                      f"{score.worst_family} {score.worst_family_pct:.2f} % of DP, mean "
+                      f"{score.mean_kj:.2f} kJ (best {self.best.worst_family_pct:.2f} %)")
 
 
 def _set_actor_trainable(policy: MaskableActorCriticPolicy, trainable: bool) -> None:
@@ -276,10 +275,14 @@ def _set_actor_trainable(policy: MaskableActorCriticPolicy, trainable: bool) -> 
 
 
 def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfig,
-             config: PPOConfig, validation: list[Profile], out_dir: str | Path,
+             config: PPOConfig, validation: SelectionSplit, out_dir: str | Path,
              resume: bool = False, log: Callable[[str], None] | None = None,
              progress_bar: bool = True) -> tuple[dict, dict[str, Any]]:
     """Fine-tune from ``init_state`` (None: PPO from scratch); return the best state dict.
+
+    ``validation`` chooses the checkpoint by its worst family; its env must be ``env``'s
+    car (the episodes' generator may differ). PPO's own episodes come from ``env``'s
+    generator.
 
     Returns:
         (best state dict, report with the validation history and the BC baseline score).
@@ -313,9 +316,8 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     frozen.set_training_mode(False)
     if init_state is not None and config.anchor_coef > 0:
         model.anchor, model.anchor_coef = frozen, config.anchor_coef
-    eval_env = RegenBrakingEnv(**env.to_dict())
-    start_kj = evaluate_policy_kj(frozen, coding, eval_env, validation)
-    keep = KeepBest(eval_env, coding, validation, config.eval_every, start_kj, start_policy,
+    start = validation.score(frozen, coding)
+    keep = KeepBest(validation, coding, config.eval_every, start, start_policy,
                     log, config.min_gain if init_state is not None else 0.0)
     every_call = max(config.checkpoint_every // config.n_envs, 1)  # SB3 counts env.step calls
     callbacks = CallbackList([keep, CheckpointCallback(every_call, str(ckpt_dir),
@@ -336,7 +338,8 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     model.save(ckpt_dir / f"ppo_{model.num_timesteps}_steps.zip")  # resume point
     keep.evaluate()
     assert keep.best_state is not None
-    report = {"start_validation_kj": start_kj, "best_validation_kj": keep.best_kj,
+    report = {"start_validation_kj": start.mean_kj, "best_validation_kj": keep.best.mean_kj,
+              "start_validation": start.to_dict(), "best_validation": keep.best.to_dict(),
               "history": keep.history, "timesteps": model.num_timesteps}
     return keep.best_state, report
 

@@ -196,6 +196,32 @@ class VehicleModel:
         for arr in (batch.state, batch.params, batch.profile, batch.out, batch.applied):
             arr[rows] = arr[first]
 
+    def fork(self, profile: Profile, states: np.ndarray, applied: np.ndarray,
+             pedal: tuple[np.ndarray, np.ndarray]) -> Batch:
+        """A batch of copies of cars mid-``profile``, each on a hypothetical pedal, to step.
+
+        Like :meth:`branch`, but the batch is returned for the caller to step as often as it
+        likes (commands in ``batch.command``, the rate limit applied by the kernel), with
+        its observations filled.
+
+        Args:
+            profile: the profile the states come from (its conditions; steering held at
+                its value at ``pedal[0][0]``).
+            states: kernel state rows. Shape: (B, N_STATE).
+            applied: the applied level of each row. Shape: (B,).
+            pedal: breakpoints t_s (P,) and stroke (P,) or (B, P) from the present on;
+                the profile ends at t_s[-1].
+        """
+        states = np.asarray(states, np.float64)
+        n, n_pts = states.shape[0], pedal[0].size
+        batch = self.new_batch(n, max(profile.t_s.size, n_pts))
+        self.load_copies(batch, np.arange(n), profile)
+        _pedal_into(batch, profile, pedal[0], np.broadcast_to(pedal[1], (n, n_pts)), n)
+        batch.state[:] = states
+        batch.applied[:] = batch.command[:] = np.asarray(applied, np.int64)
+        self.observe(batch)
+        return batch
+
     def _check_level(self, level: int) -> int:
         if not 0 <= level < self.n_levels:
             raise ValueError(f"level: must be in [0, {self.n_levels - 1}], got {level!r}")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.base import AGENT_NAMES, GUARDED, make_agent, run_episode
+from agents.base import AGENT_NAMES, GUARDED, LEARNED, ROLLOUT, make_agent, run_episode
 from agents.bc import _soft_target_loss
 from agents.dataset import (
     FORMAT_VERSION,
@@ -44,6 +44,7 @@ from agents.policy import (
     visited_states,
 )
 from agents.ppo import AnchoredPPO, PPOConfig, finetune
+from agents.selection import SelectionScore, SelectionSplit
 from dp_expert.dp import DPSolver
 from regen_env import kernel as K
 from regen_env.config import MODEL_FIELDS, EnvConfig
@@ -470,7 +471,7 @@ def test_every_baseline_agent_runs_and_dp_is_best() -> None:
     prof = random_profiles(3, 5)[2]
     scores = {}
     for name in AGENT_NAMES:
-        if name.removesuffix("_guarded") in ("bc", "ppo", "ppo_scratch"):
+        if name.removesuffix("_guarded").removesuffix("_rollout") in LEARNED:
             with pytest.raises(ValueError, match="--models"):
                 make_agent(name)
             continue
@@ -511,23 +512,22 @@ def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) ->
     report = json.loads((tiny_training / "report.json").read_text())
     for name in ("bc", "ppo", "ppo_scratch"):
         assert (tiny_training / name / "policy.pt").exists()
-    # the kept checkpoint follows the rule: a later score replaces the best only if it is
-    # PPOConfig.min_gain higher; and the saved weights score exactly that on validation
-    best = report["ppo"]["start_validation_kj"]
-    for _, score in report["ppo"]["history"]:
-        best = score if score > best * (1 + PPOConfig().min_gain) else best
-    assert report["ppo"]["best_validation_kj"] == best
-    from agents.ppo import evaluate_policy_kj
-
+    # the kept checkpoint follows the rule: a later score replaces the best only if its
+    # worst family is PPOConfig.min_gain higher; the saved weights score exactly that
+    best = SelectionScore.from_dict(report["ppo"]["start_validation"])
+    for _, entry in report["ppo"]["history"]:
+        score = SelectionScore.from_dict(entry)
+        best = score if score.beats(best, PPOConfig().min_gain) else best
+    assert report["ppo"]["best_validation"] == best.to_dict()
     policy, meta = load_policy(tiny_training / "ppo")
     env = checkpoint_env(meta)
-    validation = random_profiles(4, 2000)  # configs/tiny.yaml: 4 of the validation seed
-    assert evaluate_policy_kj(policy, coding_for(env, policy_config(meta)),
-                              RegenBrakingEnv(**env.to_dict()), validation) == pytest.approx(
-        report["ppo"]["best_validation_kj"], rel=1e-9)
+    validation = SelectionSplit.draw(env, 4, 2000)  # configs/tiny.yaml: 4, validation seed
+    again = validation.score(policy, coding_for(env, policy_config(meta)))
+    assert again.mean_kj == pytest.approx(report["ppo"]["best_validation_kj"], rel=1e-9)
+    assert again.worst_family_pct == pytest.approx(best.worst_family_pct, rel=1e-9)
     # under the rate limit: one DAgger round, no off-path labels, level-change actions
     assert (report["bc"]["dagger_rounds"], report["bc"]["off_path_weight"]) == (1, 0.0)
-    assert report["bc"]["delta_actions"] and len(report["bc"]["selection_kj"]) == 2
+    assert report["bc"]["delta_actions"] and len(report["bc"]["selection"]) == 2
     assert list((tiny_training / "ppo_run" / "checkpoints").glob("ppo_*_steps.zip"))
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -574,7 +574,8 @@ def test_anchor_term_keeps_ppo_near_bc(dataset: Path, bc, tmp_path: Path) -> Non
                         value_warmup_steps=0, eval_every=10**9, checkpoint_every=10**9,
                         anchor_coef=coef, min_gain=-1.0)  # -1: return the final policy
         state, _ = finetune(policy.state_dict(), ENV, pconf, cfg,
-                            random_profiles(1, 7), tmp_path / str(coef), progress_bar=False)
+                            SelectionSplit.draw(ENV, 1, 7), tmp_path / str(coef),
+                            progress_bar=False)
         tuned = make_policy(ENV, pconf)
         tuned.load_state_dict(state)
         kl[coef] = _kl_to(policy, tuned, demos.obs, masks)
@@ -625,14 +626,15 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
     save_profiles(profiles, random_profiles(2, 3000))
     out = tmp_path / "eval"
     proc = _run_cli("evaluate", "--profiles", str(profiles), "--agents",
-                    "dp,fixed_beta,fixed_beta_free,greedy,bc,ppo", "--models",
+                    "dp,fixed_beta,fixed_beta_free,greedy,bc,ppo,ppo_rollout", "--models",
                     str(tiny_training), "--out", str(out))
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads((out / "results.json").read_text())
     validate_results(data)
     assert len(data["profiles"]) == 2
     assert set(data["summary"]) == {"dp", "fixed_beta", "fixed_beta_free", "greedy", "bc",
-                                    "ppo"}
+                                    "ppo", "ppo_rollout"}
+    assert set(ROLLOUT) == {"bc_rollout", "ppo_rollout"}
     assert data["summary"]["dp"]["pct_of_dp_min"] == pytest.approx(100.0)
     assert (out / "energy_pct_of_dp.png").exists() and (out / "energy_kj.png").exists()
     assert len(list(out.glob("*_levels.png"))) == 2

@@ -169,3 +169,17 @@ def test_training_draws_from_the_configured_mixture(tmp_path) -> None:
     profiles = demos.profiles()  # regenerated from the stored env's generator
     assert profiles == random_profiles(2, 11, mixture.generator)
     assert {p.family for p in profiles} <= {"taps", "late_press"}
+
+
+def test_ppo_can_train_on_a_broader_mixture_than_the_demonstrations() -> None:
+    from train.pipeline import config_from_dict
+
+    base = config_from_dict({"env": {"max_level_step": 3}})
+    assert base.ppo_env == base.env.randomised()  # None: the env's own generator
+    broad = config_from_dict({"env": {"max_level_step": 3}, "ppo_profile": {
+        "random": {"families": ["ramp_hold", "descent", "taps"]}}})
+    assert broad.ppo_env.generator.families == ("ramp_hold", "descent", "taps")
+    assert broad.env.generator.families != broad.ppo_env.generator.families
+    assert not broad.ppo_env.diff(broad.env, MODEL_FIELDS)  # the same car and levels
+    with pytest.raises(ValueError, match=r"ppo_profile: .*families .*got \('glacier',\)"):
+        config_from_dict({"ppo_profile": {"random": {"families": ["glacier"]}}})

@@ -49,9 +49,8 @@ def _reproduce(args: argparse.Namespace) -> None:
     reproduce(args.out, env=_env(args), figures=not args.no_figures)
 
 
-def _profiles(args: argparse.Namespace) -> None:
-    from regen_env.profiles import RandomProfileConfig, random_profiles, save_profiles
-
+def _family_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """``RandomProfileConfig`` fields from ``--families`` and ``--family-weights``."""
     settings: dict[str, Any] = {}
     if args.families:
         settings["families"] = tuple(f.strip() for f in args.families.split(",") if f.strip())
@@ -61,7 +60,19 @@ def _profiles(args: argparse.Namespace) -> None:
         except ValueError as exc:
             raise ValueError(f"--family-weights: comma-separated numbers, got "
                              f"{args.family_weights!r}") from exc
-    config = RandomProfileConfig(**settings)
+    return settings
+
+
+def _family_args(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--families", help=f"comma-separated families {what} "
+                   "(regen_env.profiles.ALL_FAMILIES)")
+    p.add_argument("--family-weights", help="comma-separated relative weights of --families")
+
+
+def _profiles(args: argparse.Namespace) -> None:
+    from regen_env.profiles import RandomProfileConfig, random_profiles, save_profiles
+
+    config = RandomProfileConfig(**_family_settings(args))
     save_profiles(args.out, random_profiles(args.n, args.seed, config))
     print(f"wrote {args.n} random profiles (seed {args.seed}; families "
           f"{', '.join(config.families)}) to {args.out}")
@@ -121,7 +132,8 @@ def _ppo(args: argparse.Namespace) -> None:
         save_policy,
     )
     from agents.ppo import PPOConfig, finetune
-    from regen_env.profiles import random_profiles
+    from agents.selection import SelectionSplit
+    from regen_env.profiles import random_settings
     from train.pipeline import TrainConfig
 
     init, meta = load_policy(args.init)
@@ -131,8 +143,10 @@ def _ppo(args: argparse.Namespace) -> None:
     split = dataclasses.replace(TrainConfig(), **_given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
     env = checkpoint_env(meta, f"policy {args.init}")
-    validation = random_profiles(split.validation_episodes, split.validation_seed,
-                                 env.generator)
+    families = _family_settings(args)
+    if families:  # PPO's episodes and validation from another mixture, the same car
+        env = env.replace(profile={"random": random_settings(env.generator) | families})
+    validation = SelectionSplit.draw(env, split.validation_episodes, split.validation_seed)
     state, report = finetune(init.state_dict(), env, pconf, config,
                              validation, Path(args.out) / "run", resume=args.resume, log=print)
     policy = make_policy(env, pconf)
@@ -195,10 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--n", type=int, default=64, help="number of profiles")
     p.add_argument("--seed", type=int, default=3000, help="generator seed (3000: test split)")
-    p.add_argument("--families", help="comma-separated families to draw from "
-                                      "(regen_env.profiles.ALL_FAMILIES; default: the four "
-                                      "training families)")
-    p.add_argument("--family-weights", help="comma-separated relative weights of --families")
+    _family_args(p, "to draw from (default: the four training families)")
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
@@ -244,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="validation size (default: TrainConfig.validation_episodes)")
     p.add_argument("--validation-seed", type=int,
                    help="validation seed (default: TrainConfig.validation_seed)")
+    _family_args(p, "PPO trains and validates on (default: the policy's generator)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.set_defaults(func=_ppo)
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")

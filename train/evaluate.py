@@ -61,7 +61,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     for prof in profiles:
         envs[True].model.conditions(prof)  # reject bad payloads before any work
     agents = [make_agent(name, models_dir) for name in agent_names]
-    guarded = [a.name for a in agents if isinstance(a, GuardedAgent)]
+    guarded = [a.name for a in agents if isinstance(a, GuardedAgent) and a.safeguard == "guard"]
     if guarded and env.max_level_step is not None:
         raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
                          f"limit (--no-rate-limit), got max_level_step={env.max_level_step}")

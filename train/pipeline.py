@@ -34,8 +34,8 @@ from agents.policy import (
     train_bc,
 )
 from agents.ppo import PPOConfig, finetune
+from agents.selection import SelectionSplit
 from regen_env.config import MODEL_FIELDS, EnvConfig
-from regen_env.profiles import random_profiles
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,10 @@ class TrainConfig:
     """Behaviour cloning."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO fine-tuning."""
+    ppo_profile: Any = None
+    """The generator PPO trains on and validates on, e.g. ``{"random": {"families": [...]}}``
+    (a profile spec, like ``env.profile``); None: ``env``'s. PPO needs no DP labels, so it
+    can train on a broader mixture than the demonstrations cover."""
     ppo_scratch_timesteps: int = 200_000
     """Budget of the PPO-from-scratch baseline (0: skip it)."""
     scratch_learning_rate: float = 3e-4
@@ -82,6 +86,20 @@ class TrainConfig:
     bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
+
+    def __post_init__(self) -> None:
+        """Validate the PPO generator (:attr:`ppo_env` resolves it)."""
+        try:
+            self.ppo_env  # noqa: B018
+        except ValueError as exc:
+            raise ValueError(f"ppo_profile: {exc}") from exc
+
+    @property
+    def ppo_env(self) -> EnvConfig:
+        """``env`` with PPO's generator (:attr:`ppo_profile`), always a random one."""
+        env = self.env if self.ppo_profile is None else self.env.replace(
+            profile=self.ppo_profile)
+        return env.randomised()
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (``config.json``): every field, the env's as its own JSON form."""
@@ -105,22 +123,20 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
     return _merge(base or TrainConfig(), data, "config")
 
 
-def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
+def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
     """BC for each action coding, temperature and seed; the best on the selection split wins.
+
+    Ranked by the worst family, then the mean (:meth:`agents.selection.SelectionScore.key`).
 
     Returns:
         (policy, its PolicyConfig, metrics with every candidate's selection-split score).
     """
-    from agents.ppo import evaluate_policy_kj
-    from regen_env.env import RegenBrakingEnv
-
-    env = RegenBrakingEnv(**config.env.to_dict())
     if config.env.max_level_step is None:
         codings: tuple[bool, ...] = (False,)
     else:
         codings = (True, False) if config.bc_level_actions_too else (True,)
-    best: tuple[float, Any, PolicyConfig, dict[str, Any]] | None = None
+    best: tuple[tuple[float, float], Any, PolicyConfig, dict[str, Any]] | None = None
     scores = {}
     for delta in codings:
         pconf = dataclasses.replace(config.policy, delta_actions=delta)
@@ -128,21 +144,22 @@ def _best_bc(demos: Any, config: TrainConfig, selection: list[Any],
             bc_cfg = dataclasses.replace(config.bc, policy=pconf, q_temperature_kj=tau,
                                          seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
-            score = evaluate_policy_kj(policy, coding_for(config.env, pconf), env,
-                                       selection)
+            score = selection.score(policy, coding_for(config.env, pconf))
             tag = (f"{'delta' if delta else 'absolute'} actions, "
                    f"{'hard labels' if tau is None else f'temperature {tau} kJ'}, "
                    f"seed {seed}")
-            scores[tag] = score
+            scores[tag] = score.to_dict()
             log(f"BC ({tag}; off-path weight {metrics['off_path_weight']}, DAgger rounds "
                 f"{metrics['dagger_rounds']}): accuracy {metrics['accuracy']:.3f}, optimal "
                 f"{metrics['optimal_rate']:.3f}, regret "
-                f"{metrics['regret_kj']:.3f} kJ, selection split {score:.2f} kJ")
-            if best is None or score > best[0]:
-                best = (score, policy, pconf, metrics | {
+                f"{metrics['regret_kj']:.3f} kJ, selection split: worst family "
+                f"{score.worst_family} {score.worst_family_pct:.2f} % of DP, mean "
+                f"{score.mean_pct:.2f} %")
+            if best is None or score.key() > best[0]:
+                best = (score.key(), policy, pconf, metrics | {
                     "delta_actions": delta, "q_temperature_kj": tau, "seed": seed})
     assert best is not None
-    return best[1], best[2], best[3] | {"selection_kj": scores}
+    return best[1], best[2], best[3] | {"selection": scores}
 
 
 def _merge(obj: Any, data: dict[str, Any], where: str) -> Any:
@@ -207,9 +224,11 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
                          "seconds": time.perf_counter() - t0}
     log(f"dataset: {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions")
     t1 = time.perf_counter()
-    selection = random_profiles(max(config.selection_episodes, config.validation_episodes),
-                                config.validation_seed, config.env.generator)
-    validation = selection[:config.validation_episodes]  # the same draws (prefix-stable)
+    n_sel = max(config.selection_episodes, config.validation_episodes)
+    selection = SelectionSplit.draw(env, n_sel, config.validation_seed)
+    # PPO validates on its own generator; the same draws as the selection's when it is env's
+    validation = (selection if config.ppo_profile is None else SelectionSplit.draw(
+        config.ppo_env, n_sel, config.validation_seed)).head(config.validation_episodes)
     bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
     save_policy(bc_policy, out / "bc", env, bc_pconf, {"metrics": bc_metrics})
     report["bc"] = bc_metrics | {
@@ -217,6 +236,7 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
                                          1),
         "seconds": time.perf_counter() - t1}
     scratch_pconf = dataclasses.replace(config.policy, delta_actions=True)
+    ppo_env = config.ppo_env
     for name, init, pconf, budget in (
             ("ppo", bc_policy.state_dict(), bc_pconf, config.ppo.total_timesteps),
             ("ppo_scratch", None, scratch_pconf, config.ppo_scratch_timesteps)):
@@ -227,14 +247,15 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
         if init is None:  # from scratch: SB3's usual step sizes, not fine-tuning's
             ppo_cfg = dataclasses.replace(ppo_cfg, learning_rate=config.scratch_learning_rate,
                                           clip_range=0.2, target_kl=None)
-        state, ppo_report = finetune(init, env, pconf, ppo_cfg, validation,
+        state, ppo_report = finetune(init, ppo_env, pconf, ppo_cfg, validation,
                                      out / f"{name}_run", resume=resume, log=log)
         policy = make_policy(env, pconf)
         policy.load_state_dict(state)
         save_policy(policy, out / name, env, pconf, {"report": ppo_report})
         report[name] = ppo_report | {"seconds": time.perf_counter() - t2}
-        log(f"{name}: best validation {ppo_report['best_validation_kj']:.2f} kJ "
-            f"(start {ppo_report['start_validation_kj']:.2f} kJ)")
+        best, start = ppo_report["best_validation"], ppo_report["start_validation"]
+        log(f"{name}: best validation worst family {best['worst_family_pct']:.2f} % of DP "
+            f"(start {start['worst_family_pct']:.2f} %), mean {best['mean_kj']:.2f} kJ")
     report["seconds"] = time.perf_counter() - t0
     (out / "report.json").write_text(json.dumps(report, indent=1))
     return report

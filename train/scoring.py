@@ -9,7 +9,6 @@ groups the entries by :func:`profile_family` for ``regen evaluate``.
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +17,7 @@ import numpy as np
 from agents.base import Agent, run_episode
 from regen_env.atomic import atomic_write_text
 from regen_env.env import RegenBrakingEnv
-from regen_env.profiles import Profile
+from regen_env.profiles import Profile, profile_family
 
 
 def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
@@ -34,21 +33,6 @@ def evaluate_profile(envs: dict[bool, RegenBrakingEnv], profile: Profile,
         runs[agent.name], traces[agent.name] = run_episode(
             envs[agent.rate_limited], profile, agent, substeps=agent.name in substeps)
     return {"name": profile.name, "family": profile_family(profile), "agents": runs}, traces
-
-
-_NUMBERED = re.compile(r"^(?P<family>.+?)[_-]?[0-9]+$")
-
-
-def profile_family(profile: Profile) -> str:
-    """A profile's family: its ``family`` field, else its name less a trailing number.
-
-    ``"staircase_03"`` and ``"staircase-3"`` are family ``"staircase"``; a name without a
-    trailing number is its own family.
-    """
-    if profile.family is not None:
-        return profile.family
-    match = _NUMBERED.match(profile.name)
-    return match.group("family") if match else profile.name
 
 
 def family_summary(profiles: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:

@@ -56,6 +56,7 @@ from regen_env.profiles.profile import (
     MAX_STEER_RAD,
     MAX_STROKE_MM,
     Profile,
+    profile_family,
 )
 from regen_env.profiles.spec import (
     ProfileSpec,
@@ -87,6 +88,7 @@ __all__ = [
     "SHIFT_FAMILIES",
     "load_profiles",
     "paper_profile",
+    "profile_family",
     "profile_source",
     "random_config",
     "random_settings",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -268,3 +269,18 @@ class Profile:
             return cls(**d)
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from exc
+
+
+_NUMBERED = re.compile(r"^(?P<family>.+?)[_-]?[0-9]+$")
+
+
+def profile_family(profile: Profile) -> str:
+    """A profile's family: its ``family`` field, else its name less a trailing number.
+
+    ``"staircase_03"`` and ``"staircase-3"`` are family ``"staircase"``; a name without a
+    trailing number is its own family.
+    """
+    if profile.family is not None:
+        return profile.family
+    match = _NUMBERED.match(profile.name)
+    return match.group("family") if match else profile.name

@@ -1,0 +1,204 @@
+"""The rollout arbiter: a causal safeguard that improves a policy by simulated look-ahead.
+
+A learned policy can fall below the simple rules it is compared with on pedal shapes it
+never saw (a step down during a staircase, a hold before a late press). The arbiter runs
+the policy alongside *base rules* and, at every control interval, applies the level whose
+simulated future is best. It is the rollout algorithm of approximate dynamic programming
+(Bertsekas, "Dynamic Programming and Optimal Control", vol. 1, ch. 6.4, and the parallel
+rollout of Chang, Givan & Chong, 2004, "Parallel rollout for online solution of partially
+observable Markov decision processes", Discrete Event Dyn. Syst. 14) on a causal model of
+the pedal:
+
+1. The *candidates* are the levels the rate limit allows from the applied one (all
+   :math:`2D + 1` of them), or, without a limit, every :data:`FREE_LEVEL_STRIDE`-th level
+   plus each base rule's and the policy's own choice.
+2. The *scenarios* are pedal futures built from the observation only (so the arbiter
+   never reads the future pedal): held, continued at its present rate, released to 0 in
+   :data:`RELEASE_S`, pressed :data:`PRESS_MM` further in :data:`PRESS_S` and held
+   (:func:`scenario_strokes`), over :data:`HORIZON_INTERVALS` control intervals.
+3. Each candidate is simulated for one interval and then *continued* by each base rule
+   (the policy itself, ``max_front``, fixed beta, the front alone carrying the present
+   demand; :func:`base_rules`) for the rest of the horizon, on each scenario, all in one
+   batched kernel run (:meth:`regen_env.model.VehicleModel.fork`). Its *share* in a
+   scenario is its battery energy over the horizon over the best of any candidate and
+   rule in that scenario; its score under a rule is the mean share over the scenarios,
+   and its score is the best over the rules. Shares, not joules: a press scenario stores
+   ten times what a release does, and averaged joules let it outvote every other future
+   (on the drive cycles' 1 s events that alone cost 4 points of the DP).
+4. The candidate of highest score is applied; among scores within :data:`TIE_SHARE` of
+   the best, the one nearest the policy's own choice (so the policy decides where the
+   model cannot tell the candidates apart, e.g. at rest).
+
+What it guarantees, and what not: every decision reads the pedal only up to the present
+(tested). In the model's own terms, the applied level scores at least as well as the level
+each base rule would apply, continued by that rule (the rollout algorithm's improvement
+property; Bertsekas, Prop. 6.4.1). The real pedal follows none of the scenarios and the
+episode goes on past the horizon, so against real profiles "at least as good as the rules"
+is *measured*, not guaranteed (docs/generalisation.md): under D = 3 it lifts BC to
+``max_front`` on the held-out families and above ``predictive`` on the UDDS cycle; without
+a rate limit it is worse than BC (the scenarios are a cruder forecast than BC's).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from dp_expert.baselines import FixedBeta
+from dp_expert.rollout import n_stages
+from regen_env import kernel as K
+from regen_env.levels import feasible_levels
+from regen_env.model import Batch, VehicleModel
+from regen_env.profiles import MAX_STROKE_MM, Profile
+
+BatchController = Callable[[np.ndarray], np.ndarray]
+"""Observations (B, N_OBS) -> commanded levels (B,); causal by construction."""
+
+HORIZON_INTERVALS = 6
+"""Look-ahead of the rollouts [control intervals]: 3 s at the paper's 0.5 s, the length of
+a typical press or hold (the families' steps and taps last 0.3-2.5 s)."""
+
+RELEASE_S = 1.0
+"""Time the release scenario takes to lift the foot to 0 [s]."""
+
+PRESS_MM = 20.0
+"""How much further the press scenario pushes the pedal [mm] (in :data:`PRESS_S`)."""
+
+PRESS_S = 1.0
+"""Time the press scenario takes for :data:`PRESS_MM` [s]."""
+
+TIE_J = 1.0
+"""A scenario in which no candidate stores more than this [J] tells them nothing apart
+(e.g. the held pedal at rest): all candidates score 1 there."""
+
+TIE_SHARE = 1e-5
+"""Scores closer than this to the best are a tie [-] (a share of each scenario's best):
+well under the 0.01 % that separates real choices, above the kernel's round-off."""
+
+FREE_LEVEL_STRIDE = 8
+"""Without a rate limit, the candidates are every 8th level (29 of 225) and the base
+rules' and policy's own choices."""
+
+N_SCENARIOS = 4
+"""held, rate, release, press (:func:`scenario_strokes`)."""
+
+
+def scenario_strokes(obs: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """The pedal strokes of the scenarios at times ``t_s`` from the present [mm].
+
+    Built from the observation only (``OBS_T``, ``OBS_PEDAL``, ``OBS_PEDAL_RATE``), clamped
+    to the stroke. Shape: (N_SCENARIOS, t_s.size).
+    """
+    t0, x, rate = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]), float(obs[K.OBS_PEDAL_RATE])
+    tau = np.asarray(t_s, np.float64) - t0
+    held = np.full_like(tau, x)
+    extrapolated = x + rate * tau
+    released = x * np.clip(1.0 - tau / RELEASE_S, 0.0, 1.0)
+    pressed = x + PRESS_MM * np.clip(tau / PRESS_S, 0.0, 1.0)
+    return np.clip(np.stack([held, extrapolated, released, pressed]), 0.0, MAX_STROKE_MM)
+
+
+def policy_controller(policy: object, coding: object) -> BatchController:
+    """A learned policy's greedy feasible level for a batch of observations."""
+
+    def control(obs: np.ndarray) -> np.ndarray:
+        action, _ = policy.predict(obs, deterministic=True,  # type: ignore[attr-defined]
+                                   action_masks=coding.masks(obs))  # type: ignore[attr-defined]
+        return np.asarray(coding.to_level(action, obs), np.int64)  # type: ignore[attr-defined]
+
+    return control
+
+
+def base_rules(model: VehicleModel) -> list[BatchController]:
+    """The rules every policy is continued by besides itself.
+
+    ``max_front`` (ramp on), fixed beta, and the front carrying the present demand alone
+    (fixed beta = 1: the level follows the demand down as well as up, as ``predictive``
+    does).
+    """
+    top = model.n_levels - 1
+    return [lambda obs: np.full(obs.shape[0], top, np.int64), FixedBeta(model).levels,
+            FixedBeta(model, 1.0).levels]
+
+
+def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchController,
+                    initial_level: int = 0, rules: Sequence[BatchController] | None = None,
+                    horizon: int = HORIZON_INTERVALS) -> np.ndarray:
+    """Run ``policy`` in closed loop behind the arbiter; the applied levels (module doc).
+
+    Args:
+        model: the vehicle model (any rate limit).
+        profile: the pedal the car drives (read only up to the present, through the car's
+            observation; the rollouts drive the scenarios).
+        policy: the policy being improved; it is also one of the base rules.
+        initial_level: the level applied before the first interval.
+        rules: the other base rules (default :func:`base_rules`).
+        horizon: look-ahead in control intervals (>= 1).
+
+    Returns:
+        Applied level per control interval. Shape: (K,).
+
+    Raises:
+        ValueError: for a horizon below 1 or a policy level outside the model's levels.
+    """
+    if not (isinstance(horizon, int) and horizon >= 1):
+        raise ValueError(f"horizon: must be an integer >= 1, got {horizon!r}")
+    continuations = [policy, *(base_rules(model) if rules is None else rules)]
+    all_front = FixedBeta(model, 1.0).levels
+    car = model.new_batch(1, profile.t_s.size)
+    model.load(car, 0, profile, initial_level)
+    model.observe(car)
+    plan = np.empty(n_stages(model, profile), dtype=np.int64)
+    for k in range(plan.size):
+        obs = car.obs[0]
+        wanted = int(policy(car.obs)[0])
+        if not 0 <= wanted < model.n_levels:
+            raise ValueError(f"policy: level {wanted} at t = {float(obs[K.OBS_T]):.2f} s of "
+                             f"{profile.name!r} is outside [0, {model.n_levels - 1}]")
+        levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
+        value = _values(model, profile, car, levels, continuations, horizon)
+        near = np.flatnonzero(value >= value.max() - TIE_SHARE)
+        aim = min(wanted, int(all_front(car.obs)[0]))
+        car.command[0] = levels[near[np.argmin(np.abs(levels[near] - aim))]]
+        model.step(car)
+        plan[k] = car.applied[0]
+    return plan
+
+
+def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,
+                continuations: Sequence[BatchController]) -> np.ndarray:
+    """The levels the arbiter chooses among (module doc, step 1), sorted."""
+    feasible = np.flatnonzero(feasible_levels(applied, model.n_levels, model.max_level_step))
+    if model.max_level_step is not None:
+        return feasible
+    own = [int(c(obs)[0]) for c in continuations]
+    return np.unique(np.r_[feasible[::FREE_LEVEL_STRIDE], feasible[-1], own, wanted])
+
+
+def _values(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarray,
+            continuations: Sequence[BatchController], horizon: int) -> np.ndarray:
+    """Each candidate's score (module doc, step 3): its best continuation's mean share. (L,)."""
+    dt = model.preset.sim.control_interval_s
+    obs = car.obs[0]
+    t_pts = float(obs[K.OBS_T]) + dt * np.linspace(0.0, horizon, 4 * horizon + 1)
+    strokes = scenario_strokes(obs, t_pts)
+    n_lev, n_cont = levels.size, len(continuations)
+    rows = N_SCENARIOS * n_cont * n_lev  # order: scenario, continuation, level
+    pedal = (t_pts, np.repeat(strokes, n_cont * n_lev, axis=0))
+    fork = model.fork(profile, np.repeat(car.state, rows, axis=0),
+                      np.full(rows, car.applied[0]), pedal)
+    fork.command[:] = np.tile(levels, N_SCENARIOS * n_cont)
+    energy = np.zeros(rows)
+    who = np.tile(np.repeat(np.arange(n_cont), n_lev), N_SCENARIOS)
+    for step in range(horizon):
+        if step:
+            for i, control in enumerate(continuations):
+                mine = who == i
+                fork.command[mine] = control(fork.obs[mine])
+        model.step(fork)
+        energy += fork.out[:, K.O_BATT]
+    per = energy.reshape(N_SCENARIOS, n_cont, n_lev)
+    best = per.max(axis=(1, 2), keepdims=True)
+    share = np.where(best > TIE_J, per / np.maximum(best, TIE_J), 1.0)
+    return share.mean(axis=0).max(axis=0)

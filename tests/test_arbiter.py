@@ -1,0 +1,111 @@
+"""The rollout arbiter (agents.arbiter): causal, and it lifts a losing policy past the rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.arbiter import (
+    HORIZON_INTERVALS,
+    PRESS_MM,
+    arbitrated_plan,
+    scenario_strokes,
+)
+from dp_expert.baselines import controller_plan, predictive_plan, replay
+from regen_env import kernel as K
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset
+from regen_env.profiles import Profile
+
+D3 = VehicleModel(get_preset("paper"), 225, 3)
+FREE = VehicleModel(get_preset("paper"), 225, None)
+
+
+def _const(level: int):
+    def control(obs: np.ndarray) -> np.ndarray:
+        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
+    return control
+
+
+def _kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
+    return float(replay(model, profile, plan)[1].sum()) / 1e3
+
+
+RAMP_HOLD = Profile("ramp_hold", np.array([0.0, 1.0, 6.0]), np.array([0.0, 30.0, 30.0]),
+                    v0_mps=25.0)
+SHORT_LIGHT = Profile("short_light", np.array([0.0, 1.0]), np.array([0.8, 0.8]),
+                      v0_mps=8.0)  # a 1 s light brake, as the drive cycles' shortest events
+
+
+def test_scenarios_by_hand() -> None:
+    obs = np.zeros(K.N_OBS)
+    obs[[K.OBS_T, K.OBS_PEDAL, K.OBS_PEDAL_RATE]] = 2.0, 30.0, -10.0
+    held, rate, release, press = scenario_strokes(obs, np.array([2.0, 2.5, 3.0, 5.0]))
+    np.testing.assert_allclose(held, 30.0)
+    np.testing.assert_allclose(rate, [30.0, 25.0, 20.0, 0.0])  # clamped at 0
+    np.testing.assert_allclose(release, [30.0, 15.0, 0.0, 0.0])
+    np.testing.assert_allclose(press, [30.0, 30.0 + PRESS_MM / 2, 30.0 + PRESS_MM, 50.0])
+    obs[K.OBS_PEDAL] = 75.0
+    assert scenario_strokes(obs, np.array([2.0, 5.0]))[3, -1] == 80.0  # the stroke's end
+
+
+def test_arbiter_lifts_a_policy_that_never_ramps_to_max_front() -> None:
+    # All-rear under D = 3 on a firm press: the front motor idles. Arbitrated, the levels
+    # ramp as max_front's do, and the energy is max_front's.
+    bare = _kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: 0))
+    ramp = _kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: D3.n_levels - 1))
+    plan = arbitrated_plan(D3, RAMP_HOLD, _const(0))
+    assert bare < ramp - 5.0  # the premise: alone, the policy loses
+    assert _kj(D3, RAMP_HOLD, plan) >= ramp - 1e-6
+    assert np.all(np.diff(plan[:8]) > 0)  # it ramps
+
+
+def test_arbiter_keeps_max_front_from_ramping_into_a_short_light_brake() -> None:
+    # On a 1 s light brake the front motor at a few levels works at a poor efficiency:
+    # predictive (greedy on the forecast pedal) keeps level 0; max_front does not.
+    ramp = _kj(D3, SHORT_LIGHT, controller_plan(D3, SHORT_LIGHT, lambda obs: D3.n_levels - 1))
+    pred = _kj(D3, SHORT_LIGHT, predictive_plan(D3, SHORT_LIGHT))
+    arbitrated = _kj(D3, SHORT_LIGHT, arbitrated_plan(D3, SHORT_LIGHT, _const(224)))
+    assert ramp < pred  # the premise
+    assert arbitrated >= pred - 1e-6
+
+
+@pytest.mark.parametrize("model", [D3, FREE], ids=["D3", "free"])
+def test_arbiter_never_reads_the_future_pedal(model: VehicleModel) -> None:
+    # Two drivers do the same for 2 s, then one releases and the other presses on. The
+    # decisions up to t = 2 s (stages 0..4) see the same pedal, so they must agree.
+    t = np.array([0.0, 1.0, 2.0, 4.0])
+    a = Profile("eases", t, np.array([0.0, 20.0, 20.0, 0.0]), v0_mps=25.0)
+    b = Profile("presses", t, np.array([0.0, 20.0, 20.0, 60.0]), v0_mps=25.0)
+    policy = _const(model.n_levels // 2)
+    plan_a, plan_b = arbitrated_plan(model, a, policy), arbitrated_plan(model, b, policy)
+    np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
+    if model is FREE:  # (under D = 3 both ramp on: nothing to tell apart)
+        assert not np.array_equal(plan_a, plan_b)  # the later pedal does matter
+
+
+def test_bad_arguments_are_named() -> None:
+    with pytest.raises(ValueError, match="horizon: must be an integer >= 1"):
+        arbitrated_plan(D3, RAMP_HOLD, _const(0), horizon=0)
+    with pytest.raises(ValueError, match="policy: level 225 .* outside \\[0, 224\\]"):
+        arbitrated_plan(D3, RAMP_HOLD, _const(225))
+    assert HORIZON_INTERVALS >= 1
+
+
+def test_a_fork_steps_as_a_branch_does() -> None:
+    # One interval of model.fork + step equals model.branch on the same rows and pedal.
+    car = D3.new_batch(1, RAMP_HOLD.t_s.size)
+    D3.load(car, 0, RAMP_HOLD, 0)
+    for level in (3, 6):
+        car.command[0] = level
+        D3.step(car)
+    rows = np.repeat(car.state, 4, axis=0)
+    levels = np.array([3, 6, 9, 8])
+    t0 = float(car.state[0, K.S_T])
+    pedal = (np.array([t0, t0 + 0.5]), np.array([[20.0, 22.0], [20.0, 30.0], [20.0, 10.0],
+                                                  [20.0, 20.0]]))
+    energy, after = D3.branch(RAMP_HOLD, rows, levels, pedal)
+    fork = D3.fork(RAMP_HOLD, rows, levels, pedal)
+    D3.step(fork)
+    np.testing.assert_array_equal(fork.out[:, K.O_BATT], energy)
+    np.testing.assert_array_equal(fork.state, after)
