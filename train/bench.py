@@ -19,6 +19,7 @@ import numpy as np
 
 import regen_env
 from regen_env.config import EnvConfig
+from regen_env.profiles import ALL_FAMILIES
 
 FIRST_STEP_SNIPPET = (
     "import time; t = time.perf_counter(); import gymnasium as gym; import regen_env; "
@@ -39,6 +40,53 @@ def median_step_us(env: gym.Env, action: Callable[[int], Any], n_steps: int) -> 
         if terminated or truncated:
             env.reset()
     return float(np.median(times) * 1e6)
+
+
+def mean_step_us(env: gym.Env, action: Callable[[int], Any], n_steps: int) -> float:
+    """Mean wall time per env.step [us] over n_steps, the resets they end in included.
+
+    What a training loop pays per transition, with ``profile="random"`` a new profile drawn
+    at every reset.
+    """
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for k in range(n_steps):
+        _, _, terminated, truncated, _ = env.step(action(k))
+        if terminated or truncated:
+            env.reset()
+    return (time.perf_counter() - t0) / n_steps * 1e6
+
+
+def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
+    """Env steps per second of SB3 PPO's ``learn`` with ``regen ppo``'s settings.
+
+    ``regen_env`` runs MaskablePPO on the batched SB3 adapter (:class:`PPOConfig`'s
+    ``n_envs`` cars, random profiles), as ``regen ppo`` does; CartPole runs SB3's PPO with
+    the same rollout, minibatch, epochs and network on a DummyVecEnv of as many copies.
+    """
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.policy import PolicyConfig, policy_kwargs
+    from agents.ppo import PPOConfig
+    from regen_env.sb3 import RegenBrakingSB3VecEnv
+
+    cfg = PPOConfig()
+    kwargs: dict[str, Any] = {"n_steps": cfg.n_steps, "batch_size": cfg.batch_size,
+                              "n_epochs": cfg.n_epochs, "seed": 0, "verbose": 0,
+                              "policy_kwargs": policy_kwargs(PolicyConfig())}
+    if env_id == "CartPole-v1":
+        model: Any = PPO("MlpPolicy", make_vec_env(env_id, n_envs=cfg.n_envs), **kwargs)
+    else:
+        from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+
+        model = MaskablePPO(MaskableActorCriticPolicy, RegenBrakingSB3VecEnv(
+            cfg.n_envs, seed=0, profile="random"), **kwargs)
+    model.learn(cfg.n_envs * cfg.n_steps)  # warm-up: JIT, torch
+    t0 = time.perf_counter()
+    model.learn(n_steps, reset_num_timesteps=False)
+    return n_steps / (time.perf_counter() - t0)
 
 
 def vector_steps_per_s(venv: Any, actions: np.ndarray, n_steps: int, repeats: int = 3) -> float:
@@ -163,17 +211,27 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     res["regen_step_us"] = median_step_us(ours, lambda k: np.int64((k * 7) % n_levels),
                                           n_steps)
     res["single_step_ratio"] = res["regen_step_us"] / res["cartpole_step_us"]
+    res["cartpole_step_reset_us"] = mean_step_us(cart, lambda k: k % 2, n_steps)
+    res["regen_random_step_reset_us"] = mean_step_us(
+        gym.make(regen_env.ENV_ID, profile="random"), lambda k: np.int64((k * 7) % n_levels),
+        n_steps)
+    res["single_random_ratio"] = (res["regen_random_step_reset_us"]
+                                  / res["cartpole_step_reset_us"])
     cart_vec = gym.make_vec("CartPole-v1", num_envs=num_envs,
                             vectorization_mode="vector_entry_point")
     res["cartpole_vec_steps_per_s"] = vector_steps_per_s(
         cart_vec, np.zeros(num_envs, np.int64), n_vec_steps * 5)
-    for name, profile in (("paper1", 1), ("random", "random")):
+    mixture = {"random": {"families": list(ALL_FAMILIES)}}
+    for name, profile in (("paper1", 1), ("random", "random"), ("mixture", mixture)):
         venv = gym.make_vec(regen_env.ENV_ID, num_envs=num_envs,
                             vectorization_mode="vector_entry_point", profile=profile)
         rate = vector_steps_per_s(venv, np.full(num_envs, 60, np.int64), n_vec_steps)
         res[f"regen_vec_{name}_steps_per_s"] = rate
         res[f"vec_{name}_ratio"] = rate / res["cartpole_vec_steps_per_s"]
     res |= run_dp_bench()
+    res["cartpole_ppo_steps_per_s"] = ppo_steps_per_s("CartPole-v1")
+    res["regen_ppo_steps_per_s"] = ppo_steps_per_s(regen_env.ENV_ID)
+    res["ppo_ratio"] = res["regen_ppo_steps_per_s"] / res["cartpole_ppo_steps_per_s"]
     res["guard_decision_s"] = guard_decision_s()
     res["guard_decision_steps"] = res["guard_decision_s"] / (res["regen_step_us"] * 1e-6)
     log(format_bench(res, num_envs))
@@ -188,9 +246,18 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         "(goal <= 2.0x)",
         f"vector, {num_envs} envs  : CartPole {res['cartpole_vec_steps_per_s']:.3g} steps/s; "
         f"regen paper profile {res['regen_vec_paper1_steps_per_s']:.3g} steps/s "
-        f"({res['vec_paper1_ratio']:.3f}x), random profiles "
-        f"{res['regen_vec_random_steps_per_s']:.3g} steps/s ({res['vec_random_ratio']:.3f}x) "
-        "(goal >= 0.10x)",
+        f"({res['vec_paper1_ratio']:.3f}x; goal >= 0.15x), random profiles "
+        f"{res['regen_vec_random_steps_per_s']:.3g} steps/s ({res['vec_random_ratio']:.3f}x; "
+        "goal >= 0.10x)",
+        f"single env, random: {res['regen_random_step_reset_us']:.1f} us per step, resets "
+        f"included, CartPole {res['cartpole_step_reset_us']:.1f} us -> "
+        f"{res['single_random_ratio']:.2f}x CartPole (goal <= 2.0x)",
+        f"vector, mixture   : all {len(ALL_FAMILIES)} families "
+        f"{res['regen_vec_mixture_steps_per_s']:.3g} steps/s "
+        f"({res['vec_mixture_ratio']:.3f}x CartPole's vector env; goal >= 0.10x)",
+        f"PPO learn         : regen {res['regen_ppo_steps_per_s']:.3g} env steps/s "
+        f"(MaskablePPO, 32 cars), CartPole {res['cartpole_ppo_steps_per_s']:.3g} (PPO, 32 "
+        f"copies) -> {res['ppo_ratio']:.2f}x",
         f"numba warm-up     : first step {res['jit_first_step_cold_s']:.1f} s compiling, "
         f"{res['jit_first_step_cached_s']:.1f} s from the cache (both include imports)",
         f"DP, paper grid    : {EnvConfig.n_levels} levels x 20 intervals, D = "
