@@ -255,9 +255,11 @@ class DPSolver:
         """R[k, j] for every reachable cell, batched over cells. Shape: (K, N).
 
         Every cell (k, j) is one branch (:meth:`regen_env.model.VehicleModel.branch`): level
-        j applied from the trajectory's state at the start of stage k.
+        j applied from the trajectory's state at the start of stage k, the state rows
+        gathered one chunk at a time (:meth:`~regen_env.model.VehicleModel.branch_energy`),
+        so memory stays bounded on fine grids.
         """
         ks, js = np.nonzero(reach)
         rewards = np.full(reach.shape, INFEASIBLE_J)
-        rewards[ks, js] = self.model.branch(profile, states[ks], js)[0]
+        rewards[ks, js] = self.model.branch_energy(profile, states, ks, js)
         return rewards

@@ -51,7 +51,7 @@ def njit(**options: Any) -> Callable[[Callable], Callable]:
         # read when the dispatcher sets up its cache, i.e. now
         config.CACHE_DIR = CACHE_DIR  # type: ignore[attr-defined]
         try:
-            return _numba_njit(cache=True, **options)(fn)
+            return _numba_njit(cache=True, error_model="numpy", **options)(fn)
         finally:
             config.CACHE_DIR = saved  # type: ignore[attr-defined]
     return decorate

@@ -266,9 +266,27 @@ class VehicleModel:
             (battery energy of the interval [J], shape (B,); the states after it, (B, N_STATE)).
         """
         states = np.asarray(states, np.float64)
+        energy, after = self._branch(profile, states, None, levels, pedal, keep=True)
+        assert after is not None
+        return energy, after
+
+    def branch_energy(self, profile: Profile, states: np.ndarray, rows: np.ndarray,
+                      levels: np.ndarray) -> np.ndarray:
+        """:meth:`branch`'s energies for ``levels[i]`` applied from ``states[rows[i]]`` [J].
+
+        The DP's cells: their state rows are gathered one chunk at a time and the states
+        after them are not kept, so memory stays bounded on fine grids. Shape: (B,).
+        """
+        return self._branch(profile, np.asarray(states, np.float64),
+                            np.asarray(rows, np.int64), levels, None, keep=False)[0]
+
+    def _branch(self, profile: Profile, states: np.ndarray, index: np.ndarray | None,
+                levels: np.ndarray, pedal: tuple[np.ndarray, np.ndarray] | None,
+                keep: bool) -> tuple[np.ndarray, np.ndarray | None]:
         levels = np.asarray(levels, np.int64)
-        n_rows = states.shape[0]
-        energy, after = np.empty(n_rows), np.empty_like(states)
+        n_rows = levels.size
+        energy = np.empty(n_rows)
+        after = np.empty((n_rows, K.N_STATE)) if keep else None
         n_pts = max(profile.t_s.size, 2 if pedal is None else pedal[0].size)
         batch = self.new_batch(min(max(n_rows, 1), BRANCH_CHUNK), n_pts)
         self.load_copies(batch, np.arange(batch.size), profile)
@@ -278,13 +296,14 @@ class VehicleModel:
             if pedal is not None:
                 strokes = np.broadcast_to(pedal[1], (n_rows, pedal[0].size))[rows]
                 _pedal_into(batch, profile, pedal[0], strokes, m)
-            batch.state[:m] = states[rows]
+            batch.state[:m] = states[rows] if index is None else states[index[rows]]
             batch.state[m:, K.S_DONE] = 1.0  # unused rows of the last chunk stay as they are
             batch.applied[:m] = levels[rows]
             batch.command[:m] = levels[rows]
             self.step(batch)
             energy[rows] = batch.out[:m, K.O_BATT]
-            after[rows] = batch.state[:m]
+            if after is not None:
+                after[rows] = batch.state[:m]
         return energy, after
 
     def observe(self, batch: Batch) -> None:

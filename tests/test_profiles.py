@@ -639,3 +639,31 @@ def test_resolve_rejects(spec):
     with pytest.raises(ValueError, match="accepted") as info:
         resolve_profile(spec, np.random.default_rng(0))
     assert "random" in str(info.value)
+
+
+def test_generator_draws_pass_the_checked_constructor_unchanged() -> None:
+    # The generator builds its profiles unchecked (Profile.trusted): every draw must be
+    # one the checked constructor accepts and rebuilds equal, with read-only arrays.
+    from regen_env.profiles import ALL_FAMILIES
+
+    config = RandomProfileConfig(families=ALL_FAMILIES)
+    for profile in random_profiles(300, 17, config):
+        checked = Profile(profile.name, profile.t_s, profile.pedal_mm, profile.v0_mps,
+                          profile.mu, profile.grade_rad, profile.steer_rad, profile.load_kg,
+                          profile.family)
+        assert checked == profile
+        assert not profile.t_s.flags.writeable and not profile.pedal_mm.flags.writeable
+        assert profile.t_s.dtype == np.float64 == profile.pedal_mm.dtype
+
+
+@pytest.mark.parametrize("weights", [None, (1.0, 3.0, 0.5, 2.0)])
+def test_family_index_draws_what_generator_choice_draws(weights) -> None:
+    from regen_env.profiles.generator import _draw_index, _linspace
+
+    p = None if weights is None else np.asarray(weights) / sum(weights)
+    for seed in range(200):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        assert _draw_index(a, 4, weights) == int(b.choice(4, p=p))
+        assert a.random() == b.random()  # and leaves the stream where choice leaves it
+    for stop, n in ((6.0, 61), (13.37, 135), (0.3, 2)):
+        np.testing.assert_array_equal(_linspace(stop, n), np.linspace(0.0, stop, n))

@@ -62,7 +62,8 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
 
     ``regen_env`` runs MaskablePPO on the batched SB3 adapter (:class:`PPOConfig`'s
     ``n_envs`` cars, random profiles), as ``regen ppo`` does; CartPole runs SB3's PPO with
-    the same rollout, minibatch, epochs and network on a DummyVecEnv of as many copies.
+    the same rollout, minibatch, epochs and layers (without our observation-bounds scaling)
+    on a DummyVecEnv of as many copies.
     """
     from sb3_contrib import MaskablePPO
     from stable_baselines3 import PPO
@@ -76,7 +77,9 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
     kwargs: dict[str, Any] = {"n_steps": cfg.n_steps, "batch_size": cfg.batch_size,
                               "n_epochs": cfg.n_epochs, "seed": 0, "verbose": 0,
                               "policy_kwargs": policy_kwargs(PolicyConfig())}
-    if env_id == "CartPole-v1":
+    if env_id == "CartPole-v1":  # CartPole's unbounded observations: no bounds scaling
+        kwargs["policy_kwargs"] = {k: v for k, v in kwargs["policy_kwargs"].items()
+                                   if k != "features_extractor_class"}
         model: Any = PPO("MlpPolicy", make_vec_env(env_id, n_envs=cfg.n_envs), **kwargs)
     else:
         from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy

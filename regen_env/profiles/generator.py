@@ -6,6 +6,7 @@ the same profiles everywhere (env resets, datasets, held-out splits).
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from collections.abc import Sequence
@@ -186,12 +187,42 @@ _FAMILY_SPECS: dict[str, FamilySpec] = {
 } | SHIFT_FAMILIES
 
 
+_CONDITIONS = ("v0_mps", "mu", "load_kg", "grade_rad")
+
+
+def _draw_index(rng: np.random.Generator, n: int, weights: tuple[float, ...] | None) -> int:
+    """``rng.choice(n, p=weights / sum(weights))``, drawing the very same numbers, faster.
+
+    ``Generator.choice`` draws ``integers(0, n)`` without weights and one ``random()``
+    searched in the normalised cumulative weights with them; it spends most of its time
+    checking its arguments, which are valid here by construction.
+    """
+    if weights is None:
+        return int(rng.integers(0, n, dtype=np.int64))
+    return int(_cdf(weights).searchsorted(rng.random(), side="right"))
+
+
+@functools.lru_cache(maxsize=64)
+def _cdf(weights: tuple[float, ...]) -> np.ndarray:
+    p = np.asarray(weights) / sum(weights)
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    return cdf
+
+
+def _linspace(stop: float, n: int) -> np.ndarray:
+    """``np.linspace(0.0, stop, n)`` (the same values: i * step, the last one ``stop``)."""
+    t = np.arange(n, dtype=np.float64) * (stop / (n - 1))
+    t[-1] = stop
+    return t
+
+
 def _smoothed_noise(rng: np.random.Generator, n: int, dt_s: float) -> np.ndarray:
     """Unit-std white noise through a NOISE_SMOOTHING_S moving average, clipped at the bound."""
     width = max(1, round(NOISE_SMOOTHING_S / dt_s))
     white = rng.standard_normal(n + width - 1)
     smooth = np.convolve(white, np.full(width, 1.0 / math.sqrt(width)), mode="valid")
-    return np.clip(smooth, -NOISE_BOUND_STD, NOISE_BOUND_STD)
+    return np.minimum(np.maximum(smooth, -NOISE_BOUND_STD), NOISE_BOUND_STD)
 
 
 def random_profile(
@@ -221,9 +252,7 @@ def random_profile(
 
     """
     if family is None:
-        weights = config.family_weights
-        p = None if weights is None else np.asarray(weights) / sum(weights)
-        family = config.families[int(rng.choice(len(config.families), p=p))]
+        family = config.families[_draw_index(rng, len(config.families), config.family_weights)]
     elif family not in ALL_FAMILIES:
         raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
     spec = _FAMILY_SPECS[family]
@@ -231,20 +260,19 @@ def random_profile(
                      MAX_DURATION_S)
     noise_mm = config.noise_mm if spec.noise_mm is None else spec.noise_mm
     n = max(2, math.ceil(duration_s / config.sample_dt_s - 1e-9) + 1)
-    t_s = np.linspace(0.0, duration_s, n)
+    t_s = _linspace(duration_s, n)
     t_knots, x_knots = spec.shape(rng, duration_s, noise_mm)
     clean = np.interp(t_s, t_knots, x_knots)
     noisy = clean + noise_mm * _smoothed_noise(rng, n, config.sample_dt_s)
-    pedal_mm = np.where(clean > 0.0, np.clip(noisy, 0.0, MAX_STROKE_MM), 0.0)
-    conditions = {
-        key: float(rng.uniform(*getattr(config, key)))
-        for key in ("v0_mps", "mu", "load_kg", "grade_rad")
-    }
+    pedal_mm = np.where(clean > 0.0, np.minimum(np.maximum(noisy, 0.0), MAX_STROKE_MM), 0.0)
+    # one draw of the four conditions, in this order (the same numbers as four scalar draws)
+    lows, highs = zip(config.v0_mps, config.mu, config.load_kg, config.grade_rad, strict=True)
+    conditions = dict(zip(_CONDITIONS, rng.uniform(lows, highs).tolist(), strict=True))
     for key, bounds in spec.redraw.items():
         conditions[key] = float(rng.uniform(*bounds))
     if name is None:
         name = f"random_{family}_{int(rng.integers(2**32)):08x}"
-    return Profile(name, t_s, pedal_mm, family=family, **conditions)  # type: ignore[arg-type]
+    return Profile.trusted(name, t_s, pedal_mm, family=family, **conditions)
 
 
 def random_profiles(

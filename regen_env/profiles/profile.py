@@ -80,6 +80,12 @@ def _check_array(prefix: str, name: str, value: object) -> np.ndarray:
     return arr
 
 
+def _readonly(values: np.ndarray) -> np.ndarray:
+    arr = np.asarray(values, dtype=np.float64)
+    arr.flags.writeable = False
+    return arr
+
+
 def _check_time(prefix: str, t: np.ndarray) -> None:
     """Check the time axis: at least 2 points, starts at 0, strictly increasing, bounded."""
     if t.size < 2:
@@ -190,6 +196,24 @@ class Profile:
             self.load_kg,
             self.family,
         )
+
+    @classmethod
+    def trusted(cls, name: str, t_s: np.ndarray, pedal_mm: np.ndarray,
+                **fields: float | str | None) -> Profile:
+        """A profile from values that are valid by construction, built without the checks.
+
+        For the random generator, whose draws obey every rule of the checked constructor
+        (``tests/test_profiles.py`` checks that they pass it unchanged): the checks cost
+        more than the draw itself at every reset. The arrays are made read-only float64 as
+        the checked path makes them; ``fields`` are the optional scalar fields.
+        """
+        obj = object.__new__(cls)
+        values: dict[str, object] = dict.fromkeys(_OPTIONAL_KEYS)
+        values |= fields
+        values |= {"name": name, "t_s": _readonly(t_s), "pedal_mm": _readonly(pedal_mm)}
+        for key, value in values.items():
+            object.__setattr__(obj, key, value)
+        return obj
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Profile):
