@@ -92,6 +92,27 @@ class BCConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network layout."""
 
+    def __post_init__(self) -> None:
+        """Validate the counts, rates and choices; raise ValueError naming the field."""
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"bc.{name}: must be >= 1, got {getattr(self, name)!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"bc.learning_rate: must be > 0, got {self.learning_rate!r}")
+        for name in ("value_coef", "visited_weight", "seed", "off_path_weight",
+                     "dagger_rounds"):
+            value = getattr(self, name)
+            if value is not None and not value >= 0:
+                raise ValueError(f"bc.{name}: must be >= 0, got {value!r}")
+        if self.q_temperature_kj is not None and not self.q_temperature_kj > 0:
+            raise ValueError(f"bc.q_temperature_kj: must be > 0 or None (hard labels), "
+                             f"got {self.q_temperature_kj!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"bc.gamma: must be in (0, 1], got {self.gamma!r}")
+        if self.target_loss not in TARGET_LOSSES:
+            raise ValueError(f"bc.target_loss: must be one of {TARGET_LOSSES}, "
+                             f"got {self.target_loss!r}")
+
     def resolved(self, env: EnvConfig, augment_per_stage: int = AUGMENT_PER_STAGE
                  ) -> BCConfig:
         """This config with its rate-limit-dependent defaults (the None fields) filled in.

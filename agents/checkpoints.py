@@ -80,10 +80,20 @@ def load_policy(directory: str | os.PathLike, env: EnvConfig | None = None
                          f"{trained.describe_diff(env, MODEL_FIELDS)}: trained vs this env)")
     config = policy_config(meta)
     policy = make_policy(trained, config)
+    pt = d / "policy.pt"
+    if not pt.is_file():
+        raise ValueError(f"policy {d}: no policy.pt")
     try:
-        state = torch.load(d / "policy.pt", weights_only=True)
+        state = torch.load(pt, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 (torch raises many kinds; its advice is not ours)
+        # torch's message suggests weights_only=False, i.e. unpickling an untrusted file:
+        # never pass that on
+        raise ValueError(f"policy {d}: policy.pt is not a PyTorch state dict saved by "
+                         f"regen ({type(exc).__name__}); retrain or restore it") from None
+    try:
         policy.load_state_dict(state)
-    except Exception as exc:  # missing file, wrong shapes: another layout
-        raise ValueError(f"policy {d}: cannot load policy.pt ({exc})") from exc
+    except Exception as exc:  # noqa: BLE001 wrong keys or shapes: another layout
+        raise ValueError(f"policy {d}: policy.pt does not fit this policy.json's network "
+                         f"({str(exc).splitlines()[0]})") from None
     policy.set_training_mode(False)
     return policy, meta

@@ -77,6 +77,21 @@ class PPOConfig:
     seed: int = 0
     """Seed of the policy, PPO and the training profiles' generators."""
 
+    def __post_init__(self) -> None:
+        """Validate the counts and rates; raise ValueError naming the field."""
+        for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs",
+                     "eval_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ppo.{name}: must be >= 1, got {getattr(self, name)!r}")
+        for name in ("learning_rate", "clip_range"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ppo.{name}: must be > 0, got {getattr(self, name)!r}")
+        for name in ("anchor_coef", "ent_coef", "value_warmup_steps", "seed"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"ppo.{name}: must be >= 0, got {getattr(self, name)!r}")
+        if not 0 < self.gamma <= 1:
+            raise ValueError(f"ppo.gamma: must be in (0, 1], got {self.gamma!r}")
+
 
 def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:
     """The masked log pi(a | obs) of every action, shape (batch, actions)."""

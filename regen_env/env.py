@@ -53,6 +53,27 @@ def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
             np.nextafter(np.array(high, np.float32), np.float32(np.inf)))
 
 
+RESET_OPTIONS = ("profile", "initial_level")
+"""The keys ``reset(options=...)`` knows."""
+
+
+def check_options(options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:
+    """``options`` (``{}`` for None); a misspelt key is an error, not silently ignored.
+
+    Raises:
+        ValueError: for a non-dict or a key outside ``known`` (the message lists them).
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options: must be a dict, got {type(options).__name__}")
+    unknown = sorted(str(k) for k in options if k not in known)
+    if unknown:
+        raise ValueError(f"options: unknown key(s) {', '.join(map(repr, unknown))}; "
+                         f"known: {', '.join(known)}")
+    return options
+
+
 def box_to_level(value: float, n_levels: int) -> int:
     """Level of a Box action in [-1, 1]: linear, rounded; values outside are clipped.
 
@@ -178,7 +199,7 @@ class RegenBrakingEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode (options: ``profile``, ``initial_level``)."""
         super().reset(seed=seed)
-        options = options or {}
+        options = check_options(options, RESET_OPTIONS)
         if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)
@@ -187,7 +208,12 @@ class RegenBrakingEnv(gym.Env):
         n = self.profile.t_s.size
         if self._batch is None or self._batch.profile.shape[2] < n:
             self._batch = self.model.new_batch(1, max(n, 16))
-        self.model.load(self._batch, 0, self.profile, options.get("initial_level", 0))
+        try:
+            self.model.load(self._batch, 0, self.profile, options.get("initial_level", 0))
+        except ValueError as exc:
+            if "initial_level" in options and str(exc).startswith("level:"):
+                raise ValueError(f"options: initial_level {str(exc)[len('level: '):]}") from None
+            raise
         self.model.observe(self._batch)
         if self._trace is not None:
             self._trace.length[:] = 0
@@ -212,7 +238,11 @@ class RegenBrakingEnv(gym.Env):
 
     def _to_level(self, action: Any) -> int:
         if self.action_type == "box":
-            arr = np.asarray(action, dtype=np.float64).reshape(-1)
+            try:
+                arr = np.asarray(action, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise ValueError(f"action: a Box action must be a number in [-1, 1], "
+                                 f"got {action!r}") from None
             if arr.size != 1:
                 raise ValueError(f"action: Box action must have one value, got {action!r}")
             return box_to_level(float(arr[0]), self.n_levels)

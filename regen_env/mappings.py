@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import numbers
+import types
+import typing
 from collections.abc import Mapping
 from typing import Any
 
@@ -21,3 +24,62 @@ def dataclass_kwargs(cls: type, data: object, where: str, what: str = "field") -
     if unknown:
         raise ValueError(f"{where}: unknown {what}(s) {unknown}; known: {', '.join(known)}")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+
+
+def typed_value(cls: type, name: str, value: Any, where: str) -> Any:
+    """``value`` checked against the annotation of field ``name`` of dataclass ``cls``.
+
+    Understands the annotations of our config classes: ``int`` (not bool), ``float`` (any
+    real number, returned as float), ``bool``, ``str``, ``X | None``, ``tuple[X, ...]``
+    (a JSON/YAML list becomes a tuple) and ``Any``; others (nested configs) pass through
+    for their own class to check.
+
+    Raises:
+        ValueError: naming ``where.name``, the expected type and the value.
+    """
+    hint = typing.get_type_hints(cls)[name]
+    ok, out = _conform(hint, value)
+    if not ok:
+        raise ValueError(f"{where}.{name}: expected {_describe(hint)}, got {value!r}")
+    return out
+
+
+def _conform(hint: Any, value: Any) -> tuple[bool, Any]:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return True, value
+    if origin in (types.UnionType, typing.Union):
+        for option in args:
+            ok, out = _conform(option, value)
+            if ok:
+                return True, out
+        return False, value
+    if hint is type(None):
+        return value is None, value
+    if hint is bool:
+        return isinstance(value, bool), value
+    if hint is int:
+        return isinstance(value, numbers.Integral) and not isinstance(value, bool), value
+    if hint is float:
+        real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        return real, float(value) if real else value
+    if hint is str:
+        return isinstance(value, str), value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            return False, value
+        item = args[0] if args else Any
+        items = [_conform(item, v) for v in value]
+        return all(ok for ok, _ in items), tuple(v for _, v in items)
+    return True, value  # a nested config or another class: checked by its own constructor
+
+
+def _describe(hint: Any) -> str:
+    if typing.get_origin(hint) in (types.UnionType, typing.Union):
+        return " or ".join(_describe(a) for a in typing.get_args(hint))
+    if hint is type(None):
+        return "null"
+    if typing.get_origin(hint) is tuple:
+        return f"a list, each entry {_describe(typing.get_args(hint)[0])}"
+    names = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+    return names.get(hint, getattr(hint, "__name__", str(hint)))

@@ -7,6 +7,7 @@ env and the DP all build one and call :meth:`VehicleModel.step`.
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -19,16 +20,21 @@ from regen_env.profiles import Profile, RandomProfileConfig
 from regen_env.profiles.families import PAYLOAD_KG
 from regen_env.state import Batch, SubstepTrace, VehicleState, state_view  # noqa: F401
 
+MAX_LEVELS = 32767
+"""Largest N: the DP's decision table is int16 (and 2 000 levels already resolve 0.05 % of
+the front motor's torque)."""
+
 
 def check_levels(n_levels: Any, max_level_step: Any) -> None:
-    """Validate the level grid: N an integer >= 2, D an integer >= 1 or None.
+    """Validate the level grid: N an integer in [2, MAX_LEVELS], D an integer >= 1 or None.
 
     Raises:
         ValueError: naming ``n_levels`` or ``max_level_step``.
     """
     if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) \
-            or n_levels < 2:
-        raise ValueError(f"n_levels: must be an integer >= 2, got {n_levels!r}")
+            or not 2 <= n_levels <= MAX_LEVELS:
+        raise ValueError(f"n_levels: must be an integer in [2, {MAX_LEVELS}], "
+                         f"got {n_levels!r}")
     if max_level_step is not None and (isinstance(max_level_step, bool) or not isinstance(
             max_level_step, (int, np.integer)) or max_level_step < 1):
         raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
@@ -223,6 +229,9 @@ class VehicleModel:
         return batch
 
     def _check_level(self, level: int) -> int:
+        if isinstance(level, bool | np.bool_) or not isinstance(level, numbers.Integral):
+            raise ValueError(f"level: must be an integer in [0, {self.n_levels - 1}], "
+                             f"got {level!r} ({type(level).__name__})")
         if not 0 <= level < self.n_levels:
             raise ValueError(f"level: must be in [0, {self.n_levels - 1}], got {level!r}")
         return int(level)

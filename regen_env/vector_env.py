@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
-from regen_env.env import box_to_level, observation_bounds
+from regen_env.env import box_to_level, check_options, observation_bounds
 from regen_env.levels import feasible_levels
 from regen_env.model import ledger_dict
 from regen_env.profiles import Profile, profile_source, random_profile
@@ -105,6 +105,8 @@ class RegenBrakingVectorEnv(VectorEnv):
             arr = arr.reshape(self.num_envs, -1) if arr.size == self.num_envs else arr
             if arr.shape != (self.num_envs, 1):
                 raise ValueError(f"actions: expected shape ({self.num_envs}, 1), got {arr.shape}")
+            if arr.dtype.kind not in "iuf":
+                raise ValueError(f"actions: Box actions must be numbers, got dtype {arr.dtype}")
             return np.array([box_to_level(float(a), self.n_levels) for a in arr[:, 0]])
         if arr.shape != (self.num_envs,) or arr.dtype.kind not in "iu":
             raise ValueError(f"actions: expected {self.num_envs} integer levels, got "
@@ -168,11 +170,20 @@ class RegenBrakingVectorEnv(VectorEnv):
     # --- Gymnasium VectorEnv API ---------------------------------------------------------------
     def reset(self, *, seed: int | list[int] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Reset every sub-env (``options["profile"]`` switches the profile of all)."""
+        """Reset every sub-env (``options["profile"]`` switches the profile of all).
+
+        Raises:
+            ValueError: for a seed list whose length is not ``num_envs``, or an unknown
+                option.
+        """
+        options = check_options(options, ("profile",))
         if seed is not None:
             seeds = seed if isinstance(seed, list) else [seed + i for i in range(self.num_envs)]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: a list of {self.num_envs} seeds (one per sub-env), "
+                                 f"got {len(seeds)}")
             self._rngs = [np.random.default_rng(s) for s in seeds]
-        if options and "profile" in options:
+        if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)
         self.load_rows(range(self.num_envs))

@@ -142,7 +142,7 @@ def test_bad_cycle_files_are_refused_by_name(tmp_path: Path, text: str, match: s
 
 
 def test_unknown_standard_cycle_is_refused():
-    with pytest.raises(ValueError, match="cannot read"):
+    with pytest.raises(ValueError, match="nedc: no such drive cycle file"):
         speed_trace("nedc")
 
 

@@ -485,10 +485,12 @@ def test_max_iterations_must_be_positive(iterations: int) -> None:
 
 
 def test_too_many_levels_for_int16_decisions() -> None:
-    model = VehicleModel(PAPER, 40000, 3)
-    profile = Profile("half_second", np.array([0.0, 0.5]), np.array([0.0, 20.0]), v0_mps=28.0)
-    with pytest.raises(ValueError, match="n_levels"):
-        DPSolver(model).solve(profile)
+    # the model refuses a grid the DP's int16 decision table cannot hold
+    from regen_env.model import MAX_LEVELS
+
+    assert MAX_LEVELS == np.iinfo(np.int16).max
+    with pytest.raises(ValueError, match=r"n_levels: must be an integer in \[2, 32767\]"):
+        VehicleModel(PAPER, 40000, 3)
 
 
 def test_nonzero_initial_level() -> None:

@@ -112,4 +112,5 @@ def test_cli_reports_bad_input_cleanly(tmp_path: Path) -> None:
                            str(tmp_path), "--n-levels", "1", "--no-figures"],
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 2
-    assert "n_levels" in proc.stderr and "Traceback" not in proc.stderr
+    assert "argument --n-levels: must be >= 2, got 1" in proc.stderr
+    assert "Traceback" not in proc.stderr

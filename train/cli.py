@@ -29,6 +29,42 @@ def _env(args: argparse.Namespace, base: Any = None) -> Any:
     return env.replace(**changes) if changes else env
 
 
+def _integer(minimum: int) -> Any:
+    """An argparse type: an integer >= ``minimum`` (a count of 0 would do nothing)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, "
+                                             f"got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+    return parse
+
+
+def _number(minimum: float, strict: bool = False) -> Any:
+    """An argparse type: a finite number >= ``minimum`` (> with ``strict``)."""
+    import math
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if value < minimum or (strict and value == minimum):
+            raise argparse.ArgumentTypeError(
+                f"must be {'>' if strict else '>='} {minimum:g}, got {value:g}")
+        return value
+    return parse
+
+
+COUNT, INDEX = _integer(1), _integer(0)
+"""A count (>= 1) and a seed or an optional number of rounds (>= 0)."""
+
+
 def _param(text: str) -> tuple[str, Any]:
     """``PATH=VALUE`` of --param: VALUE as JSON (a number, true, null, a list) or a string."""
     import json
@@ -188,17 +224,20 @@ def _env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
     p.add_argument("--param", action="append", type=_param, metavar="PATH=VALUE",
                    help="override a preset value, e.g. --param vehicle.mass_kg=1800 "
                         "(repeatable)")
-    p.add_argument("--max-level-step", type=int,
+    p.add_argument("--max-level-step", type=COUNT,
                    help=f"rate limit D in levels per interval (default: "
                         f"{where}.max_level_step, the paper's 3)")
     p.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
-    p.add_argument("--n-levels", type=int, help=f"front torque levels N (default: "
+    p.add_argument("--n-levels", type=_integer(2), help=f"front torque levels N (default: "
                                                  f"{where}.n_levels)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="regen", description=__doc__)
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error (a user's mistake gets a one-line "
+                             "message without it; a bug always shows its traceback)")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("reproduce", help="the paper's three scenarios: DP vs baselines")
     p.add_argument("--out", required=True, help="output directory")
@@ -207,33 +246,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_reproduce)
     p = sub.add_parser("profiles", help="write random profiles to a JSON file")
     p.add_argument("--out", required=True, help="JSON file to write")
-    p.add_argument("--n", type=int, default=64, help="number of profiles")
-    p.add_argument("--seed", type=int, default=3000, help="generator seed (3000: test split)")
+    p.add_argument("--n", type=COUNT, default=64, help="number of profiles")
+    p.add_argument("--seed", type=INDEX, default=3000, help="generator seed (3000: test split)")
     _family_args(p, "to draw from (default: the four training families)")
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
-    p.add_argument("--episodes", type=int,
+    p.add_argument("--episodes", type=COUNT,
                    help="number of episodes (default: TrainConfig.dataset_episodes)")
-    p.add_argument("--seed", type=int,
+    p.add_argument("--seed", type=INDEX,
                    help="profile seed, training split (default: TrainConfig.train_seed)")
-    p.add_argument("--workers", type=int, help="DP processes (default: TrainConfig.workers)")
+    p.add_argument("--workers", type=COUNT, help="DP processes (default: TrainConfig.workers)")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
     _env_args(p)
     p.set_defaults(func=_dataset)
     p = sub.add_parser("bc", help="behaviour cloning on a dataset")
     p.add_argument("--dataset", required=True, help="NPZ written by regen dataset")
     p.add_argument("--out", required=True, help="policy directory to write")
-    p.add_argument("--epochs", type=int, help="passes over the data (default: BCConfig.epochs)")
-    p.add_argument("--seed", type=int, help="torch seed (default: BCConfig.seed)")
-    p.add_argument("--off-path-weight", type=float,
+    p.add_argument("--epochs", type=COUNT, help="passes over the data (default: BCConfig.epochs)")
+    p.add_argument("--seed", type=INDEX, help="torch seed (default: BCConfig.seed)")
+    p.add_argument("--off-path-weight", type=_number(0.0),
                    help="loss weight of the DP's off-path labels, 0: none "
                         "(default: 0 under a rate limit, 0.125 without one)")
-    p.add_argument("--dagger-rounds", type=int,
+    p.add_argument("--dagger-rounds", type=INDEX,
                    help="rounds of DAgger: label the states the policy visits on the "
                         "dataset's profiles with the DP's action values and refit "
                         "(default: 1 under a rate limit, 0 without one)")
-    p.add_argument("--temperature-kj", type=float,
+    p.add_argument("--temperature-kj", type=_number(0.0, strict=True),
                    help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
                         "(default: BCConfig.q_temperature_kj)")
     p.add_argument("--target-loss", choices=("expected_regret", "cross_entropy"),
@@ -245,15 +284,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("ppo", help="PPO fine-tuning of a saved policy")
     p.add_argument("--init", required=True, help="policy directory to start from")
     p.add_argument("--out", required=True, help="policy directory to write")
-    p.add_argument("--timesteps", type=int,
+    p.add_argument("--timesteps", type=COUNT,
                    help="environment steps (default: PPOConfig.total_timesteps)")
-    p.add_argument("--seed", type=int, help="seed (default: PPOConfig.seed)")
-    p.add_argument("--anchor-coef", type=float,
+    p.add_argument("--seed", type=INDEX, help="seed (default: PPOConfig.seed)")
+    p.add_argument("--anchor-coef", type=_number(0.0),
                    help="weight of KL(BC || policy) in the loss, 0: none "
                         "(default: PPOConfig.anchor_coef)")
-    p.add_argument("--validation-episodes", type=int,
+    p.add_argument("--validation-episodes", type=COUNT,
                    help="validation size (default: TrainConfig.validation_episodes)")
-    p.add_argument("--validation-seed", type=int,
+    p.add_argument("--validation-seed", type=INDEX,
                    help="validation seed (default: TrainConfig.validation_seed)")
     _family_args(p, "PPO trains and validates on (default: the policy's generator)")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
@@ -280,9 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     _env_args(p)
     p.set_defaults(func=_evaluate)
     p = sub.add_parser("bench", help="speed as ratios to CartPole, measured here and now")
-    p.add_argument("--steps", type=int, default=20000, help="single-env steps to time")
-    p.add_argument("--vec-steps", type=int, default=200, help="vector steps to time")
-    p.add_argument("--num-envs", type=int, default=256, help="vector env width")
+    p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
+    p.add_argument("--vec-steps", type=COUNT, default=200, help="vector steps to time")
+    p.add_argument("--num-envs", type=COUNT, default=256, help="vector env width")
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_bench)
     return parser
@@ -293,9 +332,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError) as exc:  # bad input: a clean message
+    except (ValueError, OSError) as exc:  # bad input, a file problem: a clean message
+        if args.debug:
+            raise
         print(f"regen {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"regen {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -48,12 +48,21 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
             ``cycle_total``, every agent's energy summed over the events.
 
     Raises:
-        ValueError: for a profile file the env rejects, an unknown agent, or a learned
-            agent whose checkpoint is missing or made for another env (the message names
-            the fields that differ).
+        ValueError: for no agents, a repeated or unknown agent, an output path that is
+            an existing file, a profile file the env rejects, or a learned agent whose
+            checkpoint is missing or made for another env (the message names the fields
+            that differ).
     """
     from tqdm import tqdm
 
+    if not agent_names:
+        raise ValueError("agents: none given (a comma-separated list of agents.base."
+                         "AGENT_NAMES, e.g. dp,fixed_beta)")
+    repeated = sorted({a for a in agent_names if agent_names.count(a) > 1})
+    if repeated:
+        raise ValueError(f"agents: {', '.join(repeated)} given more than once")
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
     env = env or EnvConfig()
     profiles = _profiles(profiles_file, cycle, env)
     envs = {True: RegenBrakingEnv(**env.to_dict()),

@@ -36,6 +36,7 @@ from agents.policy import (
 from agents.ppo import PPOConfig, finetune
 from agents.selection import SelectionSplit
 from regen_env.config import MODEL_FIELDS, EnvConfig
+from regen_env.mappings import typed_value
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,16 @@ class TrainConfig:
     None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
 
     def __post_init__(self) -> None:
-        """Validate the PPO generator (:attr:`ppo_env` resolves it)."""
+        """Validate the counts and the PPO generator (:attr:`ppo_env` resolves it)."""
+        for name in ("dataset_episodes", "validation_episodes", "selection_episodes",
+                     "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: must be >= 1, got {getattr(self, name)!r}")
+        for name in ("train_seed", "validation_seed", "ppo_scratch_timesteps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        if not self.bc_seeds or not self.bc_q_temperatures_kj:
+            raise ValueError("bc_seeds and bc_q_temperatures_kj: need at least one entry each")
         try:
             self.ppo_env  # noqa: B018
         except ValueError as exc:
@@ -177,10 +187,15 @@ def _merge(obj: Any, data: dict[str, Any], where: str) -> Any:
             if not isinstance(value, dict):
                 raise ValueError(f"{where}.{key}: must be a mapping")
             value = _merge(current, value, f"{where}.{key}")
-        elif isinstance(current, tuple):
-            value = tuple(value)
+        else:
+            value = typed_value(type(obj), key, value, where)
         changes[key] = value
-    return dataclasses.replace(obj, **changes)
+    try:
+        return dataclasses.replace(obj, **changes)
+    except ValueError as exc:
+        message = str(exc)
+        raise ValueError(message if message.startswith(where) else f"{where}: {message}") \
+            from None
 
 
 def load_config(path: str | Path | None) -> TrainConfig:

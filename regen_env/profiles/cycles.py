@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from regen_env.params import Preset
-from regen_env.profiles.files import read_csv_columns
+from regen_env.profiles.files import read_csv_columns, read_text_file
 from regen_env.profiles.profile import MAX_SPEED_MPS, Profile
 
 KMH_PER_MPS = 3.6
@@ -78,10 +78,9 @@ def load_speed_trace(path: str | os.PathLike) -> SpeedTrace:
             names the file.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ValueError(f"{p}: cannot read the drive cycle ({exc.strerror})") from exc
+    if not p.exists():
+        raise ValueError(f"{p}: no such drive cycle file")
+    text = read_text_file(p, "a drive cycle CSV")
     columns = read_csv_columns(p, text, ("t_s",), tuple(_SPEED_COLUMNS))
     units = [c for c in _SPEED_COLUMNS if c in columns]
     if len(units) != 1:

@@ -25,8 +25,9 @@ def load_profiles(path: str | os.PathLike) -> list[Profile]:
         The profiles in file order (a CSV file gives exactly one).
 
     Raises:
-        ValueError: Unsupported extension or malformed content; the message names the file.
-        OSError: The file cannot be read (e.g. FileNotFoundError).
+        ValueError: Unsupported extension, not a file, not UTF-8 text or malformed content;
+            the message names the file.
+        FileNotFoundError: The file does not exist.
 
     """
     path = Path(path)
@@ -35,8 +36,29 @@ def load_profiles(path: str | os.PathLike) -> list[Profile]:
         raise ValueError(
             f"{path}: unsupported profile file extension {path.suffix!r} (expected .json or .csv)"
         )
-    text = path.read_text(encoding="utf-8-sig")
+    text = read_text_file(path, "a profile file")
     return _parse_json(path, text) if suffix == ".json" else [_parse_csv(path, text)]
+
+
+def read_text_file(path: Path, what: str) -> str:
+    """The UTF-8 text of ``path`` (a byte-order mark dropped).
+
+    Raises:
+        FileNotFoundError: if it does not exist.
+        ValueError: naming the file, if it is not a regular file, cannot be read or is not
+            UTF-8 text (``what`` says what was expected).
+    """
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{path}: is not a file (expected {what})")
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: is not UTF-8 text (expected {what}; byte {exc.start} "
+                         f"is {exc.object[exc.start:exc.start + 1]!r})") from exc
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
 
 
 def _parse_json(path: Path, text: str) -> list[Profile]:
