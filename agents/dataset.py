@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.workers import die_with_parent
 from dp_expert.dp import INFEASIBLE_J, DPSolver
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write
@@ -214,7 +215,8 @@ def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
                   progress: Callable[[int], None] | None = None) -> Path:
     """Record DP demonstrations on ``random_profiles(n_episodes, seed, env.generator)``.
 
-    Episodes are solved in ``workers`` processes (chunks of 8). A fixed profile of ``env``
+    Episodes are solved in ``workers`` processes (chunks of 8), which exit if this process
+    is killed (:func:`agents.workers.die_with_parent`). A fixed profile of ``env``
     is replaced by the default generator; generator settings (``{"random": {...}}``) are
     kept, and are the episodes' distribution. Returns the path written.
     """
@@ -224,7 +226,7 @@ def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
     chunks = [(env.to_dict(), profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
     episodes: list[dict[str, np.ndarray]] = []
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
             for chunk in pool.map(_record_chunk, chunks):
                 episodes += chunk
                 if progress:

@@ -24,12 +24,13 @@ import numpy as np
 import torch as th
 from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
+from agents.ppo_checkpoints import AtomicCheckpoint, load_newest, save_checkpoint
 from agents.selection import SelectionScore, SelectionSplit
 from regen_env.config import EnvConfig
 from regen_env.sb3 import RegenBrakingSB3VecEnv
@@ -262,9 +263,21 @@ class KeepBest(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
-            self._next += self.every
+            self._next = (self.num_timesteps // self.every + 1) * self.every
             self.evaluate()
         return True
+
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint keeps of this callback (history, best score and weights)."""
+        return {"history": [[int(n), s] for n, s in self.history],
+                "best": self.best.to_dict(), "best_state": self.best_state}
+
+    def restore(self, state: dict[str, Any], num_timesteps: int) -> None:
+        """Continue from a checkpoint's :meth:`state` at ``num_timesteps``."""
+        self.history = [(int(n), s) for n, s in state["history"]]
+        self.best = SelectionScore.from_dict(state["best"])
+        self.best_state = state["best_state"]
+        self._next = (num_timesteps // self.every + 1) * self.every
 
     def evaluate(self) -> None:
         """Score the current policy; keep it if it beats the best so far."""
@@ -311,9 +324,11 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
         config.n_envs, seed=config.seed, **env.randomised().to_dict())),
         REWARD_SCALE), coding)
     ckpt_dir = out / "checkpoints"
-    latest = _latest_checkpoint(ckpt_dir) if resume else None
-    if latest is not None:
-        model = AnchoredPPO.load(latest, env=venv, tensorboard_log=str(out / "tb"))
+    found = load_newest(ckpt_dir, lambda p: AnchoredPPO.load(
+        p, env=venv, tensorboard_log=str(out / "tb")), log or print) if resume else None
+    kept: dict[str, Any] | None = None
+    if found is not None:
+        model, kept = found
     else:
         model = AnchoredPPO(
             MaskableActorCriticPolicy, venv, learning_rate=config.learning_rate,
@@ -334,32 +349,27 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     start = validation.score(frozen, coding)
     keep = KeepBest(validation, coding, config.eval_every, start, start_policy,
                     log, config.min_gain if init_state is not None else 0.0)
+    if kept is not None:
+        keep.restore(kept, model.num_timesteps)
     every_call = max(config.checkpoint_every // config.n_envs, 1)  # SB3 counts env.step calls
-    callbacks = CallbackList([keep, CheckpointCallback(every_call, str(ckpt_dir),
-                                                       name_prefix="ppo")])
+    callbacks = CallbackList([keep, AtomicCheckpoint(every_call, ckpt_dir, keep.state)])
     keep.init_callback(model)  # so a final evaluate() works even with nothing left to learn
     done = model.num_timesteps
     warmup = min(max(0, config.value_warmup_steps - done),
                  max(0, config.total_timesteps - done)) if init_state is not None else 0
     if warmup:
         _set_actor_trainable(model.policy, False)
-        model.learn(warmup, callback=callbacks, reset_num_timesteps=latest is None,
+        model.learn(warmup, callback=callbacks, reset_num_timesteps=found is None,
                     progress_bar=progress_bar, tb_log_name="ppo")
         _set_actor_trainable(model.policy, True)
     remaining = config.total_timesteps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=callbacks, reset_num_timesteps=False,
                     progress_bar=progress_bar, tb_log_name="ppo")
-    model.save(ckpt_dir / f"ppo_{model.num_timesteps}_steps.zip")  # resume point
     keep.evaluate()
+    save_checkpoint(model, ckpt_dir, keep.state())  # the resume point of a longer run
     assert keep.best_state is not None
     report = {"start_validation_kj": start.mean_kj, "best_validation_kj": keep.best.mean_kj,
               "start_validation": start.to_dict(), "best_validation": keep.best.to_dict(),
               "history": keep.history, "timesteps": model.num_timesteps}
     return keep.best_state, report
-
-
-def _latest_checkpoint(directory: Path) -> Path | None:
-    zips = sorted(directory.glob("ppo_*_steps.zip"),
-                  key=lambda p: int(p.stem.split("_")[-2]))
-    return zips[-1] if zips else None

@@ -175,7 +175,8 @@ def _ppo(args: argparse.Namespace) -> None:
     init, meta = load_policy(args.init)
     pconf = policy_config(meta)
     config = dataclasses.replace(PPOConfig(), **_given(
-        total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef))
+        total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef,
+        checkpoint_every=args.checkpoint_every))
     split = dataclasses.replace(TrainConfig(), **_given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
     env = checkpoint_env(meta, f"policy {args.init}")
@@ -295,7 +296,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--validation-seed", type=INDEX,
                    help="validation seed (default: TrainConfig.validation_seed)")
     _family_args(p, "PPO trains and validates on (default: the policy's generator)")
-    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--checkpoint-every", type=COUNT,
+                   help="environment steps between checkpoints (default: "
+                        "PPOConfig.checkpoint_every)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the newest checkpoint that loads (it says which; "
+                        "with none yet, from the start)")
     p.set_defaults(func=_ppo)
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")
     p.add_argument("--out", required=True, help="output directory (models, logs)")

@@ -1,0 +1,237 @@
+"""Bad input gets a clear error that names its culprit; interrupted work leaves nothing bad.
+
+One table of the command-line mistakes (exit code 2, no traceback, the culprit named) and
+one of the library's (a ValueError naming it), then the files a killed run leaves behind.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import regen_env
+from regen_env.atomic import STALE_AFTER_S, atomic_write_text
+from regen_env.config import EnvConfig
+from train.cli import main
+
+
+def _cli(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str]:
+    """Run ``regen ARGV`` in-process: (exit code, stderr)."""
+    try:
+        rc = main(list(argv))
+    except SystemExit as exc:  # argparse's own errors
+        rc = int(exc.code or 0)
+    return rc, capsys.readouterr().err
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> dict[str, Path]:
+    rng = np.random.default_rng(0)
+    out = {"random_bytes": tmp_path / "noise.json", "utf16": tmp_path / "wide.csv",
+           "directory": tmp_path / "set.json", "a_file": tmp_path / "results.txt",
+           "yaml_lots": tmp_path / "lots.yaml", "yaml_zero_epochs": tmp_path / "zero.yaml",
+           "ok_profiles": tmp_path / "ok.json"}
+    out["random_bytes"].write_bytes(bytes(rng.integers(128, 256, 64, dtype=np.uint8)))
+    out["utf16"].write_text("t_s,pedal_mm\n0,0\n1,10\n", encoding="utf-16")
+    out["directory"].mkdir()
+    out["a_file"].write_text("not a directory")
+    out["yaml_lots"].write_text("dataset_episodes: lots\n")
+    out["yaml_zero_epochs"].write_text("bc:\n  epochs: 0\n")
+    out["ok_profiles"].write_text('{"name": "p", "t_s": [0, 1], "pedal_mm": [0, 10]}')
+    return out
+
+
+CLI_ROWS = [
+    # (command line with {file} placeholders, what the message must say)
+    ("evaluate --profiles {random_bytes} --agents dp --out {tmp}/o", "noise.json: is not UTF-8"),
+    ("evaluate --profiles {utf16} --agents dp --out {tmp}/o", "wide.csv: is not UTF-8"),
+    ("evaluate --profiles {directory} --agents dp --out {tmp}/o", "set.json: is not a file"),
+    ("evaluate --profiles {ok_profiles} --agents dp --out {a_file}",
+     "results.txt is an existing file"),
+    ("evaluate --profiles {ok_profiles} --agents= --out {tmp}/o", "agents: none given"),
+    ("evaluate --profiles {ok_profiles} --agents ,,, --out {tmp}/o", "agents: none given"),
+    ("evaluate --profiles {ok_profiles} --agents dp,dp --out {tmp}/o", "dp given more than once"),
+    ("evaluate --profiles {tmp}/missing.json --agents dp --out {tmp}/o", "missing.json"),
+    ("train --out {tmp}/t --config {yaml_lots}",
+     "config.dataset_episodes: expected an integer, got 'lots'"),
+    ("train --out {tmp}/t --config {yaml_zero_epochs}", "bc.epochs: must be >= 1, got 0"),
+    ("dataset --out {tmp}/d.npz --episodes 0", "argument --episodes: must be >= 1, got 0"),
+    ("dataset --out {tmp}/d.npz --episodes many", "argument --episodes: expected an integer"),
+    ("dataset --out {tmp}/d.npz --workers 0", "argument --workers: must be >= 1"),
+    ("bench --steps -1", "argument --steps: must be >= 1, got -1"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs 0", "argument --epochs: must be >= 1"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs -1", "argument --epochs: must be >= 1"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --temperature-kj 0",
+     "argument --temperature-kj: must be > 0"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --off-path-weight nan",
+     "argument --off-path-weight: expected a finite number"),
+    ("ppo --init {tmp}/p --out {tmp}/q --timesteps -5", "argument --timesteps: must be >= 1"),
+    ("ppo --init {tmp}/p --out {tmp}/q --checkpoint-every 0",
+     "argument --checkpoint-every: must be >= 1"),
+    ("profiles --out {tmp}/x.json --n 0", "argument --n: must be >= 1, got 0"),
+    ("profiles --out {tmp}/x.json --seed -3", "argument --seed: must be >= 0, got -3"),
+    ("reproduce --out {tmp}/r --param vehicle.mass_kg=1e30",
+     "vehicle.mass_kg=1e+30 is outside the plausible range"),
+    ("reproduce --out {tmp}/r --n-levels 4611686018427387904",
+     "n_levels: must be an integer in [2, 32767]"),
+]
+
+
+@pytest.mark.parametrize(("line", "names"), CLI_ROWS, ids=[r[0][:48] for r in CLI_ROWS])
+def test_cli_mistakes_exit_2_with_the_culprit_named(line: str, names: str, files, tmp_path,
+                                                    capsys) -> None:
+    argv = line.format(tmp=tmp_path, **files).split()
+    rc, err = _cli(capsys, *argv)
+    assert rc == 2, err
+    assert "Traceback" not in err
+    assert names in err, err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "t" / "dataset.npz").exists()
+
+
+def test_debug_shows_the_traceback(files, tmp_path, capsys) -> None:
+    with pytest.raises(ValueError, match="is not UTF-8"):
+        main(["--debug", "evaluate", "--profiles", str(files["random_bytes"]), "--agents",
+              "dp", "--out", str(tmp_path / "o")])
+
+
+ENV_ROWS = [
+    ({"initial_level": 2.5}, "initial_level must be an integer in [0, 224], got 2.5 (float)"),
+    ({"initial_level": True}, "initial_level must be an integer in [0, 224], got True (bool)"),
+    ({"initial_level": "3"}, "initial_level must be an integer in [0, 224], got '3' (str)"),
+    ({"initial_level": 225}, "initial_level must be in [0, 224], got 225"),
+    ({"profle": 2}, "unknown key(s) 'profle'; known: profile, initial_level"),
+]
+
+
+@pytest.mark.parametrize(("options", "names"), ENV_ROWS, ids=[str(r[0]) for r in ENV_ROWS])
+def test_reset_options_are_checked(options: dict, names: str) -> None:
+    env = gym.make(regen_env.ENV_ID)
+    with pytest.raises(ValueError, match=f"options: {_re(names)}"):
+        env.reset(options=options)
+    assert env.reset(options={"initial_level": np.int64(3)})[1]["applied_level"] == 3
+
+
+def test_vector_reset_checks_its_options_and_seeds() -> None:
+    from regen_env.vector_env import RegenBrakingVectorEnv
+
+    venv = RegenBrakingVectorEnv(num_envs=3)
+    with pytest.raises(ValueError, match=_re("unknown key(s) 'initial_level'; known: profile")):
+        venv.reset(options={"initial_level": 2})
+    for seeds in ([1, 2], [1, 2, 3, 4]):
+        with pytest.raises(ValueError, match="seed: a list of 3 seeds"):
+            venv.reset(seed=seeds)
+    venv.reset(seed=[1, 2, 3])
+
+
+def test_box_action_that_is_not_a_number_is_named() -> None:
+    env = gym.make(regen_env.ENV_ID, action_type="box")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action: a Box action must be a number in \\[-1, 1\\], "
+                                         "got 'x'"):
+        env.step("x")
+
+
+@pytest.mark.parametrize(("kwargs", "names"), [
+    ({"params": {"vehicle.mass_kg": 1e30}}, "vehicle.mass_kg=1e+30 is outside the plausible"),
+    ({"params": {"tire.long_stiffness_front_n": 1e-9}},
+     "tire.long_stiffness_front_n=1e-09 is outside the plausible"),
+    ({"n_levels": 2**62}, "n_levels: must be an integer in [2, 32767]"),
+])
+def test_implausible_parameters_are_refused(kwargs: dict, names: str) -> None:
+    with pytest.raises(ValueError, match=_re(names)):
+        EnvConfig(**kwargs)
+
+
+def test_parameters_far_from_the_preset_warn_by_name() -> None:
+    from regen_env.params import OutsideTestedRangeWarning
+
+    with pytest.warns(OutsideTestedRangeWarning, match="vehicle.mass_kg=200000 is more than "
+                                                       "100 times"):
+        EnvConfig(params={"vehicle.mass_kg": 2e5})
+
+
+def test_garbage_policy_pt_is_named_without_torchs_advice(tmp_path: Path) -> None:
+    from agents.network import PolicyConfig, make_policy
+    from agents.policy import load_policy, save_policy
+
+    env = EnvConfig()
+    save_policy(make_policy(env, PolicyConfig()), tmp_path / "p", env, PolicyConfig())
+    (tmp_path / "p" / "policy.pt").write_bytes(b"\x80\x04garbage, not a state dict")
+    with pytest.raises(ValueError, match="policy.pt is not a PyTorch state dict") as info:
+        load_policy(tmp_path / "p")
+    assert "weights_only" not in str(info.value)
+    (tmp_path / "p" / "policy.pt").unlink()
+    with pytest.raises(ValueError, match="no policy.pt"):
+        load_policy(tmp_path / "p")
+
+
+def test_a_killed_writers_temporary_file_is_removed_by_the_next_write(tmp_path: Path) -> None:
+    target = tmp_path / "demo.npz"
+    stale = tmp_path / ".demo.npz.k1ll3d.tmp"  # what SIGKILL during a save leaves
+    fresh = tmp_path / ".demo.npz.wr1t1ng.tmp"  # another writer, right now
+    for p in (stale, fresh):
+        p.write_bytes(b"half")
+    old = time.time() - STALE_AFTER_S - 10
+    os.utime(stale, (old, old))
+    atomic_write_text(target, "done")
+    assert target.read_text() == "done"
+    assert not stale.exists() and fresh.exists()
+
+
+def _re(text: str) -> str:
+    import re
+
+    return re.escape(text)
+
+
+def _children(pid: int) -> set[int]:
+    """PIDs whose parent is ``pid`` (Linux /proc)."""
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_dataset_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "train.cli", "dataset", "--out",
+                             str(tmp_path / "d.npz"), "--episodes", "4000", "--workers", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline, workers = time.time() + 120, set()
+        while len(workers) < 2 and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+            workers = {k for k in _children(proc.pid) if _alive(k)}
+        assert len(workers) >= 2, "the pool's workers never started"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        deadline = time.time() + 10
+        while any(_alive(w) for w in workers) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(w) for w in workers), "workers outlived their killed parent"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not (tmp_path / "d.npz").exists()
