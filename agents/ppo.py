@@ -366,7 +366,8 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     if remaining > 0:
         model.learn(remaining, callback=callbacks, reset_num_timesteps=False,
                     progress_bar=progress_bar, tb_log_name="ppo")
-    keep.evaluate()
+    if not keep.history or keep.history[-1][0] != model.num_timesteps:
+        keep.evaluate()  # the final policy, unless just evaluated
     save_checkpoint(model, ckpt_dir, keep.state())  # the resume point of a longer run
     assert keep.best_state is not None
     report = {"start_validation_kj": start.mean_kj, "best_validation_kj": keep.best.mean_kj,

@@ -60,7 +60,7 @@ def load_newest(directory: Path, load: Callable[[Path], Any], log: Callable[[str
             side = path.with_suffix(".keep.pt")
             keep = torch.load(side, weights_only=True) if side.exists() else None
         except Exception as exc:  # noqa: BLE001 (a bad file can fail in many ways)
-            log(f"resume: {path} does not load ({type(exc).__name__}: {exc}); "
+            log(f"resume: {path} does not load ({type(exc).__name__}); "
                 "trying the previous checkpoint")
             continue
         log(f"resume: from {path} (step {checkpoint_steps(path)})")

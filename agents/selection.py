@@ -121,7 +121,7 @@ class SelectionSplit:
                        for p in self.profiles])
         pct = 100.0 * kj / self.dp_kj
         fams = np.array(self.families)
-        return SelectionScore({f: float(pct[fams == f].mean()) for f in sorted(set(fams))},
+        return SelectionScore({str(f): float(pct[fams == f].mean()) for f in sorted(set(fams))},
                               float(pct.mean()), float(kj.mean()))
 
     def score(self, policy: Any, coding: ActionCoding) -> SelectionScore:

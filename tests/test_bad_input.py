@@ -235,3 +235,67 @@ def test_dataset_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     assert not (tmp_path / "d.npz").exists()
+
+
+PPO_SCRIPT = """
+import json, sys
+from pathlib import Path
+from agents.network import PolicyConfig
+from agents.ppo import PPOConfig, finetune
+from agents.selection import SelectionSplit
+from regen_env.config import EnvConfig
+out, resume, steps = Path(sys.argv[1]), sys.argv[2] == "resume", int(sys.argv[3])
+env = EnvConfig(n_levels=31)
+cfg = PPOConfig(total_timesteps=steps, n_envs=8, n_steps=32, batch_size=64, n_epochs=1,
+                eval_every=256, checkpoint_every=256, value_warmup_steps=0)
+_, report = finetune(None, env, PolicyConfig(), cfg, SelectionSplit.draw(env, 2, 7), out,
+                     resume=resume, progress_bar=False)
+print("REPORT", json.dumps({"history": [h[0] for h in report["history"]],
+                            "timesteps": report["timesteps"]}))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_ppo_killed_then_resumed_past_a_torn_checkpoint_keeps_its_history(
+        tmp_path: Path) -> None:
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from agents.ppo_checkpoints import checkpoint_steps, checkpoints
+
+    script, out = tmp_path / "ppo.py", tmp_path / "run"
+    script.write_text(PPO_SCRIPT)
+    first = subprocess.Popen([sys.executable, str(script), str(out), "fresh", "1000000"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 180
+        while len(checkpoints(out / "checkpoints")) < 4 and time.time() < deadline:
+            time.sleep(0.2)
+        first.send_signal(signal.SIGKILL)
+        first.wait(10)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    saved = checkpoints(out / "checkpoints")
+    assert len(saved) >= 4, "no checkpoints before the kill"
+    newest = saved[-1]
+    newest.write_bytes(newest.read_bytes()[: newest.stat().st_size // 2])  # a torn write
+    fallback = checkpoint_steps(saved[-2])
+    again = subprocess.run([sys.executable, str(script), str(out), "resume",
+                            str(fallback + 1024)], capture_output=True, text=True,
+                           timeout=300, check=False)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert f"{newest.name} does not load" in again.stdout
+    assert f"resume: from {saved[-2]} (step {fallback})" in again.stdout
+    report = json.loads(again.stdout.split("REPORT", 1)[1])
+    steps = report["history"]
+    assert steps == sorted(set(steps))  # none lost twice, none duplicated
+    assert min(steps) <= 256 and max(steps) > fallback  # before the kill, and after it
+    assert report["timesteps"] >= fallback + 1024
+    # resuming where no checkpoint exists says so and starts at step 0
+    fresh = subprocess.run([sys.executable, str(script), str(tmp_path / "new"), "resume",
+                            "512"], capture_output=True, text=True, timeout=300, check=False)
+    assert fresh.returncode == 0, fresh.stderr[-3000:]
+    assert "resume: no checkpoint in" in fresh.stdout and "starting from step 0" in fresh.stdout
