@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from regen_env import kernel as K
+from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
 from regen_env.levels import feasible_levels
 from regen_env.model import Batch, SubstepTrace, VehicleModel, ledger_dict
@@ -21,6 +22,13 @@ from regen_env.profiles import (
     Profile,
     profile_source,
     random_profile,
+)
+from regen_env.render import (
+    RENDER_MODES,
+    EpisodeRenderer,
+    check_render_mode,
+    close_window,
+    show_frame,
 )
 
 OBSERVATION_NAMES = ("speed_mps", "pedal_mm", "pedal_rate_mm_per_s", "demand_torque_nm",
@@ -153,9 +161,18 @@ class RegenBrakingEnv(gym.Env):
     `speed_mps` (planar, >= 0). `record_substeps()` keeps a trace of every physics substep
     (`substep_trace()`).
 
+    ## Rendering
+    `render_mode=None` (default), `"rgb_array"` (`render()` returns the episode so far as
+    an 800 x 600 RGB frame: pedal and demand, front EM / rear EM / friction torque, beta
+    inside the ECE band, stored energy and speed; `regen_env.render`) or `"human"` (the
+    same in a matplotlib window, redrawn every step). `metadata["render_fps"]` is one frame
+    per control interval (2), so `gymnasium.wrappers.RecordVideo` plays the episode in real
+    time (it needs `moviepy`: `pip install 'regen-env[video]'`). A frame takes ~80 ms
+    (`regen bench`).
+
     ## Arguments
     `gymnasium.make("regen_env/RegenBraking-v0", preset=..., profile=..., n_levels=...,
-    max_level_step=..., params=..., action_type=...)`, the fields of
+    max_level_step=..., params=..., action_type=..., render_mode=...)`, the fields of
     `regen_env.config.EnvConfig` (which holds their defaults and validates them; the env
     keeps it as `env.unwrapped.config`). `profile` is 1, 2, 3 (the paper's scenarios),
     "random" or `{"random": {generator settings}}`, a profile dict, or a path to a profile
@@ -168,19 +185,26 @@ class RegenBrakingEnv(gym.Env):
       paper's scenarios): dissipative steering dynamics, the adhesion limit and an ABS,
       the grade term in the load transfer, the stop on the planar speed; `beta` is the
       share of the applied (was: demanded) torque; new info keys `demand_met`,
-      `abs_active_frac`, `allocation.applied_nm`.
+      `abs_active_frac`, `allocation.applied_nm`. `render_mode` (`rgb_array`, `human`);
+      `reset` refuses unknown options and non-integer `initial_level`s.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": list(RENDER_MODES), "render_fps": 2}
 
     def __init__(self, preset: str = EnvConfig.preset, profile: Any = EnvConfig.profile,
                  n_levels: int = EnvConfig.n_levels,
                  max_level_step: int | None = EnvConfig.max_level_step,
                  params: dict | None = None,
-                 action_type: str = EnvConfig.action_type) -> None:
+                 action_type: str = EnvConfig.action_type,
+                 render_mode: str | None = None) -> None:
         """Build the model and spaces; see the class docstring for the arguments."""
+        self.render_mode = check_render_mode(render_mode)
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
                                 action_type)
+        # one frame per control interval
+        self.metadata = {**type(self).metadata,
+                         "render_fps": 1.0 / self.config.model.preset.sim.control_interval_s}
+        self._renderer = EpisodeRenderer() if self.render_mode else None
         self.model = self.config.model
         self.action_type = action_type
         self.n_levels = self.model.n_levels
@@ -217,6 +241,9 @@ class RegenBrakingEnv(gym.Env):
         self.model.observe(self._batch)
         if self._trace is not None:
             self._trace.length[:] = 0
+        if self._renderer is not None:
+            self._renderer.reset(self.profile.name)
+            self._record_frame(None)
         return self._batch.obs[0].copy(), {"profile": self.profile.name,
                                            "applied_level": int(self._batch.applied[0])}
 
@@ -233,8 +260,51 @@ class RegenBrakingEnv(gym.Env):
         out = b.out[0].tolist()
         terminated = out[K.O_STOPPED] > 0.0
         truncated = out[K.O_TRUNC] > 0.0 and not terminated
-        return (b.obs[0].copy(), out[K.O_BATT] * 1e-3, terminated, truncated,
-                self._info(out))
+        info = self._info(out)
+        if self._renderer is not None:
+            self._record_frame(out, info["ledger"]["battery_kj"])
+        return (b.obs[0].copy(), out[K.O_BATT] * 1e-3, terminated, truncated, info)
+
+    def render(self) -> np.ndarray | None:
+        """The episode so far: an RGB frame (``"rgb_array"``) or a window (``"human"``).
+
+        In human mode the window is also redrawn after every reset and step. None without
+        a render mode (with Gymnasium's warning).
+        """
+        if self._renderer is None:
+            gym.logger.warn("render() without a render_mode: pass render_mode='rgb_array' "
+                            "or 'human' to gymnasium.make")
+            return None
+        if self._batch is None:
+            raise gym.error.ResetNeeded("call reset() before render()")
+        frame = self._renderer.frame()
+        if self.render_mode == "human":
+            show_frame(frame)
+            return None
+        return frame
+
+    def _record_frame(self, out: list[float] | None, battery_kj: float = 0.0) -> None:
+        """Add the step just taken (or the reset's state, ``out`` None) to the renderer."""
+        assert self._batch is not None and self._renderer is not None
+        b = self._batch
+        obs, prm = b.obs[0], b.params[0]
+        lo, hi, _ = allocation_bounds(prm, float(obs[K.OBS_Z]))
+        o = out if out is not None else [0.0] * K.N_OUT
+        self._renderer.add(
+            time_s=float(b.state[0, K.S_T]), pedal_mm=float(obs[K.OBS_PEDAL]),
+            demand_knm=(o[K.O_TTOT] if out is not None else float(obs[K.OBS_DEMAND])) * 1e-3,
+            front_em_knm=o[K.O_TEM_F] * 1e-3, rear_em_knm=o[K.O_TEM_R] * 1e-3,
+            friction_knm=(o[K.O_TFR_F] + o[K.O_TFR_R]) * 1e-3, beta=o[K.O_BETA],
+            beta_lo=lo, beta_hi=min(hi, 1.0), speed_mps=float(obs[K.OBS_V]),
+            battery_kj=battery_kj)
+        if self.render_mode == "human":
+            show_frame(self._renderer.frame())
+
+    def close(self) -> None:
+        """Close the human-mode window, if any."""
+        if self.render_mode == "human":
+            close_window()
+        super().close()
 
     def _to_level(self, action: Any) -> int:
         if self.action_type == "box":

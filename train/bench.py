@@ -180,6 +180,22 @@ def run_dp_bench(repeats: int = 5) -> dict[str, float]:
     return res
 
 
+def render_frame_s(n_frames: int = 20) -> float:
+    """Median wall time of one ``render()`` in ``rgb_array`` mode on paper profile 1 [s]."""
+    env = gym.make(regen_env.ENV_ID, render_mode="rgb_array", profile=1)
+    env.reset(seed=0)
+    env.render()  # the figure is built on the first frame
+    times = []
+    for _ in range(n_frames):
+        _, _, terminated, truncated, _ = env.step(np.int64(60))
+        t0 = time.perf_counter()
+        env.render()
+        times.append(time.perf_counter() - t0)
+        if terminated or truncated:
+            env.reset()
+    return float(np.median(times))
+
+
 def guard_decision_s(repeats: int = 3) -> float:
     """Median wall time of one baseline-guard decision [s] (agents.guard), no rate limit.
 
@@ -235,6 +251,7 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     res["cartpole_ppo_steps_per_s"] = ppo_steps_per_s("CartPole-v1")
     res["regen_ppo_steps_per_s"] = ppo_steps_per_s(regen_env.ENV_ID)
     res["ppo_ratio"] = res["regen_ppo_steps_per_s"] / res["cartpole_ppo_steps_per_s"]
+    res["render_frame_s"] = render_frame_s()
     res["guard_decision_s"] = guard_decision_s()
     res["guard_decision_steps"] = res["guard_decision_s"] / (res["regen_step_us"] * 1e-6)
     log(format_bench(res, num_envs))
@@ -272,6 +289,8 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"{res['fine_500x250_ns_per_cell']:.2f} ns per K N (2D+1) per round; 2000 x 1000: "
         f"{res['fine_2000x1000_s']:.2f} s, {res['fine_2000x1000_peak_mb']:.0f} MB peak, "
         f"{res['fine_2000x1000_ns_per_cell']:.2f} ns (goal: not growing; < 200 MB)",
+        f"render frame      : {res['render_frame_s'] * 1e3:.0f} ms per rgb_array frame "
+        f"(800 x 600; the env's render_fps is 2: one frame per control interval)",
         f"baseline guard    : {res['guard_decision_s'] * 1e3:.1f} ms per decision, no rate "
         f"limit = {res['guard_decision_steps']:.0f} env steps (the paper's control "
         "interval: 500 ms)",

@@ -1,0 +1,55 @@
+"""render_mode: rgb_array frames of the episode, a video through RecordVideo, clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import regen_env
+from regen_env.render import FRAME_SIZE_PX
+
+
+def test_rgb_array_frames_show_the_episode_so_far() -> None:
+    env = gym.make(regen_env.ENV_ID, render_mode="rgb_array", profile=3)
+    assert env.metadata["render_modes"] == ["rgb_array", "human"]
+    assert env.metadata["render_fps"] == 2.0  # one frame per 0.5 s control interval
+    env.reset(seed=0)
+    first = env.render()
+    w, h = FRAME_SIZE_PX
+    assert first.shape == (h, w, 3) and first.dtype == np.uint8
+    env.step(np.int64(60))
+    second = env.render()
+    assert (second != first).mean() > 0.01  # the new step is drawn
+    assert np.array_equal(env.render(), second)  # nothing new: the same frame
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.render(), first)  # a new episode starts afresh
+
+
+def test_record_video_writes_a_video(tmp_path: Path) -> None:
+    pytest.importorskip("moviepy")
+    env = gym.wrappers.RecordVideo(
+        gym.make(regen_env.ENV_ID, render_mode="rgb_array", profile=1), str(tmp_path),
+        episode_trigger=lambda k: True, disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(np.int64(60))
+        done = terminated or truncated
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
+
+
+def test_render_mode_errors_are_named() -> None:
+    with pytest.raises(ValueError, match="render_mode: must be None or one of"):
+        gym.make(regen_env.ENV_ID, render_mode="ansi")
+    env = gym.make(regen_env.ENV_ID)  # no render mode: None, with Gymnasium's warning
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.unwrapped.render() is None
+    raw = regen_env.env.RegenBrakingEnv(render_mode="rgb_array")
+    with pytest.raises(gym.error.ResetNeeded):
+        raw.render()
