@@ -12,11 +12,15 @@ step::
     PPO("MlpPolicy", venv).learn(10_000)
 
 Per-env infos stay empty dicts except for finished envs, which carry
-``terminal_observation``, ``TimeLimit.truncated``, ``episode_battery_kj`` and ``ledger``.
+``terminal_observation``, ``TimeLimit.truncated``, ``episode_battery_kj``, ``ledger`` and
+``episode`` (``{"r": return [kJ], "l": steps, "t": seconds since the env was built}``, as
+SB3's ``Monitor`` writes it), so SB3 logs ``rollout/ep_rew_mean`` and ``evaluate_policy``
+works without a ``VecMonitor`` (one on top changes nothing: it writes the same values).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -45,6 +49,8 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._seed = seed
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, np.int64)
+        self._t_start = time.time()
 
     def reset(self) -> np.ndarray:
         """Reset every car; seeds from ``seed()`` (or the constructor) are used once."""
@@ -53,6 +59,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._seed = None
         self._reset_seeds()
         self._returns[:] = 0.0
+        self._lengths[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs
 
@@ -66,6 +73,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
                                   if self.venv.action_type == "discrete" else self._actions)
         rewards, terminated, truncated = self.venv.advance(levels)
         self._returns += rewards
+        self._lengths += 1
         dones = terminated | truncated
         obs = self.venv.observations
         infos: list[dict] = [{} for _ in range(self.num_envs)]
@@ -76,11 +84,16 @@ class RegenBrakingSB3VecEnv(VecEnv):
                 infos[i] = {"terminal_observation": obs[i].copy(),
                             "TimeLimit.truncated": bool(truncated[i]),
                             "episode_battery_kj": float(self._returns[i]),
+                            # as SB3's Monitor reports it: return, length, wall time [s]
+                            "episode": {"r": float(self._returns[i]),
+                                        "l": int(self._lengths[i]),
+                                        "t": round(time.time() - self._t_start, 6)},
                             "ledger": _pick(ledgers, j)}
             self.venv.load_rows(done_idx)
             self.venv.model.observe(self.venv._batch)
             obs = self.venv.observations
             self._returns[done_idx] = 0.0
+            self._lengths[done_idx] = 0
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

@@ -240,6 +240,7 @@ def test_sb3_adapter_matches_single_envs_with_same_step_autoreset():
         np.testing.assert_array_equal(obs[i], env.reset(seed=5 + i)[0])
     rng = np.random.default_rng(1)
     returns = np.zeros(3)
+    lengths = np.zeros(3, np.int64)
     n_done = 0
     for k in range(70):
         act = rng.integers(0, N_LEVELS, 3)
@@ -250,6 +251,7 @@ def test_sb3_adapter_matches_single_envs_with_same_step_autoreset():
             where = f"step {k} env {i}"
             s_obs, s_rew, s_term, s_trunc, s_info = env.step(int(act[i]))
             returns[i] += s_rew
+            lengths[i] += 1
             assert rew[i] == np.float32(s_rew), where
             assert bool(dones[i]) == (s_term or s_trunc), where
             if s_term or s_trunc:
@@ -259,8 +261,12 @@ def test_sb3_adapter_matches_single_envs_with_same_step_autoreset():
                                               err_msg=where)
                 assert info["TimeLimit.truncated"] is s_trunc, where
                 assert info["episode_battery_kj"] == pytest.approx(returns[i], rel=1e-12)
+                # Monitor's episode info: return, length, a wall time
+                assert info["episode"]["r"] == pytest.approx(returns[i], rel=1e-12), where
+                assert info["episode"]["l"] == lengths[i], where
+                assert info["episode"]["t"] >= 0.0
                 _assert_same(info["ledger"], s_info["ledger"], f"{where} ledger")
-                returns[i] = 0.0
+                returns[i], lengths[i] = 0.0, 0
                 s_obs, _ = env.reset()
             else:
                 assert "terminal_observation" not in infos[i], where
