@@ -1,16 +1,22 @@
 """Native batched env: every sub-env in one kernel call (no Python loop over cars).
 
 :class:`RegenBrakingVectorEnv` is the ``gymnasium.make_vec`` entry point of
-``regen_env/RegenBraking-v0``. It follows Gymnasium 1.x's ``NEXT_STEP`` autoreset: the step
-after a sub-env ends resets it (its action is ignored, reward 0, no flags). Infos are dicts
-of arrays, as Gymnasium's vector envs return them; ``ledger`` holds the cumulative ledger of
-every sub-env. For stable-baselines3 use :class:`regen_env.sb3.RegenBrakingSB3VecEnv`.
+``regen_env/RegenBraking-v0``. It follows Gymnasium 1.x's vector API: ``autoreset_mode``
+``NEXT_STEP`` (the default: the step after a sub-env ends resets it, its action ignored,
+reward 0, no flags) or ``SAME_STEP`` (the ended sub-env is reset within the step; its last
+observation and info are in ``infos["final_obs"]`` and ``infos["final_info"]``); reset and
+step infos in Gymnasium's layout (one array per key with a ``_key`` mask,
+:mod:`regen_env.vector_info`), equal to ``SyncVectorEnv``'s over the single env; a seed
+list must have ``num_envs`` entries; ``step()`` before ``reset()`` raises. Gymnasium's
+``make_vec`` refuses ``vector_kwargs`` for a vector entry point: pass ``autoreset_mode`` as
+a keyword argument. For stable-baselines3 use :class:`regen_env.sb3.RegenBrakingSB3VecEnv`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -22,6 +28,7 @@ from regen_env.env import box_to_level, check_options, observation_bounds
 from regen_env.levels import feasible_levels
 from regen_env.model import ledger_dict
 from regen_env.profiles import Profile, profile_source, random_profile
+from regen_env.vector_info import masked, merge
 
 MAX_PROFILE_POINTS = 512
 """Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
@@ -41,10 +48,20 @@ class RegenBrakingVectorEnv(VectorEnv):
                  profile: Any = EnvConfig.profile, n_levels: int = EnvConfig.n_levels,
                  max_level_step: int | None = EnvConfig.max_level_step,
                  params: dict | None = None,
-                 action_type: str = EnvConfig.action_type) -> None:
+                 action_type: str = EnvConfig.action_type,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP) -> None:
         """Build the model, spaces and batch; see ``RegenBrakingEnv`` for the arguments."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        by_name = {m.name.lower(): m for m in modes} | {m.value: m for m in modes}
+        mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else by_name.get(
+            str(autoreset_mode).lower() if isinstance(autoreset_mode, str) else "")
+        if mode not in modes:
+            raise ValueError(f"autoreset_mode: must be AutoresetMode.NEXT_STEP or SAME_STEP "
+                             f"(or 'next_step', 'same_step'), got {autoreset_mode!r}")
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
                                 action_type)
         self.model = self.config.model
@@ -64,6 +81,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         self._batch = self.model.new_batch(num_envs, width)
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._started = False
         self.profiles: list[Profile | None] = [None] * num_envs
 
     def _fit(self, n_points: int) -> None:
@@ -141,7 +159,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         return rewards, terminated, truncated
 
     def batch_info(self) -> dict[str, Any]:
-        """Per-step info as a dict of arrays (keys as ``RegenBrakingEnv``'s info)."""
+        """Per-step info as a dict of arrays (keys as ``RegenBrakingEnv``'s step info)."""
         b = self._batch
         out = b.out
         return {
@@ -188,18 +206,54 @@ class RegenBrakingVectorEnv(VectorEnv):
             self.model.check_source(self._source)
         self.load_rows(range(self.num_envs))
         self._autoreset[:] = False
+        self._started = True
         self.model.observe(self._batch)
-        return self.observations, {}
+        every = np.ones(self.num_envs, dtype=bool)
+        return self.observations, masked(self._reset_info(), every)
+
+    def _reset_info(self) -> dict[str, Any]:
+        """What ``RegenBrakingEnv.reset`` reports, as arrays."""
+        return {"profile": np.array([p.name if p else None for p in self.profiles], object),
+                "applied_level": self._batch.applied.copy()}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """Advance all sub-envs one control interval (NEXT_STEP autoreset)."""
+        """Advance all sub-envs one control interval (``autoreset_mode``, module doc).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before the first ``reset()``.
+        """
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
         levels = self.levels(actions)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            return self._step_same(levels)
         frozen = self._autoreset.copy()
         if frozen.any():
             self.load_rows(np.flatnonzero(frozen))
         rewards, terminated, truncated = self.advance(levels, frozen)
         self._autoreset = terminated | truncated
-        return self.observations, rewards, terminated, truncated, self.batch_info()
+        infos = masked(self.batch_info(), ~frozen)
+        if frozen.any():
+            infos = merge(infos, masked(self._reset_info(), frozen))
+        return self.observations, rewards, terminated, truncated, infos
+
+    def _step_same(self, levels: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """SAME_STEP autoreset: ended sub-envs start their next episode within the step."""
+        rewards, terminated, truncated = self.advance(levels)
+        done = terminated | truncated
+        infos = masked(self.batch_info(), ~done)
+        if done.any():
+            obs = self.observations
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final_obs[i] = obs[i]
+            final = {"final_obs": final_obs, "_final_obs": done.copy(),
+                     "final_info": masked(self.batch_info(), done), "_final_info": done.copy()}
+            self.load_rows(np.flatnonzero(done))
+            self.model.observe(self._batch)
+            infos = merge(merge(infos, final), masked(self._reset_info(), done))
+        return self.observations, rewards, terminated, truncated, infos
 
     def action_masks(self) -> np.ndarray:
         """Rate-feasible levels of every sub-env. Shape: (num_envs, n_levels), bool."""

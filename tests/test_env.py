@@ -492,7 +492,9 @@ def test_info_has_spec_keys_and_is_json_serialisable(profile):
     venv_info = RegenBrakingVectorEnv(2, profile=profile)
     venv_info.reset(seed=11)
     info = venv_info.step(np.array([3, 3]))[4]
-    assert set(info["ledger"]) == set(LEDGER_KEYS) | {"detail"}
+    # Gymnasium's vector layout: every key with its `_key` mask (every sub-env has it here)
+    assert {k for k in info["ledger"] if not k.startswith("_")} == set(LEDGER_KEYS) | {"detail"}
+    assert info["_ledger"].all() and info["ledger"]["_battery_kj"].all()
     assert set(ALLOCATION_KEYS) <= set(info["allocation"])
 
 
@@ -818,3 +820,54 @@ def test_all_kwargs_survive_json_round_trip():
     again = gym.make(spec)
     obs2, _ = again.reset(seed=0)
     np.testing.assert_array_equal(obs, obs2)
+
+
+def _same_infos(ours: dict, theirs: dict, where: str) -> None:
+    assert set(ours) == set(theirs), f"{where}: keys {sorted(set(ours) ^ set(theirs))}"
+    for key, value in theirs.items():
+        if isinstance(value, dict):
+            _same_infos(ours[key], value, f"{where}.{key}")
+        elif key == "final_obs":
+            for a, b in zip(ours[key], value, strict=True):
+                assert (a is None and b is None) or np.array_equal(a, b), where
+        else:
+            np.testing.assert_array_equal(ours[key], value, err_msg=f"{where}.{key}")
+            assert np.asarray(ours[key]).dtype == np.asarray(value).dtype, f"{where}.{key}"
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
+    # Gymnasium's own vectorisation of the single env is the reference: the same
+    # observations, rewards, flags and infos (keys, `_key` masks, values, dtypes), resets
+    # included, on the same seeds.
+    from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+    n = 3
+    ours = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                        profile="random", autoreset_mode=mode)
+    theirs = SyncVectorEnv([lambda: RegenBrakingEnv(profile="random") for _ in range(n)],
+                           autoreset_mode=AutoresetMode[mode.upper()])
+    assert ours.autoreset_mode == AutoresetMode[mode.upper()] == ours.metadata["autoreset_mode"]
+    o1, i1 = ours.reset(seed=4)
+    o2, i2 = theirs.reset(seed=4)
+    np.testing.assert_array_equal(o1, o2)
+    _same_infos(i1, i2, "reset")
+    rng = np.random.default_rng(2)
+    resets = 0
+    for k in range(60):
+        act = rng.integers(0, N_LEVELS, n)
+        r1, r2 = ours.step(act), theirs.step(act)
+        for a, b, name in zip(r1[:4], r2[:4], ("obs", "reward", "terminated", "truncated"),
+                              strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"step {k} {name}")
+        _same_infos(r1[4], r2[4], f"step {k}")
+        resets += int("_profile" in r1[4] and r1[4]["_profile"].any())
+    assert resets >= 3
+
+
+def test_native_vector_env_refuses_misuse() -> None:
+    venv = RegenBrakingVectorEnv(num_envs=2)
+    with pytest.raises(gym.error.ResetNeeded):
+        venv.step(np.array([3, 3]))
+    with pytest.raises(ValueError, match="autoreset_mode: must be AutoresetMode"):
+        RegenBrakingVectorEnv(num_envs=2, autoreset_mode="disabled")

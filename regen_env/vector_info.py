@@ -1,0 +1,54 @@
+"""Gymnasium's vector info layout: one array per key, a boolean ``_key`` mask beside it.
+
+Gymnasium 1.x vector envs (``SyncVectorEnv``, ``AsyncVectorEnv``) batch the sub-envs'
+info dicts key by key (``VectorEnv._add_info``): ``infos[key]`` holds one entry per sub-env
+and ``infos["_" + key]`` says which sub-envs have that key this step; nested dicts are
+batched the same way, recursively. Entries of sub-envs without the key are zeros (``None``
+for strings). The native vector env builds that layout directly from its batch arrays, so
+its infos equal ``SyncVectorEnv``'s over the single env (``tests/test_env.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """``values`` (arrays with one entry per sub-env, or nested dicts of them) with masks.
+
+    Entries where ``mask`` is False are zeroed (``None`` in object arrays), as Gymnasium
+    leaves the sub-envs that did not report a key.
+    """
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            out[key] = masked(value, mask)
+        else:
+            arr = np.array(value, copy=True)
+            arr[~mask] = None if arr.dtype == object else 0
+            out[key] = arr
+        out[f"_{key}"] = mask.copy()
+    return out
+
+
+def merge(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
+    """Two masked info dicts of disjoint sub-envs in one (a key in both: entries combined)."""
+    out = dict(first)
+    for key, value in second.items():
+        if key.startswith("_") or key not in out:
+            if key.startswith("_") and key in out:
+                out[key] = out[key] | value
+            elif not key.startswith("_"):
+                out[key] = value
+                out[f"_{key}"] = second[f"_{key}"]
+            continue
+        if isinstance(value, dict):
+            out[key] = merge(out[key], value)
+        else:
+            take = second[f"_{key}"]
+            combined = np.array(out[key], copy=True)
+            combined[take] = value[take]
+            out[key] = combined
+    return out
