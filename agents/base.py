@@ -280,14 +280,13 @@ def run_episode(env: RegenBrakingEnv, profile: Profile, agent: Agent,
     while not done:
         obs, _, terminated, truncated, info = env.step(agent.act(obs, env))
         done = terminated or truncated
-        alloc = info["allocation"]
         for key, val in (("time_s", info["time_s"]), ("speed_mps", info["speed_mps"]),
-                         ("pedal_mm", obs[K.OBS_PEDAL]), ("demand_nm", alloc["demand_nm"]),
-                         ("front_em_nm", alloc["front_em_nm"]),
-                         ("front_friction_nm", alloc["front_friction_nm"]),
-                         ("rear_em_nm", alloc["rear_em_nm"]),
-                         ("rear_friction_nm", alloc["rear_friction_nm"]),
-                         ("battery_kj_cum", info["ledger"]["battery_kj"]),
+                         ("pedal_mm", obs[K.OBS_PEDAL]), ("demand_nm", info["demand_nm"]),
+                         ("front_em_nm", info["front_em_nm"]),
+                         ("front_friction_nm", info["front_friction_nm"]),
+                         ("rear_em_nm", info["rear_em_nm"]),
+                         ("rear_friction_nm", info["rear_friction_nm"]),
+                         ("battery_kj_cum", info["ledger_battery_kj"]),
                          ("beta", info["beta"]), ("demand_met", info["demand_met"]),
                          ("level", info["applied_level"])):
             tr[key].append(float(val))
@@ -299,7 +298,7 @@ def run_episode(env: RegenBrakingEnv, profile: Profile, agent: Agent,
                           "beta_max": rows[:, K.T_BETA_HI].tolist(),
                           "beta": rows[:, K.T_BETA].tolist()}
         env.record_substeps(False)
-    ledger = info["ledger"]
+    ledger = env.ledger()
     entry = {"battery_kj": ledger["battery_kj"], "friction_kj": ledger["friction_kj"],
              "ledger": ledger, "levels": [int(v) for v in tr["level"]]}
     return entry | getattr(agent, "extra", {}), tr

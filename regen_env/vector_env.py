@@ -24,9 +24,14 @@ from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
-from regen_env.env import box_to_level, check_options, observation_bounds
+from regen_env.env import (
+    INFO_COLUMNS,
+    LEDGER_INFO_KEYS,
+    box_to_level,
+    check_options,
+    observation_bounds,
+)
 from regen_env.levels import feasible_levels
-from regen_env.model import ledger_dict
 from regen_env.profiles import Profile, profile_source, random_profile
 from regen_env.vector_info import masked, merge
 
@@ -158,27 +163,28 @@ class RegenBrakingVectorEnv(VectorEnv):
             rewards[frozen] = 0.0
         return rewards, terminated, truncated
 
-    def batch_info(self) -> dict[str, Any]:
-        """Per-step info as a dict of arrays (keys as ``RegenBrakingEnv``'s step info)."""
+    def batch_info(self, rows: np.ndarray | None = None) -> dict[str, Any]:
+        """The info of every sub-env as a dict of arrays (``RegenBrakingEnv``'s keys).
+
+        ``rows`` (a boolean mask) take the reset's values instead: those of an empty
+        interval (zero torques and energy, ``demand_met`` 1) and the ledger at the start.
+        """
         b = self._batch
-        out = b.out
-        return {
-            "applied_level": b.applied.copy(),
-            "beta": out[:, K.O_BETA].copy(),
-            "battery_kj": out[:, K.O_BATT] * 1e-3,
-            "allocation": {"front_em_nm": out[:, K.O_TEM_F].copy(),
-                           "front_friction_nm": out[:, K.O_TFR_F].copy(),
-                           "rear_em_nm": out[:, K.O_TEM_R].copy(),
-                           "rear_friction_nm": out[:, K.O_TFR_R].copy(),
-                           "demand_nm": out[:, K.O_TTOT].copy(),
-                           "applied_nm": out[:, K.O_APPLIED].copy(),
-                           "cut_frac": out[:, K.O_CUT].copy()},
-            "demand_met": out[:, K.O_DEMAND_MET].copy(),
-            "abs_active_frac": out[:, K.O_ABS].copy(),
-            "ledger": ledger_dict(out[:, K.O_LEDGER:]),
-            "time_s": b.state[:, K.S_T].copy(),
-            "speed_mps": out[:, K.O_SPEED].copy(),
-        }
+        out = b.out.copy()
+        if rows is not None and rows.any():
+            out[rows] = 0.0
+            out[rows, K.O_DEMAND_MET] = 1.0
+            vx, vy = b.state[rows, K.S_VX], b.state[rows, K.S_VY]
+            out[rows, K.O_SPEED] = np.sqrt(vx * vx + vy * vy)  # components.planar_speed
+            ledger = np.empty((int(rows.sum()), K.N_LEDGER))
+            K.ledgers(b.state[rows], b.params[rows], ledger)
+            out[rows, K.O_LEDGER:] = ledger
+        info: dict[str, Any] = {"applied_level": b.applied.copy(),
+                                "battery_kj": out[:, K.O_BATT] * 1e-3,
+                                "time_s": b.state[:, K.S_T].copy()}  # INFO_KEYS' order
+        info |= {key: out[:, col] for key, col in INFO_COLUMNS}
+        info |= dict(zip(LEDGER_INFO_KEYS, out[:, K.O_LEDGER:].T.copy(), strict=True))
+        return info
 
     @property
     def observations(self) -> np.ndarray:
@@ -209,12 +215,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         self._started = True
         self.model.observe(self._batch)
         every = np.ones(self.num_envs, dtype=bool)
-        return self.observations, masked(self._reset_info(), every)
-
-    def _reset_info(self) -> dict[str, Any]:
-        """What ``RegenBrakingEnv.reset`` reports, as arrays."""
-        return {"profile": np.array([p.name if p else None for p in self.profiles], object),
-                "applied_level": self._batch.applied.copy()}
+        return self.observations, masked(self.batch_info(every), every)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance all sub-envs one control interval (``autoreset_mode``, module doc).
@@ -232,10 +233,9 @@ class RegenBrakingVectorEnv(VectorEnv):
             self.load_rows(np.flatnonzero(frozen))
         rewards, terminated, truncated = self.advance(levels, frozen)
         self._autoreset = terminated | truncated
-        infos = masked(self.batch_info(), ~frozen)
-        if frozen.any():
-            infos = merge(infos, masked(self._reset_info(), frozen))
-        return self.observations, rewards, terminated, truncated, infos
+        every = np.ones(self.num_envs, dtype=bool)  # reset and step infos share their keys
+        return (self.observations, rewards, terminated, truncated,
+                masked(self.batch_info(frozen), every))
 
     def _step_same(self, levels: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -252,7 +252,7 @@ class RegenBrakingVectorEnv(VectorEnv):
                      "final_info": masked(self.batch_info(), done), "_final_info": done.copy()}
             self.load_rows(np.flatnonzero(done))
             self.model.observe(self._batch)
-            infos = merge(merge(infos, final), masked(self._reset_info(), done))
+            infos = merge(merge(infos, final), masked(self.batch_info(done), done))
         return self.observations, rewards, terminated, truncated, infos
 
     def action_masks(self) -> np.ndarray:

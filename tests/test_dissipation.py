@@ -84,9 +84,8 @@ def test_the_steering_case_that_made_energy_now_dissipates() -> None:
     ledgers, speeds = [np.zeros(K.N_LEDGER)], []
     for action in [0, 1, 1, 1, 0, 1, 1, 0, 1, 0, 0, 0]:
         _, _, terminated, truncated, info = env.step(action)
-        led = info["ledger"]
-        ledgers.append(np.array([led[k] for k in K.LEDGER_KEYS]
-                                + [led["detail"][k] for k in K.LEDGER_DETAIL_KEYS]))
+        ledgers.append(np.array([info[f"ledger_{k}"] for k in K.LEDGER_KEYS
+                                 + K.LEDGER_DETAIL_KEYS]))
         speeds.append(info["speed_mps"])
         if terminated or truncated:
             break

@@ -22,7 +22,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from regen_env import ENV_ID
-from regen_env.env import OBSERVATION_NAMES, RegenBrakingEnv
+from regen_env.env import INFO_KEYS, OBSERVATION_NAMES, RegenBrakingEnv
 from regen_env.sb3 import RegenBrakingSB3VecEnv
 from regen_env.vector_env import RegenBrakingVectorEnv
 
@@ -64,6 +64,7 @@ def _assert_same(a: Any, b: Any, where: str = "") -> None:
 def _random_episode(env: RegenBrakingEnv, rng: np.random.Generator, max_steps: int = 200,
                     **reset_kw: Any) -> tuple[np.ndarray, dict, list[tuple]]:
     obs, info = env.reset(**reset_kw)
+    info = info | {"profile_name": env.unwrapped.profile.name}  # (not an info key: a str)
     steps = []
     for _ in range(max_steps):
         step = env.step(int(rng.integers(0, env.n_levels)))
@@ -132,7 +133,7 @@ def test_same_seed_gives_identical_rollouts_over_several_episodes():
         episodes = [_random_episode(env, rng, seed=123)]
         episodes += [_random_episode(env, rng) for _ in range(3)]
         runs.append(episodes)
-    names = [ep[1]["profile"] for ep in runs[0]]
+    names = [ep[1]["profile_name"] for ep in runs[0]]
     assert len(set(names)) == len(names), "each reset should draw a new random profile"
     for ep_a, ep_b in zip(*runs, strict=True):
         _assert_same(ep_a[0], ep_b[0], "reset obs")
@@ -183,11 +184,9 @@ def _compare_vector_to_singles(venv: RegenBrakingVectorEnv, singles: list[RegenB
             np.testing.assert_array_equal(obs[i], s_obs, err_msg=where)
             assert rew[i] == s_rew, where
             assert (bool(term[i]), bool(trunc[i])) == (s_term, s_trunc), where
-            assert info["applied_level"][i] == s_info["applied_level"], where
-            for key in LEDGER_KEYS:
-                assert info["ledger"][key][i] == s_info["ledger"][key], f"{where} {key}"
-            for key, val in s_info["ledger"]["detail"].items():
-                assert info["ledger"]["detail"][key][i] == val, f"{where} {key}"
+            assert set(s_info) == {k for k in info if not k.startswith("_")}, where
+            for key in INFO_KEYS:
+                assert info[key][i] == s_info[key], f"{where} {key}"
             pending[i] = s_term or s_trunc
             counts[0] += s_term
             counts[1] += s_trunc
@@ -265,7 +264,7 @@ def test_sb3_adapter_matches_single_envs_with_same_step_autoreset():
                 assert info["episode"]["r"] == pytest.approx(returns[i], rel=1e-12), where
                 assert info["episode"]["l"] == lengths[i], where
                 assert info["episode"]["t"] >= 0.0
-                _assert_same(info["ledger"], s_info["ledger"], f"{where} ledger")
+                _assert_same(info["ledger"], env.ledger(), f"{where} ledger")
                 returns[i], lengths[i] = 0.0, 0
                 s_obs, _ = env.reset()
             else:
@@ -349,7 +348,8 @@ def test_reward_is_battery_energy_and_sums_to_ledger(profile):
         assert type(rew) is float
         assert rew == info["battery_kj"]
         assert rew >= 0.0
-    final = steps[-1][4]["ledger"]
+    final = env.ledger()
+    assert final["battery_kj"] == steps[-1][4]["ledger_battery_kj"]  # flat = nested
     assert sum(rewards) > 0.0
     assert sum(rewards) == pytest.approx(final["battery_kj"], rel=1e-9)
     given_up = final["kinetic_kj"] + final["potential_kj"]
@@ -458,23 +458,18 @@ def test_vector_action_masks_match_single_envs():
 
 
 def _check_info(info: dict, beta_from_allocation: bool = False) -> None:
-    for key in ("applied_level", "beta", "battery_kj", "allocation", "ledger"):
-        assert key in info, key
+    # one flat layout of numbers: the same keys at reset and at every step
+    assert tuple(info) == INFO_KEYS
     assert type(info["applied_level"]) is int
-    assert type(info["beta"]) is float and -1e-9 <= info["beta"] <= 1.0 + 1e-9
-    assert type(info["battery_kj"]) is float
-    alloc = info["allocation"]
+    assert all(type(info[k]) is float for k in INFO_KEYS if k != "applied_level")
+    assert -1e-9 <= info["beta"] <= 1.0 + 1e-9
     for key in ALLOCATION_KEYS:
-        assert type(alloc[key]) is float and alloc[key] >= -1e-6, (key, alloc[key])
-    total = sum(alloc[k] for k in ALLOCATION_KEYS)
+        assert info[key] >= -1e-6, (key, info[key])
+    total = sum(info[k] for k in ALLOCATION_KEYS)
     if beta_from_allocation and total > 1.0:
-        front = alloc["front_em_nm"] + alloc["front_friction_nm"]
+        front = info["front_em_nm"] + info["front_friction_nm"]
         assert info["beta"] == pytest.approx(front / total, rel=1e-6, abs=1e-9)
-    ledger = info["ledger"]
-    for key in LEDGER_KEYS:
-        assert type(ledger[key]) is float, key
-    assert isinstance(ledger["detail"], dict) and ledger["detail"]
-    assert all(type(v) is float for v in ledger["detail"].values())
+    assert {f"ledger_{k}" for k in LEDGER_KEYS} <= set(info)
     json.dumps(info, allow_nan=False)
 
 
@@ -482,20 +477,28 @@ def _check_info(info: dict, beta_from_allocation: bool = False) -> None:
 def test_info_has_spec_keys_and_is_json_serialisable(profile):
     env = RegenBrakingEnv(profile=profile)
     obs, reset_info = env.reset(seed=11)
-    json.dumps(reset_info, allow_nan=False)
+    _check_info(reset_info)
+    # at reset: an empty interval, the ledger at the start
+    assert reset_info["battery_kj"] == reset_info["ledger_battery_kj"] == 0.0
+    assert reset_info["demand_met"] == 1.0 and reset_info["time_s"] == 0.0
+    assert reset_info["speed_mps"] == pytest.approx(float(obs[0]), rel=1e-6)
     _, _, steps = _random_episode(env, np.random.default_rng(2))
     for step in steps:
         # With no wheel locked (the paper's scenarios on dry road) the applied torques are
         # the allocated ones, so beta is the front share of the allocation. A locked wheel
         # transmits less than it was allotted; beta stays the allocator's share of demand.
         _check_info(step[4], beta_from_allocation=profile in (1, 2, 3))
+    nested = env.ledger()  # the ledger nested, as results.json holds it
+    last = steps[-1][4]
+    assert all(last[f"ledger_{k}"] == nested[k] for k in LEDGER_KEYS)
+    assert all(last[f"ledger_{k}"] == v for k, v in nested["detail"].items())
     venv_info = RegenBrakingVectorEnv(2, profile=profile)
-    venv_info.reset(seed=11)
+    _, first = venv_info.reset(seed=11)
     info = venv_info.step(np.array([3, 3]))[4]
-    # Gymnasium's vector layout: every key with its `_key` mask (every sub-env has it here)
-    assert {k for k in info["ledger"] if not k.startswith("_")} == set(LEDGER_KEYS) | {"detail"}
-    assert info["_ledger"].all() and info["ledger"]["_battery_kj"].all()
-    assert set(ALLOCATION_KEYS) <= set(info["allocation"])
+    # Gymnasium's vector layout: every key with its `_key` mask, the same keys at reset
+    assert {k for k in info if not k.startswith("_")} == set(INFO_KEYS) == {
+        k for k in first if not k.startswith("_")}
+    assert all(info[f"_{k}"].all() for k in INFO_KEYS)
 
 
 # --- 9. bad input -------------------------------------------------------------------------
@@ -648,10 +651,10 @@ def _rollout(env: RegenBrakingEnv, actions: list[int], **reset_kw: Any) -> list[
 
 def test_reset_profile_option_switches_for_later_resets():
     env = RegenBrakingEnv(profile=1)
-    _, info = env.reset(options={"profile": 2})
-    assert info["profile"] == "paper_2"
-    _, info = env.reset()
-    assert info["profile"] == "paper_2"
+    env.reset(options={"profile": 2})
+    assert env.profile.name == "paper_2"
+    env.reset()
+    assert env.profile.name == "paper_2"
     actions = [TOP] * 20
     got = _rollout(env, actions)
     want = _rollout(RegenBrakingEnv(profile=2), actions)
@@ -693,13 +696,13 @@ def test_json_profile_file_path(tmp_path):
     for spec in (str(path), path):
         env = RegenBrakingEnv(profile=spec)
         obs, info = env.reset()
-        assert info["profile"] == "city"
+        assert env.profile.name == "city"
         assert obs[0] == pytest.approx(14.0) and obs[7] == pytest.approx(0.7)
         assert obs[11] == pytest.approx(0.02)
         assert _run_to_end(env) == 6
     env = RegenBrakingEnv(profile=1)
-    _, info = env.reset(options={"profile": str(path)})
-    assert info["profile"] == "city"
+    env.reset(options={"profile": str(path)})
+    assert env.profile.name == "city"
     env = RegenBrakingVectorEnv(2, profile=str(path))
     env.reset()
     assert [p.name for p in env.profiles] == ["city", "city"]
@@ -710,7 +713,7 @@ def test_csv_profile_file_path(tmp_path):
     path.write_text("t_s,pedal_mm\n0,0\n1.5,12\n4,12\n")
     env = RegenBrakingEnv(profile=str(path))
     obs, info = env.reset()
-    assert info["profile"] == "gentle"
+    assert env.profile.name == "gentle"
     assert obs[0] == pytest.approx(28.0) and obs[7] == pytest.approx(0.9)
     obs, *_ = env.step(0)
     obs, *_ = env.step(0)
@@ -812,7 +815,7 @@ def test_all_kwargs_survive_json_round_trip():
     assert inner.model.top_level_torque_nm == pytest.approx(300.0 * 9.0)
     assert inner.model.preset.battery.max_charge_current_a > 1e5  # paper_uncapped
     obs, info = env.reset(seed=0)
-    assert info["profile"] == "json" and env.observation_space.contains(obs)
+    assert env.unwrapped.profile.name == "json" and env.observation_space.contains(obs)
     assert obs[3] == pytest.approx(1800.0 * 0.2 * 9.81 * 0.327, rel=1e-6)
     _, _, _, _, info = env.step(50)
     assert info["applied_level"] == 50  # no rate limit
@@ -861,7 +864,7 @@ def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
                               strict=True):
             np.testing.assert_array_equal(a, b, err_msg=f"step {k} {name}")
         _same_infos(r1[4], r2[4], f"step {k}")
-        resets += int("_profile" in r1[4] and r1[4]["_profile"].any())
+        resets += int(np.sum(r1[2] | r1[3]))
     assert resets >= 3
 
 
