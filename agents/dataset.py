@@ -316,7 +316,9 @@ def export_minari(demos: Demonstrations, dataset_id: str) -> Any:
     """Write the demonstrations as a local Minari dataset (needs the ``data`` extra).
 
     The dataset lives under ``MINARI_DATASETS_PATH`` (or Minari's default root); the env is
-    stored by its registered id and keyword arguments.
+    stored by its registered id and keyword arguments (``recover_environment()`` builds it),
+    and every episode's profile in the episode's ``options``, so
+    ``env.reset(options=metadata["options"])`` replays the episode exactly.
     """
     import gymnasium as gym
     import minari
@@ -326,10 +328,11 @@ def export_minari(demos: Demonstrations, dataset_id: str) -> Any:
 
     env = gym.make(regen_env.ENV_ID, **demos.env.to_dict())
     buffers = []
-    for e in range(demos.n_episodes):
+    for e, profile in enumerate(demos.profiles()):
         a, b = demos.episode_starts[e], demos.episode_starts[e + 1]
         obs = np.concatenate([demos.obs[a:b], demos.final_obs[e:e + 1]])  # T + 1
-        buffers.append(EpisodeBuffer(id=e, observations=obs, actions=demos.actions[a:b],
+        buffers.append(EpisodeBuffer(id=e, options={"profile": profile.to_dict()},
+                                     observations=obs, actions=demos.actions[a:b],
                                      rewards=demos.rewards[a:b],
                                      terminations=demos.terminations[a:b],
                                      truncations=demos.truncations[a:b], infos={}))

@@ -9,12 +9,15 @@ import os
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import regen_env
 from agents.base import AGENT_NAMES, GUARDED, LEARNED, ROLLOUT, make_agent, run_episode
 from agents.bc import _soft_target_loss
 from agents.dataset import (
@@ -190,6 +193,43 @@ def test_minari_export_round_trip(dataset: Path, tmp_path: Path,
     np.testing.assert_array_equal(ep.actions, demos.actions[a:b])
     np.testing.assert_allclose(ep.observations[:-1], demos.obs[a:b])
     np.testing.assert_allclose(ep.observations[-1], demos.final_obs[0])
+    # the stored spec and each episode's options replay the episode bit for bit
+    env = loaded.recover_environment()
+    for ep, meta in zip(loaded.iterate_episodes([0, 1, 2]),
+                        loaded.storage.get_episode_metadata([0, 1, 2]), strict=True):
+        obs, _ = env.reset(options=meta["options"])
+        replayed = [obs]
+        for action in ep.actions:
+            obs, reward, *_ = env.step(int(action))
+            replayed.append(obs)
+        np.testing.assert_array_equal(np.array(replayed), ep.observations)
+
+
+def test_minari_data_collector_records_the_infos(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    # one info layout at reset and step: Minari's DataCollector(record_infos=True) stores it
+    minari = pytest.importorskip("minari")
+    pytest.importorskip("jax")  # minari[create]
+    from regen_env.env import INFO_KEYS
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    env = minari.DataCollector(gym.make(regen_env.ENV_ID, profile="random"),
+                               record_infos=True)
+    lengths = []
+    for seed in range(2):
+        env.reset(seed=seed)
+        done, n = False, 0
+        while not done:
+            _, _, terminated, truncated, _ = env.step(np.int64(60))
+            done, n = terminated or truncated, n + 1
+        lengths.append(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        dataset = env.create_dataset(dataset_id="regen/collected-v0", algorithm_name="test")
+    for ep, n in zip(dataset.iterate_episodes(), lengths, strict=True):
+        assert set(ep.infos) == set(INFO_KEYS)
+        assert all(len(ep.infos[k]) == n + 1 for k in INFO_KEYS)  # the reset's and n steps'
+        assert ep.infos["battery_kj"][0] == 0.0 and ep.infos["ledger_battery_kj"][-1] > 0
 
 
 # --- BC --------------------------------------------------------------------------------------
