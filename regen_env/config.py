@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
+import numbers
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -61,6 +63,10 @@ class EnvConfig:
     """Overrides of preset values by dotted path, e.g. ``{"vehicle.mass_kg": 1800}``."""
     action_type: str = "discrete"
     """``"discrete"`` (a level) or ``"box"`` (a value in [-1, 1] mapped onto the levels)."""
+    reward_scale: float = 1.0
+    """The reward is the battery energy of the step in kJ times this (> 0): about 17 kJ a
+    step and 350 kJ an episode unscaled, so RL libraries' default value-function settings
+    want ~0.01 (the ``info``'s ``battery_kj`` stays in kJ)."""
 
     def __post_init__(self) -> None:
         """Validate every field; raise ValueError naming it."""
@@ -72,6 +78,11 @@ class EnvConfig:
         object.__setattr__(self, "params", dict(self.params))
         with_overrides(get_preset(self.preset), self.params)  # names a bad path or value
         check_levels(self.n_levels, self.max_level_step)
+        scale = self.reward_scale
+        if isinstance(scale, bool) or not isinstance(scale, numbers.Real) or not (
+                math.isfinite(float(scale)) and scale > 0):
+            raise ValueError(f"reward_scale: must be a finite number > 0, got {scale!r}")
+        object.__setattr__(self, "reward_scale", float(scale))
         if self.action_type not in ACTION_TYPES:
             raise ValueError(f"action_type: must be one of {ACTION_TYPES}, "
                              f"got {self.action_type!r}")
@@ -111,7 +122,8 @@ class EnvConfig:
         """The JSON form: every field, also those at their defaults (so a file says all)."""
         return {"preset": self.preset, "profile": _profile_json(self.profile, self.source),
                 "n_levels": int(self.n_levels), "max_level_step": self.max_level_step,
-                "params": dict(self.params), "action_type": self.action_type}
+                "params": dict(self.params), "action_type": self.action_type,
+                "reward_scale": self.reward_scale}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "env config") -> EnvConfig:

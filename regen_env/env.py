@@ -150,7 +150,9 @@ class RegenBrakingEnv(gym.Env):
     | 12, 13 | front/rear_em_limit_nm | N m at the wheels | 0 | EM peak wheel torque |
 
     ## Rewards
-    The energy stored in the battery during the step, in kJ (no scaling).
+    The energy stored in the battery during the step, in kJ, times `reward_scale` (default
+    1: no scaling; ~17 kJ a step, ~350 kJ an episode, so RL libraries' default critics want
+    `reward_scale=0.01`). `info["battery_kj"]` stays in kJ.
 
     ## Starting State
     At the profile's v0 (preset default 28 m/s), wheels rolling freely, SOC from the preset,
@@ -220,15 +222,17 @@ class RegenBrakingEnv(gym.Env):
                  max_level_step: int | None = EnvConfig.max_level_step,
                  params: dict | None = None,
                  action_type: str = EnvConfig.action_type,
+                 reward_scale: float = EnvConfig.reward_scale,
                  render_mode: str | None = None) -> None:
         """Build the model and spaces; see the class docstring for the arguments."""
         self.render_mode = check_render_mode(render_mode)
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
-                                action_type)
+                                action_type, reward_scale)
         # one frame per control interval
         self.metadata = {**type(self).metadata,
                          "render_fps": 1.0 / self.config.model.preset.sim.control_interval_s}
         self._renderer = EpisodeRenderer() if self.render_mode else None
+        self._reward_per_j = 1e-3 * self.config.reward_scale
         self.model = self.config.model
         self.action_type = action_type
         self.n_levels = self.model.n_levels
@@ -286,7 +290,8 @@ class RegenBrakingEnv(gym.Env):
         info = self._info(out)
         if self._renderer is not None:
             self._record_frame(out, info["ledger_battery_kj"])
-        return (b.obs[0].copy(), out[K.O_BATT] * 1e-3, terminated, truncated, info)
+        return (b.obs[0].copy(), out[K.O_BATT] * self._reward_per_j, terminated, truncated,
+                info)
 
     def render(self) -> np.ndarray | None:
         """The episode so far: an RGB frame (``"rgb_array"``) or a window (``"human"``).

@@ -13,7 +13,7 @@ step::
 
 Per-env infos stay empty dicts except for finished envs, which carry
 ``terminal_observation``, ``TimeLimit.truncated``, ``episode_battery_kj``, ``ledger`` and
-``episode`` (``{"r": return [kJ], "l": steps, "t": seconds since the env was built}``, as
+``episode`` (``{"r": return, "l": steps, "t": seconds since the env was built}``, as
 SB3's ``Monitor`` writes it), so SB3 logs ``rollout/ep_rew_mean`` and ``evaluate_policy``
 works without a ``VecMonitor`` (one on top changes nothing: it writes the same values).
 """
@@ -49,6 +49,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._seed = seed
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(num_envs)
+        self._battery_kj = np.zeros(num_envs)
         self._lengths = np.zeros(num_envs, np.int64)
         self._t_start = time.time()
 
@@ -59,6 +60,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._seed = None
         self._reset_seeds()
         self._returns[:] = 0.0
+        self._battery_kj[:] = 0.0
         self._lengths[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs
@@ -73,6 +75,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
                                   if self.venv.action_type == "discrete" else self._actions)
         rewards, terminated, truncated = self.venv.advance(levels)
         self._returns += rewards
+        self._battery_kj += self.venv._batch.out[:, K.O_BATT] * 1e-3
         self._lengths += 1
         dones = terminated | truncated
         obs = self.venv.observations
@@ -83,7 +86,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
             for j, i in enumerate(done_idx):
                 infos[i] = {"terminal_observation": obs[i].copy(),
                             "TimeLimit.truncated": bool(truncated[i]),
-                            "episode_battery_kj": float(self._returns[i]),
+                            "episode_battery_kj": float(self._battery_kj[i]),
                             # as SB3's Monitor reports it: return, length, wall time [s]
                             "episode": {"r": float(self._returns[i]),
                                         "l": int(self._lengths[i]),
@@ -93,6 +96,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
             self.venv.model.observe(self.venv._batch)
             obs = self.venv.observations
             self._returns[done_idx] = 0.0
+            self._battery_kj[done_idx] = 0.0
             self._lengths[done_idx] = 0
         return obs, rewards.astype(np.float32), dones, infos
 

@@ -54,6 +54,7 @@ class RegenBrakingVectorEnv(VectorEnv):
                  max_level_step: int | None = EnvConfig.max_level_step,
                  params: dict | None = None,
                  action_type: str = EnvConfig.action_type,
+                 reward_scale: float = EnvConfig.reward_scale,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP) -> None:
         """Build the model, spaces and batch; see ``RegenBrakingEnv`` for the arguments."""
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -68,7 +69,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
-                                action_type)
+                                action_type, reward_scale)
         self.model = self.config.model
         self.num_envs = num_envs
         self.n_levels = self.model.n_levels
@@ -156,7 +157,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         out = b.out
         terminated = out[:, K.O_STOPPED] > 0.0
         truncated = (out[:, K.O_TRUNC] > 0.0) & ~terminated
-        rewards = out[:, K.O_BATT] * 1e-3
+        rewards = out[:, K.O_BATT] * (1e-3 * self.config.reward_scale)
         if frozen is not None:
             terminated &= ~frozen
             truncated &= ~frozen

@@ -874,3 +874,27 @@ def test_native_vector_env_refuses_misuse() -> None:
         venv.step(np.array([3, 3]))
     with pytest.raises(ValueError, match="autoreset_mode: must be AutoresetMode"):
         RegenBrakingVectorEnv(num_envs=2, autoreset_mode="disabled")
+
+
+def test_reward_scale_scales_the_reward_only() -> None:
+    plain, scaled = RegenBrakingEnv(profile=2), RegenBrakingEnv(profile=2, reward_scale=0.01)
+    plain.reset(seed=0)
+    scaled.reset(seed=0)
+    for _ in range(5):
+        _, r1, _, _, i1 = plain.step(60)
+        _, r2, _, _, i2 = scaled.step(60)
+        assert r2 == pytest.approx(0.01 * r1, rel=1e-12) and r1 > 0
+        assert i1 == i2  # the info stays in kJ
+    venv = RegenBrakingVectorEnv(2, profile=2, reward_scale=0.01)
+    venv.reset(seed=0)
+    assert venv.step(np.array([3, 3]))[1][0] == pytest.approx(0.01 * _first_reward(),
+                                                              rel=1e-12)
+    for bad in (0.0, -1.0, float("nan"), True, "1"):
+        with pytest.raises(ValueError, match="reward_scale: must be a finite number > 0"):
+            RegenBrakingEnv(reward_scale=bad)
+
+
+def _first_reward() -> float:
+    venv = RegenBrakingVectorEnv(2, profile=2)
+    venv.reset(seed=0)
+    return float(venv.step(np.array([3, 3]))[1][0])
