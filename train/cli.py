@@ -202,11 +202,13 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _evaluate(args: argparse.Namespace) -> None:
+    from agents.user_policy import policy_agent
     from train.evaluate import evaluate
 
+    extra = [policy_agent(args.policy, args.policy_name)] if args.policy else []
     evaluate(args.profiles or None, [a.strip() for a in args.agents.split(",") if a.strip()],
              args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures,
-             cycle=args.cycle)
+             cycle=args.cycle, extra_agents=extra)
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -320,6 +322,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated agent names (agents.base.AGENT_NAMES; *_guarded "
                         "ones need --no-rate-limit)")
     p.add_argument("--models", help="directory written by regen train (bc, ppo, ...)")
+    p.add_argument("--policy", help="your own policy, scored as one more agent: MODULE:NAME "
+                                    "(a callable obs -> level, or an object with SB3's "
+                                    "predict) or an SB3 model FILE.zip")
+    p.add_argument("--policy-name", default="policy",
+                   help="its name in results.json and the figures (default: policy)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     _env_args(p)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
              out_dir: str | os.PathLike, models_dir: str | os.PathLike | None = None,
              env: EnvConfig | None = None, figures: bool = True,
              log: Callable[[str], None] = print,
-             cycle: str | os.PathLike | None = None) -> dict[str, Any]:
+             cycle: str | os.PathLike | None = None,
+             extra_agents: Sequence[Any] = ()) -> dict[str, Any]:
     """Run the agents; write results.json, traces.json and figures.
 
     Args:
@@ -46,6 +47,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
             or a drive-cycle CSV: its braking events
             (regen_env.profiles.cycles) are the profiles, and results.json adds
             ``cycle_total``, every agent's energy summed over the events.
+        extra_agents: agents built elsewhere (a user's policy,
+            :func:`agents.user_policy.policy_agent`), scored with the named ones.
 
     Raises:
         ValueError: for no agents, a repeated or unknown agent, an output path that is
@@ -55,10 +58,11 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     """
     from tqdm import tqdm
 
-    if not agent_names:
+    names = [*agent_names, *(a.name for a in extra_agents)]
+    if not names:
         raise ValueError("agents: none given (a comma-separated list of agents.base."
                          "AGENT_NAMES, e.g. dp,fixed_beta)")
-    repeated = sorted({a for a in agent_names if agent_names.count(a) > 1})
+    repeated = sorted({a for a in names if names.count(a) > 1})
     if repeated:
         raise ValueError(f"agents: {', '.join(repeated)} given more than once")
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
@@ -69,7 +73,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
             False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
     for prof in profiles:
         envs[True].model.conditions(prof)  # reject bad payloads before any work
-    agents = [make_agent(name, models_dir) for name in agent_names]
+    agents = [*(make_agent(name, models_dir) for name in agent_names), *extra_agents]
     guarded = [a.name for a in agents if isinstance(a, GuardedAgent) and a.safeguard == "guard"]
     if guarded and env.max_level_step is not None:
         raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
@@ -135,3 +139,20 @@ def _check_models(agents: list[Any], env: EnvConfig,
             raise ValueError(f"agent {agent.name!r} in {models_dir}: trained for another env "
                              f"({trained.describe_diff(env, MODEL_FIELDS)}: trained vs "
                              f"evaluated)")
+
+
+def evaluate_policy(policy: Any, profiles: str | os.PathLike, out_dir: str | os.PathLike,
+                    agents: Sequence[str] = ("dp", "fixed_beta", "max_front", "predictive"),
+                    env: EnvConfig | None = None, name: str = "policy",
+                    figures: bool = True) -> dict[str, Any]:
+    """Score a policy of yours against the DP and the rules: ``results.json`` and figures.
+
+    ``policy``: a callable ``obs -> level``, an object with SB3's ``predict`` (a trained
+    model), or a spec string (``MODULE:NAME``, an SB3 ``FILE.zip``;
+    :func:`agents.user_policy.policy_agent`). The results are those of ``regen evaluate``
+    with the policy as one more agent named ``name``.
+    """
+    from agents.user_policy import policy_agent
+
+    return evaluate(profiles, list(agents), out_dir, env=env, figures=figures,
+                    extra_agents=[policy_agent(policy, name)])

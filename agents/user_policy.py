@@ -1,0 +1,110 @@
+"""A user's own policy behind the agent interface, scored like every other agent.
+
+``regen evaluate --policy SPEC`` and :func:`policy_agent` accept:
+
+- ``MODULE:NAME``: an importable object; a callable ``obs -> level`` (a function, a
+  ``torch.nn.Module`` returning a level, anything), or an object with SB3's
+  ``predict(obs, deterministic=True)`` (a loaded SB3 or sb3-contrib model);
+- ``FILE.zip``: an SB3 model saved with ``model.save``, loaded with the first of
+  MaskablePPO, PPO, A2C and DQN that reads it (SB3 zips can carry pickles: trusted input).
+
+The policy sees the env's observation (``regen_env.env.OBSERVATION_NAMES``) and returns a
+level in [0, N - 1]; a model with a ``predict`` that takes ``action_masks`` (MaskablePPO)
+gets the env's rate-limit mask. Masked or not, the env's rate limit applies to whatever
+level is commanded, as for every agent.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from regen_env.env import RegenBrakingEnv
+from regen_env.profiles import Profile
+
+
+@dataclass
+class UserPolicyAgent:
+    """A user's policy as an :class:`agents.base.Agent`."""
+
+    name: str
+    policy: Any
+    """A callable ``obs -> level`` or an object with SB3's ``predict``."""
+    rate_limited: bool = True
+
+    def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
+        """Nothing to prepare: the policy is causal."""
+
+    def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
+        """The policy's level for this observation.
+
+        Raises:
+            ValueError: naming the policy, for an answer that is not one integer level.
+        """
+        predict = getattr(self.policy, "predict", None)
+        if predict is not None:
+            kwargs: dict[str, Any] = {"deterministic": True}
+            if "action_masks" in inspect.signature(predict).parameters:
+                kwargs["action_masks"] = env.action_masks()
+            action = predict(obs, **kwargs)[0]
+        else:
+            action = self.policy(obs)
+        arr = np.asarray(action.detach().cpu() if hasattr(action, "detach") else action)
+        if arr.size != 1 or arr.dtype.kind not in "iub" and not (
+                arr.dtype.kind == "f" and float(arr.reshape(-1)[0]).is_integer()):
+            raise ValueError(f"policy {self.name!r}: must return one integer level, got "
+                             f"{action!r}")
+        return int(arr.reshape(-1)[0])
+
+
+def policy_agent(spec: str | Any, name: str = "policy") -> UserPolicyAgent:
+    """An agent from ``MODULE:NAME``, an SB3 ``FILE.zip`` or a policy object (module doc).
+
+    Raises:
+        ValueError: naming the spec, for a module or name that does not import, a file
+            no SB3 algorithm reads, or an object that is neither callable nor has
+            ``predict``.
+    """
+    policy = _load(spec) if isinstance(spec, str) else spec
+    if not (callable(policy) or hasattr(policy, "predict")):
+        raise ValueError(f"policy {spec!r}: neither callable (obs -> level) nor an object "
+                         "with SB3's predict()")
+    return UserPolicyAgent(name, policy)
+
+
+def _load(spec: str) -> Any:
+    if spec.endswith(".zip"):
+        return _load_sb3(Path(spec))
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"policy {spec!r}: expected MODULE:NAME (e.g. mypkg.agents:policy) "
+                         "or an SB3 model FILE.zip")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"policy {spec!r}: cannot import {module_name!r} ({exc})") from None
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"policy {spec!r}: {module_name!r} has no {attr!r}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _load_sb3(path: Path) -> Any:
+    if not path.is_file():
+        raise ValueError(f"policy {path}: no such SB3 model file")
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3 import A2C, DQN, PPO
+
+    for algo in (MaskablePPO, PPO, A2C, DQN):
+        try:
+            return algo.load(path, device="cpu")
+        except Exception:  # noqa: BLE001,S112 (the next algorithm may read it)
+            continue
+    raise ValueError(f"policy {path}: not an SB3 model that MaskablePPO, PPO, A2C or DQN "
+                     "can load")

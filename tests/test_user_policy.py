@@ -1,0 +1,100 @@
+"""A user's own policy scored like every agent: regen evaluate --policy, evaluate_policy."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import regen_env
+from agents.user_policy import policy_agent
+from regen_env.profiles import random_profiles, save_profiles
+from train.cli import main
+from train.evaluate import evaluate_policy
+
+
+@pytest.fixture
+def profiles(tmp_path: Path) -> Path:
+    path = tmp_path / "two.json"
+    save_profiles(path, random_profiles(2, 3000))
+    return path
+
+
+def _energies(out: Path, agent: str) -> list[float]:
+    results = json.loads((out / "results.json").read_text())
+    return [p["agents"][agent]["battery_kj"] for p in results["profiles"]]
+
+
+def test_cli_scores_a_toy_callable_as_max_front(profiles: Path, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "toy_policy.py").write_text("def always_top(obs):\n    return 224\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--profiles", str(profiles), "--agents", "dp,max_front",
+                 "--policy", "toy_policy:always_top", "--policy-name", "mine", "--out",
+                 str(out), "--no-figures"]) == 0
+    assert _energies(out, "mine") == _energies(out, "max_front")  # the same rule, exactly
+    sys.modules.pop("toy_policy", None)
+
+
+def test_a_saved_sb3_model_is_scored_as_its_predict(profiles: Path, tmp_path: Path) -> None:
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", gym.make(regen_env.ENV_ID, n_levels=31), n_steps=64,
+                batch_size=32, seed=0, device="cpu")
+    model.learn(64)
+    model.save(tmp_path / "ppo_model.zip")
+    from regen_env.config import EnvConfig
+
+    results = evaluate_policy(str(tmp_path / "ppo_model.zip"), profiles, tmp_path / "eval",
+                              agents=("dp",), env=EnvConfig(n_levels=31), figures=False)
+    # by hand: the loaded model's deterministic action at every step
+    env = gym.make(regen_env.ENV_ID, n_levels=31)
+    loaded = PPO.load(tmp_path / "ppo_model.zip", device="cpu")
+    for entry, profile in zip(results["profiles"], random_profiles(2, 3000), strict=True):
+        obs, _ = env.reset(options={"profile": profile})
+        done, levels = False, []
+        while not done:
+            action = int(loaded.predict(obs, deterministic=True)[0])
+            obs, _, terminated, truncated, info = env.step(action)
+            levels.append(info["applied_level"])
+            done = terminated or truncated
+        assert entry["agents"]["policy"]["levels"] == levels
+        assert entry["agents"]["policy"]["battery_kj"] == pytest.approx(
+            env.unwrapped.ledger()["battery_kj"], rel=1e-12)
+
+
+def test_evaluate_policy_takes_any_callable(profiles: Path, tmp_path: Path) -> None:
+    results = evaluate_policy(lambda obs: 0, profiles, tmp_path / "e", agents=("dp",),
+                              name="rear_only", figures=False)
+    assert {"dp", "rear_only"} <= set(results["summary"])
+    assert all(p["agents"]["rear_only"]["levels"] == [0] * len(p["agents"]["dp"]["levels"])
+               for p in results["profiles"])
+
+
+@pytest.mark.parametrize(("spec", "names"), [
+    ("no_such_module_here:policy", "cannot import 'no_such_module_here'"),
+    ("os:no_such_name", "'os' has no 'no_such_name'"),
+    ("just_a_name", "expected MODULE:NAME"),
+    ("missing.zip", "no such SB3 model file"),
+    ("math:pi", "neither callable"),
+])
+def test_bad_policy_specs_are_named(spec: str, names: str, profiles: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture) -> None:
+    rc = main(["evaluate", "--profiles", str(profiles), "--agents", "dp", "--policy", spec,
+               "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and names in err and "Traceback" not in err
+
+
+def test_a_policy_that_answers_nonsense_is_named() -> None:
+    agent = policy_agent(lambda obs: "x", "silly")
+    env = regen_env.env.RegenBrakingEnv()
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="policy 'silly': must return one integer level"):
+        agent.act(obs, env)
+    assert policy_agent(lambda obs: np.int64(5)).act(obs, env) == 5
