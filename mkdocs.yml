@@ -31,6 +31,7 @@ nav:
       - Pedal profiles: profiles.md
       - Contracts and validation: contracts.md
       - Use from other RL code: integrations.md
+      - Command line: cli.md
   - The model:
       - Equations and integration: model.md
       - How we read the paper: reading.md

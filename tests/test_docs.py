@@ -40,3 +40,10 @@ def test_every_python_snippet_runs(where: str, code: str, tmp_path: Path) -> Non
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, timeout=300, check=False)
     assert proc.returncode == 0, f"{where}:\n{proc.stderr[-3000:]}"
+
+
+def test_cli_reference_is_up_to_date() -> None:
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from cli_reference import PAGE, reference
+
+    assert PAGE.read_text() == reference(), "run python scripts/cli_reference.py"
