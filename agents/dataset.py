@@ -42,14 +42,13 @@ import json
 import os
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.workers import die_with_parent
+from agents.backends import map_chunks
 from dp_expert.dp import INFEASIBLE_J, DPSolver
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write
@@ -212,31 +211,25 @@ def _record_chunk(args: tuple[dict[str, Any], list[tuple[int, dict]]]
 
 def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
                   env: EnvConfig | None = None, workers: int = 2,
-                  progress: Callable[[int], None] | None = None) -> Path:
+                  progress: Callable[[int], None] | None = None, backend: str = "local",
+                  address: str | None = None) -> Path:
     """Record DP demonstrations on ``random_profiles(n_episodes, seed, env.generator)``.
 
-    Episodes are solved in ``workers`` processes (chunks of 8), which exit if this process
-    is killed (:func:`agents.workers.die_with_parent`). A fixed profile of ``env``
-    is replaced by the default generator; generator settings (``{"random": {...}}``) are
-    kept, and are the episodes' distribution. Returns the path written.
+    Episodes are solved in chunks of 8 on ``backend`` (:func:`agents.backends.map_chunks`:
+    ``"local"``, ``workers`` processes that exit if this process is killed, or ``"ray"``,
+    a local Ray instance or the cluster at ``address``); the file is the same bytes on
+    every backend. A fixed profile of ``env`` is replaced by the default generator;
+    generator settings (``{"random": {...}}``) are kept, and are the episodes'
+    distribution. Returns the path written.
     """
     env = (env or EnvConfig()).randomised()
     profiles = [(seed * 100_003 + i, p.to_dict())
                 for i, p in enumerate(random_profiles(n_episodes, seed, env.generator))]
     chunks = [(env.to_dict(), profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
-    episodes: list[dict[str, np.ndarray]] = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
-            for chunk in pool.map(_record_chunk, chunks):
-                episodes += chunk
-                if progress:
-                    progress(len(chunk))
-    else:
-        for args in chunks:
-            chunk = _record_chunk(args)
-            episodes += chunk
-            if progress:
-                progress(len(chunk))
+    done = map_chunks(_record_chunk, chunks, backend, workers, address,
+                      progress=(lambda chunk: progress(len(chunk))) if progress else None,
+                      describe=lambda c: "profiles " + ", ".join(p["name"] for _, p in c[1]))
+    episodes = [episode for chunk in done for episode in chunk]
     return save_dataset(path, episodes, env, profile_seed=seed)
 
 

@@ -129,7 +129,8 @@ def _dataset(args: argparse.Namespace) -> None:
         dataset_episodes=args.episodes, train_seed=args.seed, workers=args.workers))
     with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
         path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed,
-                             _env(args, cfg.env), cfg.workers, progress=bar.update)
+                             _env(args, cfg.env), cfg.workers, progress=bar.update,
+                             backend=args.backend, address=args.address)
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:
@@ -259,7 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of episodes (default: TrainConfig.dataset_episodes)")
     p.add_argument("--seed", type=INDEX,
                    help="profile seed, training split (default: TrainConfig.train_seed)")
-    p.add_argument("--workers", type=COUNT, help="DP processes (default: TrainConfig.workers)")
+    p.add_argument("--workers", type=COUNT, help="DP processes, or the CPUs of a local Ray "
+                                                 "instance (default: TrainConfig.workers)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where the DP runs: a local process pool or Ray (the same bytes)")
+    p.add_argument("--address", help="with --backend ray: an existing cluster ('auto', "
+                                     "'ray://HOST:10001'); default: start a local instance")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
     _env_args(p)
     p.set_defaults(func=_dataset)

@@ -1,0 +1,73 @@
+"""Backends: Ray's dataset is the local one byte for byte; a failing task is retried."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import pytest
+
+from agents.backends import map_chunks
+from agents.dataset import build_dataset
+from regen_env.config import EnvConfig
+
+ENV = EnvConfig(max_level_step=3, n_levels=31)
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_ray_dataset_equals_the_local_one_byte_for_byte(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    # the local pool first: it forks, which a process running a Ray driver should not
+    local = build_dataset(tmp_path / "local.npz", 20, 5, ENV, workers=2)
+    remote = build_dataset(tmp_path / "ray.npz", 20, 5, ENV, workers=2, backend="ray")
+    assert _sha(local) == _sha(remote)
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    ray = pytest.importorskip("ray")
+    import sys
+
+    # the workers cannot import this test module: ship its functions by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+def _fails_once(args: tuple[str, int]) -> int:
+    marker, value = args
+    flag = Path(marker)
+    if value == 2 and not flag.exists():
+        flag.write_text("failed once")
+        raise RuntimeError("a worker's bad day")
+    return value * 10
+
+
+def _always_fails(args: tuple[str, int]) -> int:
+    raise RuntimeError(f"chunk {args[1]} is cursed")
+
+
+def test_a_task_that_fails_once_is_retried_and_nothing_is_lost(tmp_path: Path,
+                                                                ray_local) -> None:
+    marker = str(tmp_path / "failed")
+    done: list[int] = []
+    out = map_chunks(_fails_once, [(marker, i) for i in range(5)], "ray",
+                     progress=done.append)
+    assert out == [0, 10, 20, 30, 40]  # in order, none lost, none twice
+    assert sorted(done) == out and Path(marker).exists()
+
+
+def test_a_chunk_that_keeps_failing_is_named(ray_local) -> None:
+    with pytest.raises(ValueError, match=r"chunk #\d: failed 4 times on Ray \(RuntimeError: "
+                                         r"chunk \d is cursed\)"):
+        map_chunks(_always_fails, [("", i) for i in range(4)], "ray",
+                   describe=lambda c: f"chunk #{c[1]}")
+
+
+def test_unknown_backend_is_refused() -> None:
+    with pytest.raises(ValueError, match="backend: must be one of"):
+        map_chunks(abs, [1], "dask")
