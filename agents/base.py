@@ -194,7 +194,7 @@ def _max_front(model: VehicleModel) -> Callable[[np.ndarray], int]:
     """Always the top level: under a rate limit, ramp up as fast as it allows.
 
     A reference for learned agents: with D = 3 the DP mostly ramps, and this trivial causal
-    rule gets within about 0.3 % of it on average (README, "Learned agents").
+    rule gets within about 0.3 % of it on average (docs/agents.md).
     """
     top = model.n_levels - 1
     return lambda obs: top

@@ -20,7 +20,7 @@ Cross-entropy to them makes the greedy action the one that is most *often* near-
 the futures an observation stands for; the default, KL(pi || targets) = E_pi[regret] / tau -
 H(pi) + const, makes it the one with the least *expected* regret, which is what a causal
 policy should minimise. On the held-out split the two are within seed noise of each other
-(README, "Learned agents").
+(docs/agents.md).
 
 Which states are labelled (``BCConfig.resolved``): the DP's transitions always; under a
 rate limit also the states the fitted policy itself visits on the dataset's profiles (one
@@ -78,7 +78,7 @@ class BCConfig:
     weigh as much as its on-path transition), 0 under one. Without a limit the applied
     level changes nothing, but on the DP's paths it predicts the DP's next level, and BC on
     the paths alone leans on it; the off-path labels show every level in the same state.
-    Under a limit they teach step-downs that cost on held-out profiles (README)."""
+    Under a limit they teach step-downs that cost on held-out profiles (docs/agents.md)."""
     dagger_rounds: int | None = None
     """Rounds of DAgger (:func:`visited_states`): label the states the fitted policy visits
     on the dataset's profiles with the DP's action values and refit. Needs a dataset that

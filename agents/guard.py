@@ -26,7 +26,7 @@ What it guarantees, and what not: the guard bounds the loss of the coming interv
 the scenarios, not over every pedal path (a path that bends inside an interval, or the
 wheel state a deviation leaves behind, can cost a few joules more; charging the car for
 kinetic energy the shadow still has changed nothing measurable, so it is not done). On the
-README's three held-out splits it keeps every profile at or above fixed beta (the closest
+three held-out splits of docs/agents.md it keeps every profile at or above fixed beta (the closest
 by 0.1 J), for the learned policies and for ``max_front``, which without it is below fixed
 beta on 7 to 38 of them.
 

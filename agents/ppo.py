@@ -64,7 +64,7 @@ class PPOConfig:
     """Weight of KL(pi_BC || pi) in the PPO loss (``AnchoredPPO``; 0: plain MaskablePPO).
     Only when fine-tuning; PPO from scratch has no anchor. With 1, validation stayed within
     0.03 % of BC over 200 000 steps in both settings; without it, a BC policy trained with
-    cross-entropy targets drifted 2.6 % down (README)."""
+    cross-entropy targets drifted 2.6 % down (docs/agents.md)."""
     value_warmup_steps: int = 8192
     """First steps with the actor frozen, so the critic adapts before the actor moves."""
     eval_every: int = 16384

@@ -1,6 +1,6 @@
 """``regen bench``: simulation speed as ratios to CartPole measured in the same process.
 
-Ratios, not wall-clock numbers, are what the README reports: they travel between machines.
+Ratios, not wall-clock numbers, are what docs/speed.md reports: they travel between machines.
 Numba compile/cache-load time is measured separately, in fresh subprocesses.
 """
 

@@ -57,7 +57,7 @@ class TrainConfig:
     selection_episodes: int = 256
     """Held-out profiles that choose the BC variant: the first ``validation_episodes`` of
     them and more (same seed). 64 ranked the D = 3 seeds by 0.02 %, inside their noise; 256
-    cost about 10 s per candidate and hold more of the rare ambiguous profiles (README)."""
+    cost about 10 s per candidate and hold more of the rare ambiguous profiles (docs/agents.md)."""
     validation_seed: int = 2000
     """Seed of the validation profiles."""
     workers: int = 2
@@ -78,15 +78,15 @@ class TrainConfig:
     """Adam step size of PPO from scratch (SB3's default; with clip 0.2 and no target KL)."""
     bc_seeds: tuple[int, ...] = (0, 1, 2)
     """BC is also trained once per seed (``BCConfig.seed``) and the best on the selection
-    split kept: the held-out worst profile moved by up to 6 points between seeds (README),
+    split kept: the held-out worst profile moved by up to 6 points between seeds (docs/agents.md),
     and a bad draw shows on the selection split too."""
     bc_level_actions_too: bool = False
     """Under a rate limit BC acts on level changes (``ActionCoding``: "ramp" is one
     action); True also trains it on absolute levels and lets the selection split choose.
-    With the default BC those lost by 2 % (169.6-170.6 against 174.2 kJ, README)."""
+    With the default BC those lost by 2 % (169.6-170.6 against 174.2 kJ, docs/agents.md)."""
     bc_q_temperatures_kj: tuple[float | None, ...] = (0.3,)
     """Temperatures of the cost-sensitive BC targets tried (``BCConfig.q_temperature_kj``;
-    None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (README)."""
+    None: the DP's hard labels). Hard labels lose 3-20 % on emergency presses (docs/agents.md)."""
 
     def __post_init__(self) -> None:
         """Validate the counts and the PPO generator (:attr:`ppo_env` resolves it)."""
