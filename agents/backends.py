@@ -13,6 +13,7 @@ reported by the names of its profiles.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
@@ -53,6 +54,7 @@ def map_chunks(fn: Callable[[T], R], chunks: Sequence[T], backend: str = "local"
     # spawn, not fork: a parent that has run the kernel's threads (numba's parallel
     # layer) or torch's cannot be forked safely (the children crash)
     with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent,
+                             initargs=(os.getpid(),),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         results = []
         for result in pool.map(fn, chunks):

@@ -22,15 +22,26 @@ POLL_S = 0.5
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
-def die_with_parent() -> None:
-    """Initializer of a pool worker: exit when the process that started it dies."""
-    parent = os.getppid()
+def die_with_parent(parent: int | None = None) -> None:
+    """Initializer of a pool worker: exit when the process that started it dies.
+
+    ``parent``: that process's PID (``os.getpid()`` in the parent, passed as the pool's
+    ``initargs``). A spawned worker runs its initializer only after its imports, seconds
+    later: if the parent died meanwhile, the worker has been re-parented already and exits
+    at once instead of watching its new parent.
+    """
+    if parent is None:
+        parent = os.getppid()
+    elif os.getppid() != parent:
+        os._exit(1)
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             import ctypes
 
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent:  # died between the check and prctl: no signal comes
+            os._exit(1)
     threading.Thread(target=_watch, args=(parent,), daemon=True,
                      name="die-with-parent").start()
 

@@ -227,7 +227,7 @@ def test_dataset_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
         assert len(workers) >= 2, "the pool's workers never started"
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)
-        deadline = time.time() + 10
+        deadline = time.time() + 30  # a worker still importing exits once it gets going
         while any(_alive(w) for w in workers) and time.time() < deadline:
             time.sleep(0.1)
         assert not any(_alive(w) for w in workers), "workers outlived their killed parent"
