@@ -26,7 +26,8 @@ from typing import Any
 
 from regen_env.mappings import dataclass_kwargs
 from regen_env.model import VehicleModel, check_levels
-from regen_env.params import get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import get_preset
 from regen_env.profiles import (
     Profile,
     ProfileSpec,

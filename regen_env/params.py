@@ -5,12 +5,8 @@ Every value the physics uses lives here once. Values from the paper's Table 1 ar
 to it. Derived quantities (wheelbase, axle inertia, motor base speed, ...) are properties,
 never second defaults.
 
-Overrides use dotted paths, as the env's ``params`` keyword does::
-
-    preset = with_overrides(get_preset("paper"), {"vehicle.mass_kg": 1800})
-
-An unknown path, a derived quantity, a wrong type or an invalid value raises a
-``ValueError`` that names the field.
+Overrides by dotted path (the env's ``params`` keyword) are :mod:`regen_env.overrides`.
+An invalid value raises a ``ValueError`` that names the field.
 """
 
 from __future__ import annotations
@@ -18,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -326,83 +321,3 @@ def get_preset(name: str) -> Preset:
     if name not in PRESETS:
         raise ValueError(f"preset: unknown preset {name!r}; known: {sorted(PRESETS)}")
     return PRESETS[name]
-
-
-def with_overrides(preset: Preset, params: Mapping[str, Any] | None) -> Preset:
-    """Return ``preset`` with dotted-path overrides applied (``{"vehicle.mass_kg": 1800}``).
-
-    A positive value must lie within :data:`PLAUSIBLE_FACTOR` of the preset's (either way);
-    beyond :data:`TESTED_FACTOR` it is accepted with an :class:`OutsideTestedRangeWarning`.
-
-    Raises:
-        ValueError: naming the path, for an unknown section or field, a derived quantity,
-            a value of the wrong type, outside the plausible range, or one the dataclass
-            rejects.
-    """
-    if not params:
-        return preset
-    if not isinstance(params, Mapping):
-        raise ValueError(f"params: must be a dict of dotted paths to values, got {params!r}")
-    grouped: dict[str, dict[str, Any]] = {}
-    for path, value in params.items():
-        section, _, name = str(path).partition(".")
-        if section not in _SECTIONS or not name:
-            raise ValueError(f"params: unknown path {path!r}; sections: {list(_SECTIONS)}")
-        grouped.setdefault(section, {})[name] = _coerce(getattr(preset, section), path, value)
-    changes = {}
-    for section, kv in grouped.items():
-        try:
-            changes[section] = dataclasses.replace(getattr(preset, section), **kv)
-        except ValueError as exc:  # "motor.x: ..." -> "front_motor.x: ...": name the path
-            field_and_message = str(exc).split(".", 1)[-1]
-            raise ValueError(f"params: {section}.{field_and_message}") from None
-    return dataclasses.replace(preset, **changes)
-
-
-PLAUSIBLE_FACTOR = 1e4
-"""An override of a positive parameter must lie within this factor of the preset's value,
-either way (a mass of 1e30 kg or a tire stiffness of 1e-9 N is a typo, not a car; the
-near-rigid tires of 1e9 N that a DP test uses, 6 700 times the paper's, are a limit case)."""
-
-TESTED_FACTOR = 100.0
-"""Within this factor of the preset's value the physics is exercised by the tests; beyond
-it (but inside :data:`PLAUSIBLE_FACTOR`) an :class:`OutsideTestedRangeWarning` is issued."""
-
-
-class OutsideTestedRangeWarning(UserWarning):
-    """A parameter override far from the preset's value: accepted, but untested there."""
-
-
-def _check_scale(path: str, value: Any, reference: Any) -> None:
-    """Apply :data:`PLAUSIBLE_FACTOR` and :data:`TESTED_FACTOR` to a positive override."""
-    if not (isinstance(reference, float) and reference > 0.0 and isinstance(value, float)
-            and value > 0.0):
-        return  # zero-default, signed and non-float fields: their dataclass's rules only
-    ratio = value / reference
-    if not 1.0 / PLAUSIBLE_FACTOR <= ratio <= PLAUSIBLE_FACTOR:
-        raise ValueError(f"params: {path}={value:g} is outside the plausible range "
-                         f"[{reference / PLAUSIBLE_FACTOR:g}, {reference * PLAUSIBLE_FACTOR:g}]"
-                         f" ({PLAUSIBLE_FACTOR:g} times the preset's {reference:g} either way)")
-    if not 1.0 / TESTED_FACTOR <= ratio <= TESTED_FACTOR:
-        import warnings
-
-        warnings.warn(f"params: {path}={value:g} is more than {TESTED_FACTOR:g} times from the "
-                      f"preset's {reference:g}: outside the tested range",
-                      OutsideTestedRangeWarning, stacklevel=4)
-
-
-def _coerce(section_obj: Any, path: str, value: Any) -> Any:
-    names = {f.name: f for f in dataclasses.fields(section_obj)}
-    name = path.split(".", 1)[1]
-    if name not in names:
-        if isinstance(getattr(type(section_obj), name, None), property):
-            raise ValueError(f"params: {path!r} is derived from other fields and cannot be set")
-        raise ValueError(f"params: unknown field {path!r}; fields: {sorted(names)}")
-    current = getattr(section_obj, name)
-    if isinstance(current, tuple):
-        return _real_tuple("params", path, value)
-    if names[name].type in ("float", float):
-        out = _check_real("params", path, value)
-        _check_scale(path, out, current)
-        return out
-    return value

@@ -19,7 +19,8 @@ from dp_expert.baselines import FixedBeta, controller_plan, greedy_plan, replay
 from dp_expert.dp import DPSolver
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
-from regen_env.params import get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import get_preset
 from regen_env.profiles import Profile, random_profile
 
 SINKS = list(range(2, 16))

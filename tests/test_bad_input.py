@@ -148,7 +148,7 @@ def test_implausible_parameters_are_refused(kwargs: dict, names: str) -> None:
 
 
 def test_parameters_far_from_the_preset_warn_by_name() -> None:
-    from regen_env.params import OutsideTestedRangeWarning
+    from regen_env.overrides import OutsideTestedRangeWarning
 
     with pytest.warns(OutsideTestedRangeWarning, match="vehicle.mass_kg=200000 is more than "
                                                        "100 times"):

@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 
 from regen_env import kernel as K
 from regen_env.model import VehicleModel, ledger_dict, state_view
-from regen_env.params import get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import get_preset
 from regen_env.profiles import Profile, paper_profile, random_profiles
 
 SINK_COLUMNS = tuple(range(2, 9)) + (9, 10, 11, 12, 13, 14, 15)

@@ -31,7 +31,8 @@ from dp_expert.baselines import (
 from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
 from regen_env import kernel as K
 from regen_env.model import BRANCH_CHUNK, Batch, VehicleModel
-from regen_env.params import get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import get_preset
 from regen_env.profiles import FAMILIES, Profile, paper_profile, random_profile, random_profiles
 
 PAPER = get_preset("paper")

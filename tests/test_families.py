@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from regen_env.params import get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import get_preset
 from regen_env.profiles import (
     ALL_FAMILIES,
     FAMILIES,

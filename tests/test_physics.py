@@ -28,7 +28,8 @@ from regen_env.motor_map import (
     loss_model_map,
     save_efficiency_map,
 )
-from regen_env.params import MotorParams, get_preset, with_overrides
+from regen_env.overrides import with_overrides
+from regen_env.params import MotorParams, get_preset
 from regen_env.profiles import Profile, paper_profile, random_profile, random_profiles
 
 LF, LR, H = 1.09, 1.07, 0.627
