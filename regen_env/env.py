@@ -11,8 +11,9 @@ import numpy as np
 from gymnasium import spaces
 
 from regen_env import kernel as K
-from regen_env.components import allocation_bounds, planar_speed
+from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
+from regen_env.info import empty_interval, info_dict
 from regen_env.levels import feasible_levels
 from regen_env.model import Batch, SubstepTrace, VehicleModel, ledger_kj
 from regen_env.profiles import (
@@ -60,22 +61,6 @@ def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
     return (np.nextafter(np.array(low, np.float32), np.float32(-np.inf)),
             np.nextafter(np.array(high, np.float32), np.float32(np.inf)))
 
-
-INFO_COLUMNS = (("beta", K.O_BETA), ("front_em_nm", K.O_TEM_F),
-                ("front_friction_nm", K.O_TFR_F), ("rear_em_nm", K.O_TEM_R),
-                ("rear_friction_nm", K.O_TFR_R), ("demand_nm", K.O_TTOT),
-                ("applied_nm", K.O_APPLIED), ("cut_frac", K.O_CUT),
-                ("demand_met", K.O_DEMAND_MET), ("abs_active_frac", K.O_ABS),
-                ("speed_mps", K.O_SPEED))
-"""Info keys read from the kernel's output row, and their columns."""
-
-LEDGER_INFO_KEYS = tuple(f"ledger_{k}" for k in (*K.LEDGER_KEYS, *K.LEDGER_DETAIL_KEYS))
-"""The cumulative ledger in the info, flat: ``ledger_`` + the ledger's keys and its
-detail's (``regen_env.model.ledger_dict``)."""
-
-INFO_KEYS = ("applied_level", "battery_kj", "time_s", *(k for k, _ in INFO_COLUMNS),
-             *LEDGER_INFO_KEYS)
-"""Every info key, at reset and at every step (all numbers)."""
 
 RESET_OPTIONS = ("profile", "initial_level")
 """The keys ``reset(options=...)`` knows."""
@@ -167,20 +152,20 @@ class RegenBrakingEnv(gym.Env):
     `TimeLimit` is needed: the profile is the horizon).
 
     ## Info
-    The same flat keys at reset and at every step, all numbers (`INFO_KEYS`), so libraries
-    that batch infos (Gymnasium's vector envs, Minari's `DataCollector(record_infos=True)`,
-    TorchRL) take them as they are: `applied_level`, `battery_kj` (this step), `time_s`,
-    `beta` (front share of the brake torque applied at the wheels, interval means), the
-    interval-mean torques `front_em_nm`, `front_friction_nm`, `rear_em_nm`,
-    `rear_friction_nm`, the driver's demand `demand_nm` and the torque applied `applied_nm`
-    (N m), `cut_frac` (how much of the command the allocator could not apply, as a fraction
-    of T_f,max, in [0, 1]), `demand_met` (applied over demanded torque, in [0, 1]: below 1
-    where the demand exceeds what the road allows or the ABS releases torque),
-    `abs_active_frac` (the fraction of the interval with the ABS releasing torque),
-    `speed_mps` (planar, >= 0), and the cumulative energy ledger in kJ as `ledger_*`
-    (`ledger_battery_kj`, `ledger_kinetic_kj`, ..., its detail too; every sink in it grows
-    step by step). At reset the step quantities are an empty interval's (zeros,
-    `demand_met` 1). `env.unwrapped.ledger()` gives the ledger nested
+    The same flat keys at reset and at every step, all numbers (`regen_env.info.INFO_KEYS`),
+    so libraries that batch infos (Gymnasium's vector envs, Minari's
+    `DataCollector(record_infos=True)`, TorchRL) take them as they are: `applied_level`,
+    `battery_kj` (this step), `time_s`, `beta` (front share of the brake torque applied at
+    the wheels, interval means), the interval-mean torques `front_em_nm`,
+    `front_friction_nm`, `rear_em_nm`, `rear_friction_nm`, the driver's demand `demand_nm`
+    and the torque applied `applied_nm` (N m), `cut_frac` (how much of the command the
+    allocator could not apply, as a fraction of T_f,max, in [0, 1]), `demand_met` (applied
+    over demanded torque, in [0, 1]: below 1 where the demand exceeds what the road allows
+    or the ABS releases torque), `abs_active_frac` (the fraction of the interval with the
+    ABS releasing torque), `speed_mps` (planar, >= 0), and the cumulative energy ledger in
+    kJ as `ledger_*` (`ledger_battery_kj`, `ledger_kinetic_kj`, ..., its detail too; every
+    sink in it grows step by step). At reset the step quantities are an empty interval's
+    (zeros, `demand_met` 1). `env.unwrapped.ledger()` gives the ledger nested
     (`regen_env.model.ledger_kj`), `env.unwrapped.profile` the episode's profile.
     `record_substeps()` keeps a trace of every physics substep (`substep_trace()`).
 
@@ -358,24 +343,14 @@ class RegenBrakingEnv(gym.Env):
     def _info(self, out: list[float] | None) -> dict:
         """The info of the step just taken, or of the reset (``out`` None): the same keys.
 
-        At reset the step quantities are those of an empty interval (zero torques and
-        energy, ``demand_met`` 1), as the vector env reports an autoreset.
+        At reset the step quantities are those of an empty interval
+        (:func:`regen_env.info.empty_interval`), as the vector env reports an autoreset.
         """
         b = self._batch
         assert b is not None  # reset() or step() made it
-        st = b.state[0]
         if out is None:
-            o = [0.0] * K.N_OUT
-            o[K.O_DEMAND_MET], o[K.O_SPEED] = 1.0, float(planar_speed(st))
-            ledger = np.empty((1, K.N_LEDGER))
-            K.ledgers(b.state[:1], b.params[:1], ledger)
-            o[K.O_LEDGER:] = ledger[0].tolist()
-            out = o
-        info: dict = {"applied_level": int(b.applied[0]), "battery_kj": out[K.O_BATT] * 1e-3,
-                      "time_s": float(st[K.S_T])}  # INFO_KEYS' order
-        info |= {key: out[col] for key, col in INFO_COLUMNS}
-        info |= dict(zip(LEDGER_INFO_KEYS, out[K.O_LEDGER:], strict=True))
-        return info
+            out = empty_interval(b.state[:1], b.params[:1])[0].tolist()
+        return info_dict(out, int(b.applied[0]), float(b.state[0, K.S_T]))
 
     def ledger(self) -> dict:
         """The cumulative energy ledger so far, nested (``regen_env.model.ledger_dict``).

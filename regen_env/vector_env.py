@@ -24,13 +24,8 @@ from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
-from regen_env.env import (
-    INFO_COLUMNS,
-    LEDGER_INFO_KEYS,
-    box_to_level,
-    check_options,
-    observation_bounds,
-)
+from regen_env.env import box_to_level, check_options, observation_bounds
+from regen_env.info import empty_interval, info_dict
 from regen_env.levels import feasible_levels
 from regen_env.profiles import Profile, profile_source, random_profile
 from regen_env.vector_info import masked, merge
@@ -167,25 +162,14 @@ class RegenBrakingVectorEnv(VectorEnv):
     def batch_info(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The info of every sub-env as a dict of arrays (``RegenBrakingEnv``'s keys).
 
-        ``rows`` (a boolean mask) take the reset's values instead: those of an empty
-        interval (zero torques and energy, ``demand_met`` 1) and the ledger at the start.
+        ``rows`` (a boolean mask) take the reset's values instead: an empty interval's
+        (:func:`regen_env.info.empty_interval`).
         """
         b = self._batch
         out = b.out.copy()
         if rows is not None and rows.any():
-            out[rows] = 0.0
-            out[rows, K.O_DEMAND_MET] = 1.0
-            vx, vy = b.state[rows, K.S_VX], b.state[rows, K.S_VY]
-            out[rows, K.O_SPEED] = np.sqrt(vx * vx + vy * vy)  # components.planar_speed
-            ledger = np.empty((int(rows.sum()), K.N_LEDGER))
-            K.ledgers(b.state[rows], b.params[rows], ledger)
-            out[rows, K.O_LEDGER:] = ledger
-        info: dict[str, Any] = {"applied_level": b.applied.copy(),
-                                "battery_kj": out[:, K.O_BATT] * 1e-3,
-                                "time_s": b.state[:, K.S_T].copy()}  # INFO_KEYS' order
-        info |= {key: out[:, col] for key, col in INFO_COLUMNS}
-        info |= dict(zip(LEDGER_INFO_KEYS, out[:, K.O_LEDGER:].T.copy(), strict=True))
-        return info
+            out[rows] = empty_interval(b.state[rows], b.params[rows])
+        return info_dict(out.T, b.applied.copy(), b.state[:, K.S_T].copy())
 
     @property
     def observations(self) -> np.ndarray:

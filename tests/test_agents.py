@@ -210,7 +210,7 @@ def test_minari_data_collector_records_the_infos(tmp_path: Path,
     # one info layout at reset and step: Minari's DataCollector(record_infos=True) stores it
     minari = pytest.importorskip("minari")
     pytest.importorskip("jax")  # minari[create]
-    from regen_env.env import INFO_KEYS
+    from regen_env.info import INFO_KEYS
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     env = minari.DataCollector(gym.make(regen_env.ENV_ID, profile="random"),

@@ -22,7 +22,8 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from regen_env import ENV_ID
-from regen_env.env import INFO_KEYS, OBSERVATION_NAMES, RegenBrakingEnv
+from regen_env.env import OBSERVATION_NAMES, RegenBrakingEnv
+from regen_env.info import INFO_KEYS
 from regen_env.sb3 import RegenBrakingSB3VecEnv
 from regen_env.vector_env import RegenBrakingVectorEnv
 

@@ -1,0 +1,63 @@
+"""The env's info: one flat dict of numbers, the same keys at reset and at every step.
+
+Libraries that batch infos (Gymnasium's vector envs, Minari's ``DataCollector``, TorchRL)
+need the same keys at reset and at every step, and numbers they can stack. The single env
+and the native vector env both build their infos here, from the kernel's output rows
+(:func:`info_dict`); a reset, or a vector env's autoreset, reports an empty interval
+(:func:`empty_interval`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from regen_env import kernel as K
+
+INFO_COLUMNS = (("beta", K.O_BETA), ("front_em_nm", K.O_TEM_F),
+                ("front_friction_nm", K.O_TFR_F), ("rear_em_nm", K.O_TEM_R),
+                ("rear_friction_nm", K.O_TFR_R), ("demand_nm", K.O_TTOT),
+                ("applied_nm", K.O_APPLIED), ("cut_frac", K.O_CUT),
+                ("demand_met", K.O_DEMAND_MET), ("abs_active_frac", K.O_ABS),
+                ("speed_mps", K.O_SPEED))
+"""Info keys read from the kernel's output row, and their columns."""
+
+LEDGER_INFO_KEYS = tuple(f"ledger_{k}" for k in (*K.LEDGER_KEYS, *K.LEDGER_DETAIL_KEYS))
+"""The cumulative ledger in the info, flat: ``ledger_`` + the ledger's keys and its
+detail's (``regen_env.model.ledger_dict``)."""
+
+INFO_KEYS = ("applied_level", "battery_kj", "time_s", *(k for k, _ in INFO_COLUMNS),
+             *LEDGER_INFO_KEYS)
+"""Every info key, at reset and at every step (all numbers)."""
+
+
+def info_dict(columns: Sequence[Any] | np.ndarray, applied_level: Any,
+              time_s: Any) -> dict[str, Any]:
+    """The info, in :data:`INFO_KEYS`' order.
+
+    ``columns[c]`` is the kernel's output column ``c``: a float for one car (an output row
+    as a list), an array for a batch (the transposed output rows).
+    """
+    info = {"applied_level": applied_level, "battery_kj": columns[K.O_BATT] * 1e-3,
+            "time_s": time_s}
+    info |= {key: columns[col] for key, col in INFO_COLUMNS}
+    info |= dict(zip(LEDGER_INFO_KEYS, columns[K.O_LEDGER:], strict=True))
+    return info
+
+
+def empty_interval(state: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Kernel output rows of an empty interval at these states, what a reset reports.
+
+    Zero torques and energy, ``demand_met`` 1, the planar speed
+    (``components.planar_speed``) and the ledger so far. Shape: (B, N_OUT).
+    """
+    out = np.zeros((state.shape[0], K.N_OUT))
+    out[:, K.O_DEMAND_MET] = 1.0
+    vx, vy = state[:, K.S_VX], state[:, K.S_VY]
+    out[:, K.O_SPEED] = np.sqrt(vx * vx + vy * vy)
+    ledger = np.empty((state.shape[0], K.N_LEDGER))
+    K.ledgers(state, params, ledger)
+    out[:, K.O_LEDGER:] = ledger
+    return out
