@@ -19,12 +19,16 @@ def masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     """``values`` (arrays with one entry per sub-env, or nested dicts of them) with masks.
 
     Entries where ``mask`` is False are zeroed (``None`` in object arrays), as Gymnasium
-    leaves the sub-envs that did not report a key.
+    leaves the sub-envs that did not report a key; the arrays are the caller's own (a
+    zeroed one is a copy).
     """
     out: dict[str, Any] = {}
+    every = bool(mask.all())
     for key, value in values.items():
         if isinstance(value, dict):
             out[key] = masked(value, mask)
+        elif every:
+            out[key] = value
         else:
             arr = np.array(value, copy=True)
             arr[~mask] = None if arr.dtype == object else 0
@@ -34,21 +38,20 @@ def masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
 
 
 def merge(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
-    """Two masked info dicts of disjoint sub-envs in one (a key in both: entries combined)."""
+    """Two masked info dicts in one; where both have a key, ``second``'s sub-envs win."""
     out = dict(first)
     for key, value in second.items():
-        if key.startswith("_") or key not in out:
-            if key.startswith("_") and key in out:
-                out[key] = out[key] | value
-            elif not key.startswith("_"):
-                out[key] = value
-                out[f"_{key}"] = second[f"_{key}"]
+        if key.startswith("_"):
+            continue  # a mask: merged with its key
+        mask = second[f"_{key}"]
+        if key not in out:
+            out[key], out[f"_{key}"] = value, mask
             continue
         if isinstance(value, dict):
             out[key] = merge(out[key], value)
         else:
-            take = second[f"_{key}"]
             combined = np.array(out[key], copy=True)
-            combined[take] = value[take]
+            combined[mask] = value[mask]
             out[key] = combined
+        out[f"_{key}"] = out[f"_{key}"] | mask
     return out
