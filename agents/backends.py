@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
@@ -45,23 +45,23 @@ def map_chunks(fn: Callable[[T], R], chunks: Sequence[T], backend: str = "local"
     if backend == "ray":
         return _map_ray(fn, chunks, workers, address, progress, describe)
     if workers <= 1 or len(chunks) <= 1:
-        results = []
-        for chunk in chunks:
-            results.append(fn(chunk))
-            if progress:
-                progress(results[-1])
-        return results
+        return _collect(map(fn, chunks), progress)
     # spawn, not fork: a parent that has run the kernel's threads (numba's parallel
     # layer) or torch's cannot be forked safely (the children crash)
     with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent,
                              initargs=(os.getpid(),),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        results = []
-        for result in pool.map(fn, chunks):
-            results.append(result)
-            if progress:
-                progress(result)
-        return results
+        return _collect(pool.map(fn, chunks), progress)
+
+
+def _collect(results: Iterable[R], progress: Callable[[R], None] | None) -> list[R]:
+    """The results in order, ``progress`` called on each as it arrives."""
+    out = []
+    for result in results:
+        out.append(result)
+        if progress:
+            progress(result)
+    return out
 
 
 def _map_ray(fn: Callable[[T], R], chunks: Sequence[T], workers: int, address: str | None,
