@@ -26,8 +26,10 @@ the pedal:
    ten times what a release does, and averaged joules let it outvote every other future
    (on the drive cycles' 1 s events that alone cost 4 points of the DP).
 4. The candidate of highest score is applied; among scores within :data:`TIE_SHARE` of
-   the best, the one nearest the policy's own choice (so the policy decides where the
-   model cannot tell the candidates apart, e.g. at rest).
+   the best, the one nearest the policy's own choice, capped at the level with which the
+   front alone carries the present demand (:func:`all_front`): the policy decides where
+   the model cannot tell the candidates apart (e.g. at rest), but a level above that one
+   brakes no differently now and only takes longer to come down.
 
 What it guarantees, and what not: every decision reads the pedal only up to the present
 (tested). In the model's own terms, the applied level scores at least as well as the level
@@ -110,6 +112,11 @@ def policy_controller(policy: object, coding: object) -> BatchController:
     return control
 
 
+def all_front(model: VehicleModel) -> BatchController:
+    """The level with which the front alone carries the present demand (fixed beta = 1)."""
+    return FixedBeta(model, 1.0).levels
+
+
 def base_rules(model: VehicleModel) -> list[BatchController]:
     """The rules every policy is continued by besides itself.
 
@@ -119,7 +126,7 @@ def base_rules(model: VehicleModel) -> list[BatchController]:
     """
     top = model.n_levels - 1
     return [lambda obs: np.full(obs.shape[0], top, np.int64), FixedBeta(model).levels,
-            FixedBeta(model, 1.0).levels]
+            all_front(model)]
 
 
 def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchController,
@@ -145,7 +152,7 @@ def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchControll
     if not (isinstance(horizon, int) and horizon >= 1):
         raise ValueError(f"horizon: must be an integer >= 1, got {horizon!r}")
     continuations = [policy, *(base_rules(model) if rules is None else rules)]
-    all_front = FixedBeta(model, 1.0).levels
+    demand_level = all_front(model)
     car = model.new_batch(1, profile.t_s.size)
     model.load(car, 0, profile, initial_level)
     model.observe(car)
@@ -159,7 +166,7 @@ def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchControll
         levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
         value = _values(model, profile, car, levels, continuations, horizon)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
-        aim = min(wanted, int(all_front(car.obs)[0]))
+        aim = min(wanted, int(demand_level(car.obs)[0]))
         car.command[0] = levels[near[np.argmin(np.abs(levels[near] - aim))]]
         model.step(car)
         plan[k] = car.applied[0]
