@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
@@ -46,8 +47,6 @@ def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     it is not ``NAME``). The next write of the same file removes the ones older than
     :data:`STALE_AFTER_S`, so a concurrent writer's file is left alone.
     """
-    import time
-
     p = Path(path)
     removed = []
     now = time.time()
