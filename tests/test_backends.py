@@ -71,3 +71,52 @@ def test_a_chunk_that_keeps_failing_is_named(ray_local) -> None:
 def test_unknown_backend_is_refused() -> None:
     with pytest.raises(ValueError, match="backend: must be one of"):
         map_chunks(abs, [1], "dask")
+
+
+def _results_bytes(out: Path) -> tuple[bytes, bytes]:
+    return (out / "results.json").read_bytes(), (out / "traces.json").read_bytes()
+
+
+def test_evaluate_writes_the_same_bytes_serial_pooled_and_on_ray(tmp_path: Path,
+                                                                 ray_local) -> None:
+    from regen_env.profiles import random_profiles, save_profiles
+    from train.evaluate import evaluate
+
+    save_profiles(tmp_path / "p.json", random_profiles(6, 11))  # two tasks: 4 + 2
+    runs = {"serial": {}, "pool": {"workers": 2}, "ray": {"backend": "ray"}}
+    written = {}
+    for name, kw in runs.items():
+        evaluate(tmp_path / "p.json", ["dp", "fixed_beta", "max_front"], tmp_path / name,
+                 env=ENV, figures=False, log=lambda _: None, **kw)
+        written[name] = _results_bytes(tmp_path / name)
+    assert written["serial"] == written["pool"] == written["ray"]
+    assert b'"random_11_5"' in written["serial"][0]  # the last profile, in the last task
+
+
+def test_the_d_sweep_of_reproduce_is_the_same_on_ray(ray_local) -> None:
+    from regen_env.profiles import paper_profile
+    from train.reproduce import SENSITIVITY_STEPS, sensitivity
+
+    profiles = [paper_profile(1), paper_profile(3)]
+    calls: list[int] = []
+    serial = sensitivity(profiles, ENV, lambda: calls.append(1))
+    remote = sensitivity(profiles, ENV, lambda: calls.append(1), backend="ray")
+    assert remote == serial
+    assert [(r["max_level_step"], r["profile"]) for r in serial] == [
+        (d, p.name) for d in SENSITIVITY_STEPS for p in profiles]
+    assert len(calls) == 2 * len(serial)
+
+
+def test_a_policy_that_cannot_travel_to_worker_processes_is_named(tmp_path: Path) -> None:
+    from agents.user_policy import policy_agent
+    from regen_env.profiles import random_profiles, save_profiles
+    from train.evaluate import evaluate
+
+    save_profiles(tmp_path / "p.json", random_profiles(2, 11))
+    closure = policy_agent(lambda obs: 0, "mine")  # a lambda does not pickle
+    with pytest.raises(ValueError, match="agent 'mine': cannot be sent to worker processes"):
+        evaluate(tmp_path / "p.json", ["fixed_beta"], tmp_path / "out", env=ENV,
+                 figures=False, extra_agents=[closure], workers=2)
+    serial = evaluate(tmp_path / "p.json", ["fixed_beta"], tmp_path / "out", env=ENV,
+                      figures=False, extra_agents=[closure], log=lambda _: None)
+    assert set(serial["summary"]) == {"fixed_beta", "mine"}

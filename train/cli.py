@@ -1,4 +1,7 @@
-"""The ``regen`` command line: reproduce, profiles, dataset, bc, ppo, train, evaluate, bench."""
+"""The ``regen`` command line.
+
+Subcommands: reproduce, profiles, dataset, bc, ppo, train, evaluate, sweep, bench.
+"""
 
 from __future__ import annotations
 
@@ -79,10 +82,39 @@ def _param(text: str) -> tuple[str, Any]:
         return path.strip(), value
 
 
+def _grid(text: str) -> tuple[str, list[Any]]:
+    """``PATH=V1,V2,...`` of --grid: the values as JSON (numbers, true, null) or strings."""
+    import json
+
+    path, sep, values = text.partition("=")
+    if not sep or not path.strip() or not values.strip():
+        raise argparse.ArgumentTypeError(f"expected PATH=V1,V2,..., e.g. "
+                                         f"vehicle.mass_kg=1500,1800, got {text!r}")
+    try:
+        parsed = json.loads(f"[{values}]")
+    except ValueError:
+        parsed = [v.strip() for v in values.split(",")]
+    return path.strip(), parsed
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from train.sweep import SWEEP_AGENTS, sweep
+
+    grid: dict[str, list[Any]] = {}
+    for path, values in args.grid:
+        if path in grid:
+            raise ValueError(f"--grid: {path} given twice (list its values once)")
+        grid[path] = values
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()] if args.agents \
+        else list(SWEEP_AGENTS)
+    sweep(args.out, grid, args.profiles or ["paper"], agents, env=_env(args),
+          **_backend(args))
+
+
 def _reproduce(args: argparse.Namespace) -> None:
     from train.reproduce import reproduce
 
-    reproduce(args.out, env=_env(args), figures=not args.no_figures)
+    reproduce(args.out, env=_env(args), figures=not args.no_figures, **_backend(args))
 
 
 def _family_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -126,11 +158,11 @@ def _dataset(args: argparse.Namespace) -> None:
     from train.pipeline import TrainConfig
 
     cfg = dataclasses.replace(TrainConfig(), **_given(
-        dataset_episodes=args.episodes, train_seed=args.seed, workers=args.workers))
+        dataset_episodes=args.episodes, train_seed=args.seed))
     with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
         path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed,
-                             _env(args, cfg.env), cfg.workers, progress=bar.update,
-                             backend=args.backend, address=args.address)
+                             _env(args, cfg.env), progress=bar.update,
+                             **_backend(args, cfg.workers))
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:
@@ -209,7 +241,7 @@ def _evaluate(args: argparse.Namespace) -> None:
     extra = [policy_agent(args.policy, args.policy_name)] if args.policy else []
     evaluate(args.profiles or None, [a.strip() for a in args.agents.split(",") if a.strip()],
              args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures,
-             cycle=args.cycle, extra_agents=extra)
+             cycle=args.cycle, extra_agents=extra, **_backend(args))
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -236,6 +268,24 @@ def _env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
                                                  f"{where}.n_levels)")
 
 
+def _backend_args(p: argparse.ArgumentParser, workers: str) -> None:
+    """--backend, --address and --workers of the commands that run on agents.backends."""
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where the work runs: local processes or Ray (the same bytes)")
+    p.add_argument("--address", help="with --backend ray: an existing cluster ('auto', "
+                                     "'ray://HOST:10001'); default: start a local instance")
+    p.add_argument("--workers", type=COUNT, help=f"local processes, or the CPUs of a local "
+                                                 f"Ray instance (default: {workers})")
+
+
+def _backend(args: argparse.Namespace, workers: int = 1) -> dict[str, Any]:
+    """The backend keywords of the command line (``workers`` when --workers is left out)."""
+    if args.address is not None and args.backend != "ray":
+        raise ValueError("--address: needs --backend ray")
+    return {"backend": args.backend, "address": args.address,
+            "workers": args.workers if args.workers is not None else workers}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="regen", description=__doc__)
@@ -247,6 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     _env_args(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    _backend_args(p, "1, this process")
     p.set_defaults(func=_reproduce)
     p = sub.add_parser("profiles", help="write random profiles to a JSON file")
     p.add_argument("--out", required=True, help="JSON file to write")
@@ -260,12 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of episodes (default: TrainConfig.dataset_episodes)")
     p.add_argument("--seed", type=INDEX,
                    help="profile seed, training split (default: TrainConfig.train_seed)")
-    p.add_argument("--workers", type=COUNT, help="DP processes, or the CPUs of a local Ray "
-                                                 "instance (default: TrainConfig.workers)")
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="where the DP runs: a local process pool or Ray (the same bytes)")
-    p.add_argument("--address", help="with --backend ray: an existing cluster ('auto', "
-                                     "'ray://HOST:10001'); default: start a local instance")
+    _backend_args(p, "TrainConfig.workers")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
     _env_args(p)
     p.set_defaults(func=_dataset)
@@ -336,7 +382,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     _env_args(p)
+    _backend_args(p, "1, this process")
     p.set_defaults(func=_evaluate)
+    p = sub.add_parser("sweep", help="the DP and the rules over a grid of parameter values "
+                                     "x profile sets: one table")
+    p.add_argument("--grid", action="append", type=_grid, required=True,
+                   metavar="PATH=V1,V2,...",
+                   help="values of a preset parameter, e.g. vehicle.mass_kg=1500,1800,2100 "
+                        "(repeatable: the grid is the product)")
+    p.add_argument("--profiles", action="append",
+                   help="a profile set: paper (the three scenarios), udds, hwfet, "
+                        "cycle:FILE.csv (braking events, cut again at each point) or a "
+                        "profile file (repeatable; default: paper)")
+    p.add_argument("--agents", help="comma-separated planners and rules (default: "
+                                    "dp,fixed_beta,max_front)")
+    p.add_argument("--out", required=True, help="output directory (sweep.json, sweep.csv)")
+    _env_args(p)
+    _backend_args(p, "1, this process")
+    p.set_defaults(func=_sweep)
     p = sub.add_parser("bench", help="speed as ratios to CartPole, measured here and now")
     p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
     p.add_argument("--vec-steps", type=COUNT, default=200, help="vector steps to time")

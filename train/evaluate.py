@@ -10,20 +10,19 @@ from typing import Any
 from agents.base import GuardedAgent, make_agent
 from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
-from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import Profile, load_profiles
 from regen_env.profiles.cycles import cycle_profiles, speed_trace
 from train.scoring import (
     cycle_table,
     cycle_total,
     dp_warning,
-    evaluate_profile,
     family_summary,
     family_table,
     summarize,
     summary_table,
     write_json_atomic,
 )
+from train.tasks import evaluate_profiles
 
 
 def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
@@ -31,7 +30,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
              env: EnvConfig | None = None, figures: bool = True,
              log: Callable[[str], None] = print,
              cycle: str | os.PathLike | None = None,
-             extra_agents: Sequence[Any] = ()) -> dict[str, Any]:
+             extra_agents: Sequence[Any] = (), backend: str = "local", workers: int = 1,
+             address: str | None = None) -> dict[str, Any]:
     """Run the agents; write results.json, traces.json and figures.
 
     Args:
@@ -49,6 +49,10 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
             ``cycle_total``, every agent's energy summed over the events.
         extra_agents: agents built elsewhere (a user's policy,
             :func:`agents.user_policy.policy_agent`), scored with the named ones.
+        backend: where the profiles run, a few a task (:func:`train.tasks.evaluate_profiles`):
+            ``"local"`` processes or ``"ray"``. The files are the same bytes on every backend.
+        workers: local processes (1: this one), or the CPUs of a local Ray instance.
+        address: with ``"ray"``, an existing cluster (``"auto"``); None starts one.
 
     Raises:
         ValueError: for no agents, a repeated or unknown agent, an output path that is
@@ -69,20 +73,21 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
         raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
     env = env or EnvConfig()
     profiles = _profiles(profiles_file, cycle, env)
-    envs = {True: RegenBrakingEnv(**env.to_dict()),
-            False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
+    model = env.model
     for prof in profiles:
-        envs[True].model.conditions(prof)  # reject bad payloads before any work
+        model.conditions(prof)  # reject bad payloads before any work
     agents = [*(make_agent(name, models_dir) for name in agent_names), *extra_agents]
     guarded = [a.name for a in agents if isinstance(a, GuardedAgent) and a.safeguard == "guard"]
     if guarded and env.max_level_step is not None:
         raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
                          f"limit (--no-rate-limit), got max_level_step={env.max_level_step}")
     _check_models(agents, env, models_dir)
-    entries, traces = [], {}
-    for prof in tqdm(profiles, desc="evaluate", unit="profile"):
-        entry, traces[prof.name] = evaluate_profile(envs, prof, agents)
-        entries.append(entry)
+    with tqdm(total=len(profiles), desc="evaluate", unit="profile") as bar:
+        done = evaluate_profiles(env, profiles, agent_names, models_dir, extra_agents,
+                                 backend=backend, workers=workers, address=address,
+                                 progress=bar.update)
+    entries = [entry for entry, _ in done]
+    traces = {entry["name"]: trace for entry, trace in done}
     results: dict[str, Any] = {
         "profiles": entries, "summary": summarize(entries),
         "families": family_summary(entries),

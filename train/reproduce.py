@@ -15,15 +15,16 @@ from typing import Any
 
 import numpy as np
 
+from agents.backends import map_chunks
 from agents.base import make_agent
 from dp_expert.baselines import FixedBeta
 from dp_expert.dp import DPSolver
 from dp_expert.rollout import controller_plan, replay
 from regen_env.config import EnvConfig
-from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile
 from train.scoring import evaluate_profile, format_table, summarize, write_json_atomic
+from train.tasks import rate_limited_envs
 
 PAPER_TABLE2 = {
     "paper_1": {"dp_kj": 586.952, "fixed_beta_kj": 570.334, "dp_kwh": 0.163,
@@ -46,24 +47,31 @@ REPRO_AGENTS = ("dp", "fixed_beta", "fixed_beta_free", "best_fixed_beta", "ideal
 """Agents of the reproduction, in table order."""
 
 
-def sensitivity(profiles: list[Profile], env: EnvConfig,
-                progress: Callable[[], None]) -> list[dict[str, Any]]:
-    """DP gain over fixed beta (same D, and without limit) for each D of SENSITIVITY_STEPS."""
-    rows = []
-    free = env.replace(max_level_step=None).model
-    for d in SENSITIVITY_STEPS:
-        model = env.replace(max_level_step=d).model
-        solver = DPSolver(model)
-        for prof in profiles:
-            dp = solver.solve(prof).predicted_j * 1e-3  # exactly its replayed energy
-            fixed = _energy_kj(model, prof, controller_plan(model, prof, FixedBeta(model)))
-            fixed_free = _energy_kj(free, prof, controller_plan(free, prof, FixedBeta(free)))
-            rows.append({"max_level_step": d, "profile": prof.name, "dp_kj": dp,
-                         "fixed_beta_kj": fixed, "fixed_beta_free_kj": fixed_free,
-                         "gain_pct": 100 * (dp / fixed - 1),
-                         "gain_vs_free_pct": 100 * (dp / fixed_free - 1)})
-            progress()
-    return rows
+def sensitivity(profiles: list[Profile], env: EnvConfig, progress: Callable[[], None],
+                backend: str = "local", workers: int = 1,
+                address: str | None = None) -> list[dict[str, Any]]:
+    """DP gain over fixed beta (same D, and without limit) for each D of SENSITIVITY_STEPS.
+
+    One task per (D, profile) on ``backend`` (:func:`agents.backends.map_chunks`), rows in
+    the order of D then profile.
+    """
+    tasks = [(env.to_dict(), d, prof.to_dict()) for d in SENSITIVITY_STEPS for prof in profiles]
+    return map_chunks(sensitivity_row, tasks, backend, workers, address,
+                      progress=lambda _: progress(),
+                      describe=lambda t: f"D = {t[1]}, profile {t[2]['name']}")
+
+
+def sensitivity_row(task: tuple[dict[str, Any], int | None, dict[str, Any]]) -> dict[str, Any]:
+    """One row of the sensitivity table: the DP and fixed beta on one profile at one D."""
+    env_dict, d, data = task
+    env, prof = EnvConfig.from_dict(env_dict), Profile.from_dict(data)
+    model, free = env.replace(max_level_step=d).model, env.replace(max_level_step=None).model
+    dp = DPSolver(model).solve(prof).predicted_j * 1e-3  # exactly its replayed energy
+    fixed = _energy_kj(model, prof, controller_plan(model, prof, FixedBeta(model)))
+    fixed_free = _energy_kj(free, prof, controller_plan(free, prof, FixedBeta(free)))
+    return {"max_level_step": d, "profile": prof.name, "dp_kj": dp,
+            "fixed_beta_kj": fixed, "fixed_beta_free_kj": fixed_free,
+            "gain_pct": 100 * (dp / fixed - 1), "gain_vs_free_pct": 100 * (dp / fixed_free - 1)}
 
 
 def _energy_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
@@ -71,19 +79,20 @@ def _energy_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float
 
 
 def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures: bool = True,
-              log: Callable[[str], None] = print) -> dict[str, Any]:
+              log: Callable[[str], None] = print, backend: str = "local", workers: int = 1,
+              address: str | None = None) -> dict[str, Any]:
     """Run the reproduction; write results.json, traces.json and figures into out_dir.
 
     ``env``: the car and levels (the default config by default; its profile is replaced
-    by the paper's scenarios).
+    by the paper's scenarios). ``backend``, ``workers``, ``address``: where the D sweep's
+    solves run (:func:`sensitivity`; the same results on every backend).
     """
     from tqdm import tqdm
 
     env = env or EnvConfig()
     max_level_step = env.max_level_step
     out = Path(out_dir)
-    envs = {True: RegenBrakingEnv(**env.to_dict()),
-            False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
+    envs = rate_limited_envs(env)
     agents = [make_agent(name) for name in REPRO_AGENTS]
     profiles = [paper_profile(s) for s in (1, 2, 3)]
     entries, traces = [], {}
@@ -93,7 +102,7 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
             entry, traces[prof.name] = evaluate_profile(envs, prof, agents, substeps=("dp",))
             entries.append(entry)
             bar.update()
-        sens = sensitivity(profiles, env, bar.update)
+        sens = sensitivity(profiles, env, bar.update, backend, workers, address)
     results = {"profiles": entries, "summary": summarize(entries),
                "sensitivity": sens, "max_level_step": max_level_step,
                "n_levels": env.n_levels, "env": env.to_dict(), "paper_table2": PAPER_TABLE2}
