@@ -18,6 +18,9 @@ markdown_extensions:
   - tables
   - admonition
   - pymdownx.superfences
+  - pymdownx.snippets:  # --8<-- includes a tested file (examples/) instead of a copy
+      base_path: [.]
+      check_paths: true
 validation:
   links:
     not_found: warn
@@ -41,6 +44,7 @@ nav:
       - Off the training distribution: generalisation.md
       - Reproducing the paper: reproduction.md
       - Speed: speed.md
+      - Past one machine (Ray): cluster.md
   - Experiment log:
       - 2026-12-13 learned agents: log/2026-12-13-learned-agents.md
       - 2026-12-15 physics: log/2026-12-15-physics.md

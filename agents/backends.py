@@ -8,12 +8,19 @@ workers) that die with their parent (:mod:`agents.workers`). ``"ray"``: Ray task
 ``workers`` CPUs) or an existing cluster (``address="auto"`` or ``"ray://host:10001"``); a
 task that fails is retried by Ray (:data:`RAY_RETRIES`), and a chunk that keeps failing is
 reported by the names of its profiles.
+
+Every worker (a pool process, a Ray task) runs its chunk on one thread
+(:func:`one_thread`): the physics kernel is numba-parallel and torch multi-threaded, so
+``workers`` processes each using every core would oversubscribe the machine (measured on 2
+cores: two pool workers of two threads each took 2.5 times as long as one process; see
+docs/cluster.md). Results do not depend on the thread count (every car is independent).
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
@@ -48,10 +55,32 @@ def map_chunks(fn: Callable[[T], R], chunks: Sequence[T], backend: str = "local"
         return _collect(map(fn, chunks), progress)
     # spawn, not fork: a parent that has run the kernel's threads (numba's parallel
     # layer) or torch's cannot be forked safely (the children crash)
-    with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent,
+    with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker,
                              initargs=(os.getpid(),),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
         return _collect(pool.map(fn, chunks), progress)
+
+
+def one_thread() -> None:
+    """Make this process's numba and torch run on one thread (a worker of several)."""
+    import numba
+
+    numba.set_num_threads(1)
+    os.environ["OMP_NUM_THREADS"] = "1"  # torch, if this process imports it later
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _pool_worker(parent: int) -> None:
+    """Initializer of a local pool's worker: one thread, and exit with the parent."""
+    die_with_parent(parent)
+    one_thread()
+
+
+def _on_one_thread(fn: Callable[[T], R], chunk: T) -> R:
+    """A Ray task: ``fn(chunk)`` on one thread (a worker may have run other tasks before)."""
+    one_thread()
+    return fn(chunk)
 
 
 def _collect(results: Iterable[R], progress: Callable[[R], None] | None) -> list[R]:
@@ -78,8 +107,8 @@ def _map_ray(fn: Callable[[T], R], chunks: Sequence[T], workers: int, address: s
             kwargs["num_cpus"] = workers
         ray.init(**kwargs)
     try:
-        task = ray.remote(max_retries=RAY_RETRIES, retry_exceptions=True)(fn)
-        refs = [task.remote(chunk) for chunk in chunks]
+        task: Any = ray.remote(max_retries=RAY_RETRIES, retry_exceptions=True)(_on_one_thread)
+        refs = [task.remote(fn, chunk) for chunk in chunks]
         index = {ref: i for i, ref in enumerate(refs)}
         results: list[Any] = [None] * len(refs)
         pending = list(refs)

@@ -16,3 +16,13 @@ if [ ! -f "$stamp" ]; then
   rm -f .venv/.installed-*
   touch "$stamp"
 fi
+# RLlib pins its own gymnasium, so its smoke test (tests/test_rllib.py) runs in a venv of its
+# own, pinned by constraints-rllib.txt. REGEN_NO_RLLIB=1 skips it (the test then skips).
+rstamp=".venv-rllib/.installed-$(cat pyproject.toml constraints-rllib.txt | sha256sum | cut -c1-16)"
+if [ -z "${REGEN_NO_RLLIB:-}" ] && [ ! -f "$rstamp" ]; then
+  [ -x .venv-rllib/bin/python ] || "$PY" -m venv .venv-rllib
+  .venv-rllib/bin/python -m pip install --quiet --upgrade pip
+  .venv-rllib/bin/python -m pip install --quiet -c constraints-rllib.txt -e ".[rllib]"
+  rm -f .venv-rllib/.installed-*
+  touch "$rstamp"
+fi

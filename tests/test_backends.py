@@ -120,3 +120,24 @@ def test_a_policy_that_cannot_travel_to_worker_processes_is_named(tmp_path: Path
     serial = evaluate(tmp_path / "p.json", ["fixed_beta"], tmp_path / "out", env=ENV,
                       figures=False, extra_agents=[closure], log=lambda _: None)
     assert set(serial["summary"]) == {"fixed_beta", "mine"}
+
+
+def _threads(_: int) -> tuple[int, str]:
+    import os
+
+    import numba
+
+    return numba.get_num_threads(), os.environ.get("OMP_NUM_THREADS", "")
+
+
+def test_every_worker_runs_on_one_thread(ray_local) -> None:
+    # two workers of all the cores each would oversubscribe the machine (docs/cluster.md)
+    assert map_chunks(_threads, [0, 1, 2], "local", workers=2) == [(1, "1")] * 3
+    assert map_chunks(_threads, [0, 1], "ray") == [(1, "1")] * 2
+
+
+def test_the_scaling_fit_recovers_a_line() -> None:
+    from train.bench_scaling import SIZES, _fit
+
+    fixed, per_episode = _fit((0.5 + SIZES[0] * 0.01, 0.5 + SIZES[1] * 0.01))
+    assert fixed == pytest.approx(0.5) and per_episode == pytest.approx(0.01)

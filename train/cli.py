@@ -245,9 +245,19 @@ def _evaluate(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
-    from train.bench import run_bench
+    if args.scaling:
+        import tempfile
 
-    res = run_bench(n_steps=args.steps, n_vec_steps=args.vec_steps, num_envs=args.num_envs)
+        from train.bench_scaling import format_scaling, run_scaling
+
+        with tempfile.TemporaryDirectory() as folder:
+            res = run_scaling(folder)
+        print(format_scaling(res))
+    else:
+        from train.bench import run_bench
+
+        res = run_bench(n_steps=args.steps, n_vec_steps=args.vec_steps,
+                        num_envs=args.num_envs)
     if args.json:
         from train.reproduce import write_json_atomic
 
@@ -404,6 +414,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
     p.add_argument("--vec-steps", type=COUNT, default=200, help="vector steps to time")
     p.add_argument("--num-envs", type=COUNT, default=256, help="vector env width")
+    p.add_argument("--scaling", action="store_true",
+                   help="instead: the backends' scaling (DP demonstrations serial, on the "
+                        "local pool and on Ray with 1 and 2 workers; Ray's per-task overhead)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_bench)
     return parser
