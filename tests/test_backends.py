@@ -47,6 +47,23 @@ def _fails_once(args: tuple[str, int]) -> int:
     return value * 10
 
 
+def _worker_dies_once(args: tuple[str, int]) -> int:
+    import os
+
+    marker, value = args
+    if value == 1 and not Path(marker).exists():
+        Path(marker).write_text("killed once")
+        os._exit(1)  # the worker process dies mid-task, as if killed
+    return value * 10
+
+
+def test_a_worker_killed_mid_task_is_replaced_and_nothing_is_lost(tmp_path: Path,
+                                                                  ray_local) -> None:
+    marker = str(tmp_path / "killed")
+    out = map_chunks(_worker_dies_once, [(marker, i) for i in range(4)], "ray")
+    assert out == [0, 10, 20, 30] and Path(marker).exists()
+
+
 def _always_fails(args: tuple[str, int]) -> int:
     raise RuntimeError(f"chunk {args[1]} is cursed")
 
