@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SNIPPET_PAGES = ("integrations.md", "index.md")
+SNIPPET_PAGES = ("integrations.md", "index.md", "agents.md", "generalisation.md")
+"""Every page with Python snippets but the dated logs (docs/log/), which record commands
+run against the files of their day (models, results) as they were run."""
 
 
 def test_readme_is_short() -> None:
