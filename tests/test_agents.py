@@ -740,7 +740,8 @@ def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path)
 
 def test_cli_env_options_reach_every_command(tmp_path: Path) -> None:
     # --preset and --param set the env of reproduce, dataset and evaluate (train: the config)
-    from train.cli import _env, build_parser
+    from train.cli import build_parser
+    from train.cli_options import env_from_args
 
     for cmd in (["reproduce", "--out", "o"], ["dataset", "--out", "d.npz"],
                 ["evaluate", "--profiles", "p.json", "--out", "o"], ["train", "--out", "o"]):
@@ -748,11 +749,11 @@ def test_cli_env_options_reach_every_command(tmp_path: Path) -> None:
                                           "vehicle.mass_kg=1800", "--param",
                                           "front_motor.efficiency_map_file=x.csv",
                                           "--no-rate-limit"])
-        env = _env(args, EnvConfig(params={"vehicle.mass_kg": 1700.0}))
+        env = env_from_args(args, EnvConfig(params={"vehicle.mass_kg": 1700.0}))
         assert env.preset == "paper_uncapped" and env.max_level_step is None
         assert env.params == {"vehicle.mass_kg": 1800, "front_motor.efficiency_map_file":
                               "x.csv"}
-    assert _env(build_parser().parse_args(["reproduce", "--out", "o"])) == EnvConfig()
+    assert env_from_args(build_parser().parse_args(["reproduce", "--out", "o"])) == EnvConfig()
 
 
 def test_a_policy_for_another_car_is_refused_naming_the_parameter(bc) -> None:

@@ -12,89 +12,19 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-
-def _env(args: argparse.Namespace, base: Any = None) -> Any:
-    """The env config of the command line: ``base`` (the defaults) with the options given."""
-    from regen_env.config import EnvConfig
-
-    env = base if base is not None else EnvConfig()
-    changes: dict[str, Any] = {}
-    if args.preset is not None:
-        changes["preset"] = args.preset
-    if args.n_levels is not None:
-        changes["n_levels"] = args.n_levels
-    if args.no_rate_limit:
-        changes["max_level_step"] = None
-    elif args.max_level_step is not None:
-        changes["max_level_step"] = args.max_level_step
-    if args.param:
-        changes["params"] = dict(env.params) | dict(args.param)
-    return env.replace(**changes) if changes else env
-
-
-def _integer(minimum: int) -> Any:
-    """An argparse type: an integer >= ``minimum`` (a count of 0 would do nothing)."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, "
-                                             f"got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-    return parse
-
-
-def _number(minimum: float, strict: bool = False) -> Any:
-    """An argparse type: a finite number >= ``minimum`` (> with ``strict``)."""
-    import math
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-        if value < minimum or (strict and value == minimum):
-            raise argparse.ArgumentTypeError(
-                f"must be {'>' if strict else '>='} {minimum:g}, got {value:g}")
-        return value
-    return parse
-
-
-COUNT, INDEX = _integer(1), _integer(0)
-"""A count (>= 1) and a seed or an optional number of rounds (>= 0)."""
-
-
-def _param(text: str) -> tuple[str, Any]:
-    """``PATH=VALUE`` of --param: VALUE as JSON (a number, true, null, a list) or a string."""
-    import json
-
-    path, sep, value = text.partition("=")
-    if not sep or not path.strip():
-        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, e.g. vehicle.mass_kg=1800, "
-                                         f"got {text!r}")
-    try:
-        return path.strip(), json.loads(value)
-    except ValueError:
-        return path.strip(), value
-
-
-def _grid(text: str) -> tuple[str, list[Any]]:
-    """``PATH=V1,V2,...`` of --grid: the values as JSON (numbers, true, null) or strings."""
-    import json
-
-    path, sep, values = text.partition("=")
-    if not sep or not path.strip() or not values.strip():
-        raise argparse.ArgumentTypeError(f"expected PATH=V1,V2,..., e.g. "
-                                         f"vehicle.mass_kg=1500,1800, got {text!r}")
-    try:
-        parsed = json.loads(f"[{values}]")
-    except ValueError:
-        parsed = [v.strip() for v in values.split(",")]
-    return path.strip(), parsed
+from train.cli_options import (
+    COUNT,
+    INDEX,
+    backend_args,
+    backend_from_args,
+    env_args,
+    env_from_args,
+    family_args,
+    family_settings,
+    given,
+    grid,
+    number,
+)
 
 
 def _sweep(args: argparse.Namespace) -> None:
@@ -107,48 +37,24 @@ def _sweep(args: argparse.Namespace) -> None:
         grid[path] = values
     agents = [a.strip() for a in args.agents.split(",") if a.strip()] if args.agents \
         else list(SWEEP_AGENTS)
-    sweep(args.out, grid, args.profiles or ["paper"], agents, env=_env(args),
-          **_backend(args))
+    sweep(args.out, grid, args.profiles or ["paper"], agents, env=env_from_args(args),
+          **backend_from_args(args))
 
 
 def _reproduce(args: argparse.Namespace) -> None:
     from train.reproduce import reproduce
 
-    reproduce(args.out, env=_env(args), figures=not args.no_figures, **_backend(args))
-
-
-def _family_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """``RandomProfileConfig`` fields from ``--families`` and ``--family-weights``."""
-    settings: dict[str, Any] = {}
-    if args.families:
-        settings["families"] = tuple(f.strip() for f in args.families.split(",") if f.strip())
-    if args.family_weights:
-        try:
-            settings["family_weights"] = tuple(float(w) for w in args.family_weights.split(","))
-        except ValueError as exc:
-            raise ValueError(f"--family-weights: comma-separated numbers, got "
-                             f"{args.family_weights!r}") from exc
-    return settings
-
-
-def _family_args(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--families", help=f"comma-separated families {what} "
-                   "(regen_env.profiles.ALL_FAMILIES)")
-    p.add_argument("--family-weights", help="comma-separated relative weights of --families")
+    reproduce(args.out, env=env_from_args(args), figures=not args.no_figures,
+              **backend_from_args(args))
 
 
 def _profiles(args: argparse.Namespace) -> None:
     from regen_env.profiles import RandomProfileConfig, random_profiles, save_profiles
 
-    config = RandomProfileConfig(**_family_settings(args))
+    config = RandomProfileConfig(**family_settings(args))
     save_profiles(args.out, random_profiles(args.n, args.seed, config))
     print(f"wrote {args.n} random profiles (seed {args.seed}; families "
           f"{', '.join(config.families)}) to {args.out}")
-
-
-def _given(**options: Any) -> dict[str, Any]:
-    """The options set on the command line; the rest keep their config class's default."""
-    return {k: v for k, v in options.items() if v is not None}
 
 
 def _dataset(args: argparse.Namespace) -> None:
@@ -157,12 +63,12 @@ def _dataset(args: argparse.Namespace) -> None:
     from agents.dataset import build_dataset, export_minari, load_dataset
     from train.pipeline import TrainConfig
 
-    cfg = dataclasses.replace(TrainConfig(), **_given(
+    cfg = dataclasses.replace(TrainConfig(), **given(
         dataset_episodes=args.episodes, train_seed=args.seed))
     with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
         path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed,
-                             _env(args, cfg.env), progress=bar.update,
-                             **_backend(args, cfg.workers))
+                             env_from_args(args, cfg.env), progress=bar.update,
+                             **backend_from_args(args, cfg.workers))
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:
@@ -175,7 +81,7 @@ def _bc(args: argparse.Namespace) -> None:
     from agents.policy import BCConfig, save_policy, train_bc
 
     demos = load_dataset(args.dataset)
-    config = dataclasses.replace(BCConfig(), **_given(
+    config = dataclasses.replace(BCConfig(), **given(
         epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
         dagger_rounds=args.dagger_rounds,
         q_temperature_kj=args.temperature_kj, target_loss=args.target_loss))
@@ -207,13 +113,13 @@ def _ppo(args: argparse.Namespace) -> None:
 
     init, meta = load_policy(args.init)
     pconf = policy_config(meta)
-    config = dataclasses.replace(PPOConfig(), **_given(
+    config = dataclasses.replace(PPOConfig(), **given(
         total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef,
         checkpoint_every=args.checkpoint_every))
-    split = dataclasses.replace(TrainConfig(), **_given(
+    split = dataclasses.replace(TrainConfig(), **given(
         validation_episodes=args.validation_episodes, validation_seed=args.validation_seed))
     env = checkpoint_env(meta, f"policy {args.init}")
-    families = _family_settings(args)
+    families = family_settings(args)
     if families:  # PPO's episodes and validation from another mixture, the same car
         env = env.replace(profile={"random": random_settings(env.generator) | families})
     validation = SelectionSplit.draw(env, split.validation_episodes, split.validation_seed)
@@ -229,7 +135,7 @@ def _train(args: argparse.Namespace) -> None:
     from train.pipeline import load_config, run_training
 
     config = load_config(args.config)
-    config = dataclasses.replace(config, env=_env(args, config.env))
+    config = dataclasses.replace(config, env=env_from_args(args, config.env))
     report = run_training(args.out, config, resume=args.resume)
     print(f"done in {report['seconds']:.0f} s; models in {args.out}")
 
@@ -240,8 +146,8 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     extra = [policy_agent(args.policy, args.policy_name)] if args.policy else []
     evaluate(args.profiles or None, [a.strip() for a in args.agents.split(",") if a.strip()],
-             args.out, models_dir=args.models, env=_env(args), figures=not args.no_figures,
-             cycle=args.cycle, extra_agents=extra, **_backend(args))
+             args.out, models_dir=args.models, env=env_from_args(args), figures=not args.no_figures,
+             cycle=args.cycle, extra_agents=extra, **backend_from_args(args))
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -264,38 +170,6 @@ def _bench(args: argparse.Namespace) -> None:
         write_json_atomic(Path(args.json), res)
 
 
-def _env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
-    """The env options; each left out keeps ``where``'s value."""
-    p.add_argument("--preset", help=f"parameter preset (default: {where}.preset)")
-    p.add_argument("--param", action="append", type=_param, metavar="PATH=VALUE",
-                   help="override a preset value, e.g. --param vehicle.mass_kg=1800 "
-                        "(repeatable)")
-    p.add_argument("--max-level-step", type=COUNT,
-                   help=f"rate limit D in levels per interval (default: "
-                        f"{where}.max_level_step, the paper's 3)")
-    p.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
-    p.add_argument("--n-levels", type=_integer(2), help=f"front torque levels N (default: "
-                                                 f"{where}.n_levels)")
-
-
-def _backend_args(p: argparse.ArgumentParser, workers: str) -> None:
-    """--backend, --address and --workers of the commands that run on agents.backends."""
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
-                   help="where the work runs: local processes or Ray (the same bytes)")
-    p.add_argument("--address", help="with --backend ray: an existing cluster ('auto', "
-                                     "'ray://HOST:10001'); default: start a local instance")
-    p.add_argument("--workers", type=COUNT, help=f"local processes, or the CPUs of a local "
-                                                 f"Ray instance (default: {workers})")
-
-
-def _backend(args: argparse.Namespace, workers: int = 1) -> dict[str, Any]:
-    """The backend keywords of the command line (``workers`` when --workers is left out)."""
-    if args.address is not None and args.backend != "ray":
-        raise ValueError("--address: needs --backend ray")
-    return {"backend": args.backend, "address": args.address,
-            "workers": args.workers if args.workers is not None else workers}
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="regen", description=__doc__)
@@ -305,15 +179,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("reproduce", help="the paper's three scenarios: DP vs baselines")
     p.add_argument("--out", required=True, help="output directory")
-    _env_args(p)
+    env_args(p)
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    _backend_args(p, "1, this process")
+    backend_args(p, "1, this process")
     p.set_defaults(func=_reproduce)
     p = sub.add_parser("profiles", help="write random profiles to a JSON file")
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--n", type=COUNT, default=64, help="number of profiles")
     p.add_argument("--seed", type=INDEX, default=3000, help="generator seed (3000: test split)")
-    _family_args(p, "to draw from (default: the four training families)")
+    family_args(p, "to draw from (default: the four training families)")
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")
@@ -321,23 +195,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of episodes (default: TrainConfig.dataset_episodes)")
     p.add_argument("--seed", type=INDEX,
                    help="profile seed, training split (default: TrainConfig.train_seed)")
-    _backend_args(p, "TrainConfig.workers")
+    backend_args(p, "TrainConfig.workers")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
-    _env_args(p)
+    env_args(p)
     p.set_defaults(func=_dataset)
     p = sub.add_parser("bc", help="behaviour cloning on a dataset")
     p.add_argument("--dataset", required=True, help="NPZ written by regen dataset")
     p.add_argument("--out", required=True, help="policy directory to write")
     p.add_argument("--epochs", type=COUNT, help="passes over the data (default: BCConfig.epochs)")
     p.add_argument("--seed", type=INDEX, help="torch seed (default: BCConfig.seed)")
-    p.add_argument("--off-path-weight", type=_number(0.0),
+    p.add_argument("--off-path-weight", type=number(0.0),
                    help="loss weight of the DP's off-path labels, 0: none "
                         "(default: 0 under a rate limit, 0.125 without one)")
     p.add_argument("--dagger-rounds", type=INDEX,
                    help="rounds of DAgger: label the states the policy visits on the "
                         "dataset's profiles with the DP's action values and refit "
                         "(default: 1 under a rate limit, 0 without one)")
-    p.add_argument("--temperature-kj", type=_number(0.0, strict=True),
+    p.add_argument("--temperature-kj", type=number(0.0, strict=True),
                    help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
                         "(default: BCConfig.q_temperature_kj)")
     p.add_argument("--target-loss", choices=("expected_regret", "cross_entropy"),
@@ -352,14 +226,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=COUNT,
                    help="environment steps (default: PPOConfig.total_timesteps)")
     p.add_argument("--seed", type=INDEX, help="seed (default: PPOConfig.seed)")
-    p.add_argument("--anchor-coef", type=_number(0.0),
+    p.add_argument("--anchor-coef", type=number(0.0),
                    help="weight of KL(BC || policy) in the loss, 0: none "
                         "(default: PPOConfig.anchor_coef)")
     p.add_argument("--validation-episodes", type=COUNT,
                    help="validation size (default: TrainConfig.validation_episodes)")
     p.add_argument("--validation-seed", type=INDEX,
                    help="validation seed (default: TrainConfig.validation_seed)")
-    _family_args(p, "PPO trains and validates on (default: the policy's generator)")
+    family_args(p, "PPO trains and validates on (default: the policy's generator)")
     p.add_argument("--checkpoint-every", type=COUNT,
                    help="environment steps between checkpoints (default: "
                         "PPOConfig.checkpoint_every)")
@@ -370,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")
     p.add_argument("--out", required=True, help="output directory (models, logs)")
     p.add_argument("--config", help="YAML file overriding the default TrainConfig")
-    _env_args(p, "the config's env")
+    env_args(p, "the config's env")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.set_defaults(func=_train)
     p = sub.add_parser("evaluate", help="agents on a profile file or a drive cycle's braking "
@@ -391,12 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="its name in results.json and the figures (default: policy)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    _env_args(p)
-    _backend_args(p, "1, this process")
+    env_args(p)
+    backend_args(p, "1, this process")
     p.set_defaults(func=_evaluate)
     p = sub.add_parser("sweep", help="the DP and the rules over a grid of parameter values "
                                      "x profile sets: one table")
-    p.add_argument("--grid", action="append", type=_grid, required=True,
+    p.add_argument("--grid", action="append", type=grid, required=True,
                    metavar="PATH=V1,V2,...",
                    help="values of a preset parameter, e.g. vehicle.mass_kg=1500,1800,2100 "
                         "(repeatable: the grid is the product)")
@@ -407,8 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", help="comma-separated planners and rules (default: "
                                     "dp,fixed_beta,max_front)")
     p.add_argument("--out", required=True, help="output directory (sweep.json, sweep.csv)")
-    _env_args(p)
-    _backend_args(p, "1, this process")
+    env_args(p)
+    backend_args(p, "1, this process")
     p.set_defaults(func=_sweep)
     p = sub.add_parser("bench", help="speed as ratios to CartPole, measured here and now")
     p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
