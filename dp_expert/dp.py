@@ -39,10 +39,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dp_expert.rollout import n_stages, replay, replay_many
+from dp_expert.rollout import n_stages, replay, replay_many, replay_outputs
+from regen_env import kernel as K
 from regen_env.jit import njit
 from regen_env.levels import feasible_range, kernel_max_step, reachable_levels
 from regen_env.model import VehicleModel
+from regen_env.powertrain import command_torque
 from regen_env.profiles import Profile
 
 INFEASIBLE_J = -1e18
@@ -152,6 +154,9 @@ class DPSolver:
             raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
         self.model = model
         self.max_iterations = max_iterations
+        row = model.base_row  # each level's command torque, as the kernel computes it
+        self._command_nm = np.array([command_torque(j, row[K.P_TLEV], int(row[K.P_NLEV]))
+                                     for j in range(model.n_levels)])
 
     def solve(self, profile: Profile, initial_level: int = 0,
               initial_plan: np.ndarray | None = None) -> DPResult:
@@ -190,11 +195,13 @@ class DPSolver:
         on the way if that stored more (a restart from a rival's trajectory must not end
         below the rival).
         """
-        states, energy = self.replay(profile, plan, initial_level)
+        states, trajectory = self._trajectory(profile, plan, initial_level)
+        energy = trajectory[1]
         best: DPResult | None = None
         seen: set[bytes] = {plan.tobytes()}
         for it in range(1, self.max_iterations + 1):
-            rewards = self.stage_rewards(profile, states, reach)  # along `plan`'s trajectory
+            # along `plan`'s trajectory, whose own cells the replay has simulated already
+            rewards = self.stage_rewards(profile, states, reach, trajectory)
             value, decision = backward(rewards, kernel_max_step(self.model.max_level_step))
             if not np.isfinite(value[0, initial_level]) or value[0, initial_level] <= \
                     INFEASIBLE_J / 2:
@@ -213,7 +220,8 @@ class DPSolver:
                 break
             seen.add(new_plan.tobytes())
             plan = new_plan
-            states, energy = self.replay(profile, plan, initial_level)
+            states, trajectory = self._trajectory(profile, plan, initial_level)
+            energy = trajectory[1]
         assert best is not None
         return dataclasses.replace(best, iterations=it)
 
@@ -247,16 +255,52 @@ class DPSolver:
         """Simulate a plan with the env's kernel (see :func:`dp_expert.rollout.replay`)."""
         return replay(self.model, profile, plan, initial_level)
 
-    def stage_rewards(self, profile: Profile, states: np.ndarray,
-                      reach: np.ndarray) -> np.ndarray:
+    def _trajectory(self, profile: Profile, plan: np.ndarray, initial_level: int
+                    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The plan's states, and its cells: :meth:`stage_rewards`' ``trajectory``.
+
+        Per stage the level applied, its battery energy [J] and front EM torque peak [N m].
+        """
+        states, outputs, applied = replay_outputs(self.model, profile, plan, initial_level)
+        return states, (applied, outputs[:, K.O_BATT].copy(), outputs[:, K.O_EMF_PEAK].copy())
+
+    def stage_rewards(self, profile: Profile, states: np.ndarray, reach: np.ndarray,
+                      trajectory: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                      ) -> np.ndarray:
         """R[k, j] for every reachable cell, batched over cells. Shape: (K, N).
 
         Every cell (k, j) is one branch (:meth:`regen_env.model.VehicleModel.branch`): level
         j applied from the trajectory's state at the start of stage k, the state rows
         gathered one chunk at a time (:meth:`~regen_env.model.VehicleModel.branch_energy`),
         so memory stays bounded on fine grids.
+
+        Cells that cannot differ are not simulated. The level acts on the physics only
+        through the allocator's front EM torque ``min(command, limits)``
+        (:func:`regen_env.powertrain.allocate`): from one state, every level whose command
+        is at least the largest front EM torque the stage's top reachable level got in any
+        substep (``kernel.O_EMF_PEAK``) follows exactly that level's substeps, so its
+        reward is the top level's, bit for bit (tested against simulating every cell).
+        The top cells are simulated first, or taken from ``trajectory`` (the levels the
+        replay that gave ``states`` applied, its energies and peaks per stage) where it
+        applied the top level. Under a rate limit few cells reach that torque (none
+        on the paper scenarios under D = 3); without one, 40-80 % do (docs/speed.md).
         """
+        top = reach.shape[1] - 1 - np.argmax(reach[:, ::-1], axis=1)  # top reachable level
+        top_kj, top_peak = np.empty(top.size), np.empty(top.size)
+        known = np.zeros(top.size, bool)
+        if trajectory is not None:
+            applied, energy, peaks = trajectory
+            known = applied == top
+            top_kj[known], top_peak[known] = energy[known], peaks[known]
+        todo = np.nonzero(~known)[0]
+        if todo.size:
+            top_kj[todo], top_peak[todo] = self.model.branch_outputs(profile, states, todo,
+                                                                     top[todo])
         ks, js = np.nonzero(reach)
+        same = self._command_nm[js] >= top_peak[ks]
         rewards = np.full(reach.shape, INFEASIBLE_J)
-        rewards[ks, js] = self.model.branch_energy(profile, states, ks, js)
+        rewards[ks[same], js[same]] = top_kj[ks[same]]
+        rest = ~same
+        rewards[ks[rest], js[rest]] = self.model.branch_energy(profile, states, ks[rest],
+                                                               js[rest])
         return rewards

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 
@@ -31,16 +32,30 @@ def replay(model: VehicleModel, profile: Profile, plan: Sequence[int] | np.ndarr
         (state rows at the start of each stage, shape (K, N_STATE); battery energy per
         stage [J], shape (K,)). Stages after the car stopped repeat its final state.
     """
+    states, outputs, _ = replay_outputs(model, profile, plan, initial_level)
+    return states, outputs[:, K.O_BATT].copy()
+
+
+def replay_outputs(model: VehicleModel, profile: Profile, plan: Sequence[int] | np.ndarray,
+                   initial_level: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`replay`, with every stage's whole output row and the level it applied.
+
+    Returns:
+        (state rows at the start of each stage, shape (K, N_STATE); output rows
+        (``kernel.O_*`` columns), shape (K, N_OUT); applied levels (the plan's, where the
+        rate limit allowed them), shape (K,)).
+    """
     batch = model.new_batch(1, profile.t_s.size)
     model.load(batch, 0, profile, initial_level)
     states = np.empty((len(plan), batch.state.shape[1]))
-    energy = np.zeros(len(plan))
+    outputs = np.zeros((len(plan), batch.out.shape[1]))
+    applied = np.empty(len(plan), np.int64)
     for k, level in enumerate(plan):
         states[k] = batch.state[0]
         batch.command[0] = level
         model.step(batch)
-        energy[k] = batch.energy_j[0]
-    return states, energy
+        outputs[k], applied[k] = batch.out[0], batch.applied[0]
+    return states, outputs, applied
 
 
 def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,

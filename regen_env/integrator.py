@@ -57,6 +57,7 @@ from regen_env.layout import (
     O_APPLIED,
     O_BATT,
     O_CUT,
+    O_EMF_PEAK,
     O_TEM_F,
     O_TEM_R,
     O_TFR_F,
@@ -145,6 +146,7 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     wf_pred, wr_pred = max(wf + dw, 0.0), max(wr + dw, 0.0)
     lim_f, lim_r = wheel_torque_limits(prm, wf_pred, wr_pred)
     em_f, fr_f, em_r, fr_r = allocate(t_cmd, m * z_app * g * rw, lo, hi, lim_f, lim_r)
+    acc[O_EMF_PEAK] = max(acc[O_EMF_PEAK], em_f)  # t_cmd acts only through em_f (and O_CUT)
     u_oc = open_circuit_voltage(prm, tables, st[S_SOC])
     scale = cap_charging(prm, tables, em_f, em_r, wf_pred, wr_pred, u_oc, st[S_SOC])
     cut_f, cut_r = em_f * (1.0 - scale), em_r * (1.0 - scale)

@@ -60,6 +60,7 @@ from regen_env.layout import (
     O_CUT,
     O_DEMAND_MET,
     O_DT,
+    O_EMF_PEAK,
     O_LEDGER,
     O_SPEED,
     O_STOPPED,
@@ -90,6 +91,7 @@ from regen_env.powertrain import (  # noqa: F401  (re-exported)
     allocate,
     cap_charging,
     charge_current,
+    command_torque,
     map_efficiency,
     motor_efficiency,
     motor_torque_limit,
@@ -128,6 +130,19 @@ def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
 
 
 @njit()
+def _roll_back(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarray) -> None:
+    """Restore the state and sums from before a trial substep, all but O_EMF_PEAK.
+
+    The peak covers every substep evaluated, the rolled-back trials too (they steer the
+    sweep, so a level that changes them changes the interval).
+    """
+    peak = out[O_EMF_PEAK]
+    st[:] = st0
+    out[:] = out0
+    out[O_EMF_PEAK] = peak
+
+
+@njit()
 def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarray,
                prm: np.ndarray, profile: np.ndarray, tables: np.ndarray, t_cmd: float,
                h_full: float, sub: np.ndarray) -> None:
@@ -145,8 +160,7 @@ def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
         if abs(f_hi) <= STOP_TOLERANCE * v_stop or hi - lo <= 1e-12:
             break
         h = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
-        st[:] = st0
-        out[:] = out0
+        _roll_back(st, st0, out, out0)
         substep(st, prm, profile, tables, t_cmd, h, out, sub)
         f = planar_speed(st) - v_stop
         if f > 0.0:
@@ -162,8 +176,7 @@ def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
         if abs(f) <= STOP_TOLERANCE * v_stop:
             return
     if planar_speed(st) > v_stop or hi != h_full:  # end on the bracket's stopped side
-        st[:] = st0
-        out[:] = out0
+        _roll_back(st, st0, out, out0)
         substep(st, prm, profile, tables, t_cmd, hi, out, sub)
 
 
@@ -197,7 +210,7 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
     n_lev = int(prm[P_NLEV])
     level = rate_limit(command[b], applied[b], n_lev, int(prm[P_DMAX]))
     applied[b] = level
-    t_cmd = level * prm[P_TLEV] / (n_lev - 1)
+    t_cmd = command_torque(level, prm[P_TLEV], n_lev)
     t_end = profile[0, int(prm[P_NPTS]) - 1]
     t0 = st[S_T]
     t1 = t0 + min(prm[P_DT_CTRL], t_end - t0)

@@ -113,7 +113,12 @@ O_ABS = 13
 """Fraction of the interval with the ABS releasing brake torque on an axle, in [0, 1]."""
 O_SPEED = 14
 """Planar speed of the centre of gravity at the end of the interval [m/s]."""
-O_LEDGER = 15
+O_EMF_PEAK = 15
+"""Largest front EM torque the allocator gave in any substep evaluated in the interval,
+before the charging cap [N m]: every level whose command torque is at least this one
+follows the same physics from the same state (:meth:`dp_expert.dp.DPSolver.stage_rewards`
+skips their cells)."""
+O_LEDGER = 16
 """First of the N_LEDGER ledger columns (kJ, cumulative), in LEDGER_KEYS order."""
 N_LEDGER = 17
 N_OUT = O_LEDGER + N_LEDGER

@@ -275,7 +275,7 @@ class VehicleModel:
             (battery energy of the interval [J], shape (B,); the states after it, (B, N_STATE)).
         """
         states = np.asarray(states, np.float64)
-        energy, after = self._branch(profile, states, None, levels, pedal, keep=True)
+        energy, after, _ = self._branch(profile, states, None, levels, pedal, keep=True)
         assert after is not None
         return energy, after
 
@@ -286,15 +286,24 @@ class VehicleModel:
         The DP's cells: their state rows are gathered one chunk at a time and the states
         after them are not kept, so memory stays bounded on fine grids. Shape: (B,).
         """
-        return self._branch(profile, np.asarray(states, np.float64),
-                            np.asarray(rows, np.int64), levels, None, keep=False)[0]
+        return self.branch_outputs(profile, states, rows, levels)[0]
+
+    def branch_outputs(self, profile: Profile, states: np.ndarray, rows: np.ndarray,
+                       levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`branch_energy` [J] and each branch's front EM torque peak [N m].
+
+        The peak is ``kernel.O_EMF_PEAK``. Shapes: (B,), (B,).
+        """
+        energy, _, peak = self._branch(profile, np.asarray(states, np.float64),
+                                       np.asarray(rows, np.int64), levels, None, keep=False)
+        return energy, peak
 
     def _branch(self, profile: Profile, states: np.ndarray, index: np.ndarray | None,
                 levels: np.ndarray, pedal: tuple[np.ndarray, np.ndarray] | None,
-                keep: bool) -> tuple[np.ndarray, np.ndarray | None]:
+                keep: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         levels = np.asarray(levels, np.int64)
         n_rows = levels.size
-        energy = np.empty(n_rows)
+        energy, peak = np.empty(n_rows), np.empty(n_rows)
         after = np.empty((n_rows, K.N_STATE)) if keep else None
         n_pts = max(profile.t_s.size, 2 if pedal is None else pedal[0].size)
         batch = self.new_batch(min(max(n_rows, 1), BRANCH_CHUNK), n_pts)
@@ -311,9 +320,10 @@ class VehicleModel:
             batch.command[:m] = levels[rows]
             self.step(batch)
             energy[rows] = batch.out[:m, K.O_BATT]
+            peak[rows] = batch.out[:m, K.O_EMF_PEAK]
             if after is not None:
                 after[rows] = batch.state[:m]
-        return energy, after
+        return energy, after, peak
 
     def observe(self, batch: Batch) -> None:
         """Fill batch.obs from the current state (at reset)."""

@@ -154,6 +154,12 @@ def charge_current(p_w: float, u_oc: float, r_chg: float) -> float:
 
 # --- section 2.4: allocator ---------------------------------------------------------------
 @njit()
+def command_torque(level: int, top_torque_nm: float, n_levels: int) -> float:
+    """The front EM torque a level commands [N m]: N levels from 0 to the top level's."""
+    return level * top_torque_nm / (n_levels - 1)
+
+
+@njit()
 def rate_limit(command: int, previous: int, n_levels: int, max_step: int) -> int:
     """Applied level: the command clamped to what may follow ``previous`` (eq. 27-28).
 
