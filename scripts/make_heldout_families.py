@@ -1,8 +1,10 @@
-"""Write data/heldout_families.json: 5 profiles of every shift family, never trained on.
+"""Write data/heldout_families.json: 5 profiles of every shift family, from seed 2026.
 
-The learned agents train on the generator's default families (regen_env.profiles.FAMILIES);
-this set draws only the shift families (regen_env.profiles.families), from seed 2026, so it
-shares no pedal shape, road or load distribution with the training mixture. Regenerate with
+The set draws only the shift families (regen_env.profiles.families). Since 2026-12-15
+``regen train`` learns from train.pipeline.TRAINING_FAMILIES, which include four of them
+(staircase, taps, easing, late_press: held-out profiles, not held-out families); descent,
+low_mu, noisy and payload share no pedal shape, road or load distribution with training
+(docs/generalisation.md reports them apart). Regenerate with
 ``python scripts/make_heldout_families.py`` (the file is kept in the repo so results stay
 comparable if the generator changes).
 """

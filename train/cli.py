@@ -187,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--n", type=COUNT, default=64, help="number of profiles")
     p.add_argument("--seed", type=INDEX, default=3000, help="generator seed (3000: test split)")
-    family_args(p, "to draw from (default: the four training families)")
+    family_args(p, "to draw from (default: the generator's four default families)")
     p.set_defaults(func=_profiles)
     p = sub.add_parser("dataset", help="DP demonstrations on random profiles (NPZ)")
     p.add_argument("--out", required=True, help="NPZ file to write")

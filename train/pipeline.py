@@ -37,15 +37,24 @@ from agents.ppo import PPOConfig, finetune
 from agents.selection import SelectionSplit
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.mappings import typed_value
+from regen_env.profiles import FAMILIES
+
+TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
+"""The generator families ``regen train`` learns from by default: the four default ones and
+four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload`` and the drive cycles
+stay out, so they are held out (docs/generalisation.md: without a rate limit this mixture
+lifted BC on those four from 99.52 to 99.63 % of the DP, worst 98.09 to 98.82 %)."""
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything ``regen train`` does, in one place."""
 
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(profile="random"))
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(
+        profile={"random": {"families": list(TRAINING_FAMILIES)}}))
     """The env the agents are trained for (car, levels, rate limit; its profile is the
-    generator PPO trains on). In YAML: ``env: {max_level_step: null, params: {...}}``."""
+    generator of the demonstrations, the selection split and PPO: :data:`TRAINING_FAMILIES`).
+    In YAML: ``env: {max_level_step: null, params: {...}}``."""
     dataset_episodes: int = 1200
     """DP-labelled random profiles in the demonstration dataset (1200 against 400 lifted
     the D = 3 BC from 99.2 % to 99.4 % of the DP on validation)."""
