@@ -173,6 +173,9 @@ def run_dp_bench(repeats: int = 5) -> dict[str, float]:
     res["dp_paper_s"] = float(np.median([s[0] for s in solves]))
     res["dp_paper_iterations"] = float(solves[0][2])
     res["dp_paper_ratio"] = res["dp_paper_s"] / res["episode_s"]
+    dp_solve_s(n, None)  # no rate limit: N levels each stage, most cells skipped (docs/dp.md)
+    res["dp_free_s"] = float(np.median([dp_solve_s(n, None)[0] for _ in range(repeats)]))
+    res["dp_free_ratio"] = res["dp_free_s"] / res["episode_s"]
     for n, k in ((500, 250), (2000, 1000)):
         sec, peak, its = fine_grid(n, k)
         res[f"fine_{n}x{k}_s"], res[f"fine_{n}x{k}_peak_mb"] = sec, peak
@@ -284,6 +287,8 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"{EnvConfig.max_level_step}: {res['dp_paper_s'] * 1e3:.1f} ms"
         f" ({res['dp_paper_iterations']:.0f} rounds) = {res['dp_paper_ratio']:.1f} episodes of "
         f"{res['episode_s'] * 1e3:.2f} ms (goal <= 5)",
+        f"DP, no rate limit : {EnvConfig.n_levels} levels x 20 intervals: "
+        f"{res['dp_free_s'] * 1e3:.1f} ms = {res['dp_free_ratio']:.1f} episodes",
         f"DP, fine grids    : 500 x 250: {res['fine_500x250_s']:.2f} s, "
         f"{res['fine_500x250_peak_mb']:.0f} MB peak, "
         f"{res['fine_500x250_ns_per_cell']:.2f} ns per K N (2D+1) per round; 2000 x 1000: "
