@@ -98,3 +98,19 @@ def test_a_policy_that_answers_nonsense_is_named() -> None:
     with pytest.raises(ValueError, match="policy 'silly': must return one integer level"):
         agent.act(obs, env)
     assert policy_agent(lambda obs: np.int64(5)).act(obs, env) == 5
+
+
+def half_front(obs: np.ndarray) -> int:
+    """A module-level policy: it pickles by reference, so worker processes can run it."""
+    return 112
+
+
+def test_evaluate_policy_in_worker_processes_writes_the_same_bytes(tmp_path: Path) -> None:
+    six = tmp_path / "six.json"
+    save_profiles(six, random_profiles(6, 3000))  # two tasks of train.tasks.EVALUATE_CHUNK
+    runs = {}
+    for workers in (1, 2):
+        evaluate_policy(half_front, six, tmp_path / f"w{workers}", agents=("dp",),
+                        figures=False, workers=workers)
+        runs[workers] = (tmp_path / f"w{workers}" / "results.json").read_bytes()
+    assert runs[1] == runs[2] and b'"policy"' in runs[1]

@@ -149,15 +149,19 @@ def _check_models(agents: list[Any], env: EnvConfig,
 def evaluate_policy(policy: Any, profiles: str | os.PathLike, out_dir: str | os.PathLike,
                     agents: Sequence[str] = ("dp", "fixed_beta", "max_front", "predictive"),
                     env: EnvConfig | None = None, name: str = "policy",
-                    figures: bool = True) -> dict[str, Any]:
+                    figures: bool = True, backend: str = "local", workers: int = 1,
+                    address: str | None = None) -> dict[str, Any]:
     """Score a policy of yours against the DP and the rules: ``results.json`` and figures.
 
     ``policy``: a callable ``obs -> level``, an object with SB3's ``predict`` (a trained
     model), or a spec string (``MODULE:NAME``, an SB3 ``FILE.zip``;
     :func:`agents.user_policy.policy_agent`). The results are those of ``regen evaluate``
-    with the policy as one more agent named ``name``.
+    with the policy as one more agent named ``name``; ``backend``, ``workers`` and
+    ``address`` as there (worker processes need a policy that pickles: a module-level
+    function or an SB3 model; Ray also sends closures).
     """
     from agents.user_policy import policy_agent
 
     return evaluate(profiles, list(agents), out_dir, env=env, figures=figures,
-                    extra_agents=[policy_agent(policy, name)])
+                    extra_agents=[policy_agent(policy, name)], backend=backend,
+                    workers=workers, address=address)
