@@ -273,7 +273,7 @@ class SimParams:
     substep_s: float = 0.05
     """Longest physics substep [s]. The implicit wheel update is stable at any value and
     substeps end at every pedal kink, so halving this one changes an episode's battery
-    energy by far less than 0.1 % (tests/test_physics.py); wheel lock-up is the exception
+    energy by far less than 0.1 % (tests/test_dynamics.py); wheel lock-up is the exception
     (first-order accurate, see docs/model.md)."""
     stop_speed_mps: float = 0.3
     """Below this speed the car counts as stopped and the episode terminates [m/s]."""

@@ -5,7 +5,7 @@ info dicts key by key (``VectorEnv._add_info``): ``infos[key]`` holds one entry 
 and ``infos["_" + key]`` says which sub-envs have that key this step; nested dicts are
 batched the same way, recursively. Entries of sub-envs without the key are zeros (``None``
 for strings). The native vector env builds that layout directly from its batch arrays, so
-its infos equal ``SyncVectorEnv``'s over the single env (``tests/test_env.py``).
+its infos equal ``SyncVectorEnv``'s over the single env (``tests/test_vector_env.py``).
 """
 
 from __future__ import annotations
