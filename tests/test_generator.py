@@ -1,0 +1,226 @@
+"""The random profile generator: determinism, the default families' shapes and ranges, any
+valid config gives valid profiles, bad configs are named."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from profile_helpers import _count_presses, _family
+
+from regen_env.profiles import (
+    FAMILIES,
+    MAX_STROKE_MM,
+    Profile,
+    RandomProfileConfig,
+    generator,
+    random_profile,
+    random_profiles,
+)
+
+# --- random generator ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def many() -> list[Profile]:
+    """Random profiles drawn from one generator, shared by the generator tests."""
+    rng = np.random.default_rng(1234)
+    return [random_profile(rng) for _ in range(240)]
+
+
+def test_same_seed_same_profiles():
+    """The same seed gives identical profiles, independent of n."""
+    a, b = random_profiles(12, seed=7), random_profiles(12, seed=7)
+    assert [p.name for p in a] == [f"random_7_{i}" for i in range(12)]
+    for pa, pb in zip(a, b, strict=True):
+        assert pa == pb
+        np.testing.assert_array_equal(pa.pedal_mm, pb.pedal_mm)
+    assert random_profiles(5, seed=7) == a[:5]
+
+
+def test_different_seed_different_profiles():
+    """Different seeds give different profiles."""
+    a, b = random_profiles(5, seed=1), random_profiles(5, seed=2)
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.v0_mps != pb.v0_mps
+        assert not np.array_equal(pa.t_s, pb.t_s) or not np.array_equal(pa.pedal_mm, pb.pedal_mm)
+
+
+def test_random_profile_depends_only_on_rng_state():
+    """random_profile is a pure function of the rng state."""
+    a = random_profile(np.random.default_rng(99), family="creep")
+    b = random_profile(np.random.default_rng(99), family="creep")
+    assert a == b
+
+
+def test_all_families_appear_and_fields_in_range(many):
+    """All families appear; strokes and conditions stay in range."""
+    cfg = RandomProfileConfig()
+    assert {_family(p) for p in many} == set(FAMILIES)
+    for p in many:
+        assert p.pedal_mm.min() >= 0.0 and p.pedal_mm.max() <= MAX_STROKE_MM
+        assert p.pedal_mm[0] == 0.0
+        assert cfg.duration_s[0] <= p.duration_s <= cfg.duration_s[1]
+        assert np.diff(p.t_s).max() <= cfg.sample_dt_s + 1e-12
+        for key in ("v0_mps", "mu", "load_kg", "grade_rad"):
+            low, high = getattr(cfg, key)
+            assert low <= getattr(p, key) <= high, key
+        assert p.steer_rad is None
+
+
+def test_emergency_reaches_55_mm_within_a_second(many):
+    """Emergency stops reach 55 mm within 1 s of the press start."""
+    emergencies = [p for p in many if _family(p) == "emergency"]
+    assert len(emergencies) > 20
+    for p in emergencies:
+        start = p.t_s[np.argmax(p.pedal_mm > 0.0)]
+        window = (p.t_s >= start) & (p.t_s <= start + 1.0)
+        assert p.pedal_mm[window].max() >= 55.0, p.name
+
+
+def test_press_release_has_several_presses(many):
+    """press_release profiles have at least two separate presses."""
+    cycles = [p for p in many if _family(p) == "press_release"]
+    assert len(cycles) > 20
+    for p in cycles:
+        assert _count_presses(p.pedal_mm) >= 2, p.name
+        x = p.pedal_mm
+        local_max = (x[1:-1] > x[:-2]) & (x[1:-1] >= x[2:]) & (x[1:-1] > 5.0)
+        assert local_max.sum() >= 2, p.name
+
+
+def test_press_release_releases_faster_than_presses():
+    """On average a release takes less time than a press."""
+    rng = np.random.default_rng(5)
+    shapes = [generator._press_release(rng, 10.0, 0.0) for _ in range(200)]
+    # Breakpoints: 0, onset, peak reached, hold end, back at 0, ... (first cycle only).
+    press = [t[2] - t[1] for t, _ in shapes]
+    release = [t[4] - t[3] for t, _ in shapes]
+    assert np.mean(release) < np.mean(press)
+
+
+def test_creep_is_light_and_ramp_hold_moderate(many):
+    """Creep stays light and ramp_hold below its peak range plus noise."""
+    for p in many:
+        family = _family(p)
+        if family == "creep":
+            assert p.pedal_mm.max() <= 12.0 + 3 * 0.6 * 3.0
+        elif family == "ramp_hold":
+            assert p.pedal_mm.max() <= 45.0 + 3 * 0.6 * 3.0
+
+
+def test_noise_is_present_but_small():
+    """The noise changes the stroke by at most its bound."""
+    quiet = RandomProfileConfig(noise_mm=0.0)
+    a = random_profile(np.random.default_rng(3), quiet, family="emergency")
+    b = random_profile(np.random.default_rng(3), family="emergency")
+    diff = b.pedal_mm - a.pedal_mm
+    assert np.any(diff != 0.0)
+    assert np.abs(diff).max() <= 3 * 0.6 + 1e-9
+    hold = a.pedal_mm == a.pedal_mm.max()
+    assert hold.sum() > 10  # clean emergency holds a flat peak
+
+
+def test_family_weights_and_forced_family():
+    """Family weights and a forced family choose the family."""
+    cfg = RandomProfileConfig(families=("creep", "emergency"), family_weights=(1.0, 0.0))
+    rng = np.random.default_rng(0)
+    assert {_family(random_profile(rng, cfg)) for _ in range(30)} == {"creep"}
+    assert _family(random_profile(rng, cfg, family="ramp_hold")) == "ramp_hold"
+    assert random_profile(rng, cfg, name="mine").name == "mine"
+    with pytest.raises(ValueError, match="family"):
+        random_profile(rng, cfg, family="panic")
+
+
+@given(seed=st.integers(0, 2**63 - 1), family=st.sampled_from((None, *FAMILIES)))
+@settings(max_examples=60, deadline=None)
+def test_any_seed_gives_a_valid_profile(seed, family):
+    """Any seed gives a valid profile that survives a dict round trip."""
+    cfg = RandomProfileConfig()
+    p = random_profile(np.random.default_rng(seed), cfg, family=family)
+    assert Profile.from_dict(p.to_dict()) == p
+    assert 0.0 <= p.pedal_mm.min() and p.pedal_mm.max() <= MAX_STROKE_MM
+    assert cfg.v0_mps[0] <= p.v0_mps <= cfg.v0_mps[1]
+    assert cfg.mu[0] <= p.mu <= cfg.mu[1]
+
+
+@given(
+    duration=st.tuples(st.floats(0.05, 30.0), st.floats(0.0, 30.0)),
+    dt=st.floats(0.01, 1.0),
+    noise=st.floats(0.0, 5.0),
+    seed=st.integers(0, 2**32),
+)
+@settings(max_examples=40, deadline=None)
+def test_any_valid_config_gives_valid_profiles(duration, dt, noise, seed):
+    """Any valid config gives valid profiles for every family."""
+    low, high = duration[0], duration[0] + duration[1]
+    cfg = RandomProfileConfig(duration_s=(low, high), sample_dt_s=dt, noise_mm=noise)
+    for family in FAMILIES:
+        p = random_profile(np.random.default_rng(seed), cfg, family=family)
+        assert p.pedal_mm.max() <= MAX_STROKE_MM and len(p.t_s) >= 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"duration_s": (5.0, 4.0)}, "duration_s"),
+        ({"duration_s": (0.0, 4.0)}, "duration_s"),
+        ({"duration_s": (1.0,)}, "duration_s"),
+        ({"v0_mps": (10.0, 70.0)}, "v0_mps"),
+        ({"mu": (0.0, 1.0)}, "mu"),
+        ({"mu": (0.5, "1")}, "mu"),
+        ({"load_kg": (-1.0, 10.0)}, "load_kg"),
+        ({"grade_rad": (-0.5, 0.0)}, "grade_rad"),
+        ({"sample_dt_s": 0.0}, "sample_dt_s"),
+        ({"sample_dt_s": np.nan}, "sample_dt_s"),
+        ({"noise_mm": -0.1}, "noise_mm"),
+        ({"families": ()}, "families"),
+        ({"families": ("creep", "panic")}, "families"),
+        ({"families": ("creep", "creep")}, "families"),
+        ({"families": "creep"}, "families"),
+        ({"family_weights": (1.0, 1.0)}, "family_weights"),
+        ({"family_weights": (1.0, -1.0, 1.0, 1.0)}, "family_weights"),
+        ({"family_weights": (0.0, 0.0, 0.0, 0.0)}, "family_weights"),
+    ],
+)
+def test_invalid_config(kwargs, field):
+    """An invalid config raises a ValueError naming the field."""
+    with pytest.raises(ValueError, match=field):
+        RandomProfileConfig(**kwargs)
+
+
+@pytest.mark.parametrize(("n", "seed"), [(-1, 0), (2, -1), (True, 0), (2, 1.5)])
+def test_random_profiles_rejects(n, seed):
+    """random_profiles needs non-negative int n and seed."""
+    with pytest.raises(ValueError):
+        random_profiles(n, seed)
+
+
+
+def test_generator_draws_pass_the_checked_constructor_unchanged() -> None:
+    # The generator builds its profiles unchecked (Profile.trusted): every draw must be
+    # one the checked constructor accepts and rebuilds equal, with read-only arrays.
+    from regen_env.profiles import ALL_FAMILIES
+
+    config = RandomProfileConfig(families=ALL_FAMILIES)
+    for profile in random_profiles(300, 17, config):
+        checked = Profile(profile.name, profile.t_s, profile.pedal_mm, profile.v0_mps,
+                          profile.mu, profile.grade_rad, profile.steer_rad, profile.load_kg,
+                          profile.family)
+        assert checked == profile
+        assert not profile.t_s.flags.writeable and not profile.pedal_mm.flags.writeable
+        assert profile.t_s.dtype == np.float64 == profile.pedal_mm.dtype
+
+
+@pytest.mark.parametrize("weights", [None, (1.0, 3.0, 0.5, 2.0)])
+def test_family_index_draws_what_generator_choice_draws(weights) -> None:
+    from regen_env.profiles.generator import _draw_index, _linspace
+
+    p = None if weights is None else np.asarray(weights) / sum(weights)
+    for seed in range(200):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        assert _draw_index(a, 4, weights) == int(b.choice(4, p=p))
+        assert a.random() == b.random()  # and leaves the stream where choice leaves it
+    for stop, n in ((6.0, 61), (13.37, 135), (0.3, 2)):
+        np.testing.assert_array_equal(_linspace(stop, n), np.linspace(0.0, stop, n))
