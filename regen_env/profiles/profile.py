@@ -203,7 +203,7 @@ class Profile:
         """A profile from values that are valid by construction, built without the checks.
 
         For the random generator, whose draws obey every rule of the checked constructor
-        (``tests/test_profiles.py`` checks that they pass it unchanged): the checks cost
+        (``tests/test_generator.py`` checks that they pass it unchanged): the checks cost
         more than the draw itself at every reset. The arrays are made read-only float64 as
         the checked path makes them; ``fields`` are the optional scalar fields.
         """
