@@ -79,7 +79,8 @@ def evaluate_tasks(env: EnvConfig, profiles: Sequence[Profile], names: Sequence[
                    extra_agents: Sequence[Any] = (), keep_traces: bool = True
                    ) -> list[EvaluateTask]:
     """The profiles cut into tasks of :data:`EVALUATE_CHUNK`, for :func:`evaluate_chunk`."""
-    models = None if models_dir is None else os.fspath(models_dir)
+    # absolute: a worker on another node resolves it from its own working directory
+    models = None if models_dir is None else os.path.abspath(models_dir)
     return [(env.to_dict(), tuple(names), models, tuple(extra_agents),
              [p.to_dict() for p in profiles[i:i + EVALUATE_CHUNK]], keep_traces)
             for i in range(0, len(profiles), EVALUATE_CHUNK)]
