@@ -158,3 +158,22 @@ def test_the_scaling_fit_recovers_a_line() -> None:
 
     fixed, per_episode = _fit((0.5 + SIZES[0] * 0.01, 0.5 + SIZES[1] * 0.01))
     assert fixed == pytest.approx(0.5) and per_episode == pytest.approx(0.01)
+
+
+def test_a_learned_agent_loads_in_ray_workers_from_a_relative_models_dir(
+        bc, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ray_local) -> None:
+    from agent_helpers import ENV as BC_ENV
+
+    from regen_env.profiles import random_profiles, save_profiles
+    from train.evaluate import evaluate
+
+    models = bc[2].parent  # a directory with bc/ in it, as regen train writes
+    monkeypatch.chdir(models.parent)
+    save_profiles(tmp_path / "p.json", random_profiles(5, 12))
+    written = []
+    for kw in ({}, {"backend": "ray"}):
+        out = tmp_path / f"out{len(kw)}"
+        evaluate(tmp_path / "p.json", ["dp", "bc"], out, models_dir=models.name, env=BC_ENV,
+                 figures=False, log=lambda _: None, **kw)
+        written.append(_results_bytes(out))
+    assert written[0] == written[1] and b'"bc"' in written[0][0]
