@@ -17,9 +17,10 @@ if [ ! -f "$stamp" ]; then
   touch "$stamp"
 fi
 # RLlib pins its own gymnasium, so its smoke test (tests/test_rllib.py) runs in a venv of its
-# own, pinned by constraints-rllib.txt. REGEN_NO_RLLIB=1 skips it (the test then skips).
+# own, pinned by constraints-rllib.txt: made with --rllib (test.sh passes it; run.sh does not
+# need it). REGEN_NO_RLLIB=1 skips it even then (the test then skips).
 rstamp=".venv-rllib/.installed-$(cat pyproject.toml constraints-rllib.txt | sha256sum | cut -c1-16)"
-if [ -z "${REGEN_NO_RLLIB:-}" ] && [ ! -f "$rstamp" ]; then
+if [ "${1:-}" = "--rllib" ] && [ -z "${REGEN_NO_RLLIB:-}" ] && [ ! -f "$rstamp" ]; then
   [ -x .venv-rllib/bin/python ] || "$PY" -m venv .venv-rllib
   .venv-rllib/bin/python -m pip install --quiet --upgrade pip
   .venv-rllib/bin/python -m pip install --quiet -c constraints-rllib.txt -e ".[rllib]"

@@ -18,7 +18,8 @@ PYTHON = ROOT / ".venv-rllib" / "bin" / "python"
 
 def _run(*args: str) -> list[dict]:
     if not PYTHON.exists():
-        pytest.skip("no .venv-rllib (scripts/setup_venv.sh makes it unless REGEN_NO_RLLIB=1)")
+        pytest.skip("no .venv-rllib (bash test.sh makes it, through scripts/setup_venv.sh --rllib, "
+                    "unless REGEN_NO_RLLIB=1)")
     proc = subprocess.run([str(PYTHON), str(ROOT / "examples" / "rllib_ppo.py"),
                            "--env-runners", "1", "--batch", "400", *args],
                           capture_output=True, text=True, timeout=600, check=False)

@@ -72,6 +72,8 @@ def test_the_cli_writes_the_table_for_a_grid(tmp_path: Path,
      "more than once"),
     (["--grid", "vehicle.mass_kg=1500", "--profiles", "nowhere.json"], "nowhere.json"),
     (["--grid", "vehicle.mass_kg=1500", "--address", "auto"], "needs --backend ray"),
+    (["--grid", "vehicle.mass_kg=1500", "--backend", "ray", "--address", "auto", "--workers",
+      "2"], "--workers: not with --address"),
 ])
 def test_bad_sweeps_exit_2_naming_the_culprit(tmp_path: Path, args: list[str], message: str,
                                              capsys: pytest.CaptureFixture[str]) -> None:

@@ -149,5 +149,8 @@ def backend_from_args(args: argparse.Namespace, workers: int = 1) -> dict[str, A
     """The backend keywords of the command line (``workers`` when --workers is left out)."""
     if args.address is not None and args.backend != "ray":
         raise ValueError("--address: needs --backend ray")
+    if args.address is not None and args.workers is not None:
+        raise ValueError("--workers: not with --address (a running cluster has the CPUs it "
+                         "has; --workers sizes a local instance)")
     return {"backend": args.backend, "address": args.address,
             "workers": args.workers if args.workers is not None else workers}
