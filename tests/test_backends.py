@@ -160,14 +160,15 @@ def test_the_scaling_fit_recovers_a_line() -> None:
     assert fixed == pytest.approx(0.5) and per_episode == pytest.approx(0.01)
 
 
-def test_a_learned_agent_loads_in_ray_workers_from_a_relative_models_dir(
+def test_a_learned_agent_from_a_relative_models_dir_scores_the_same_on_ray(
         bc, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ray_local) -> None:
     from agent_helpers import ENV as BC_ENV
 
     from regen_env.profiles import random_profiles, save_profiles
     from train.evaluate import evaluate
 
-    models = bc[2].parent  # a directory with bc/ in it, as regen train writes
+    models = bc[2].parent  # a directory with bc/ in it, as regen train writes; the driver
+    # loads the agent and it travels to the workers with its weights
     monkeypatch.chdir(models.parent)
     save_profiles(tmp_path / "p.json", random_profiles(5, 12))
     written = []

@@ -83,9 +83,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
                          f"limit (--no-rate-limit), got max_level_step={env.max_level_step}")
     _check_models(agents, env, models_dir)
     with tqdm(total=len(profiles), desc="evaluate", unit="profile") as bar:
-        done = evaluate_profiles(env, profiles, agent_names, models_dir, extra_agents,
-                                 backend=backend, workers=workers, address=address,
-                                 progress=bar.update)
+        done = evaluate_profiles(env, profiles, agents, backend=backend, workers=workers,
+                                 address=address, progress=bar.update)
     entries = [entry for entry, _ in done]
     traces = {entry["name"]: trace for entry, trace in done}
     results: dict[str, Any] = {

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.base import AGENT_NAMES, CONTROLLERS, PLANNERS
+from agents.base import AGENT_NAMES, CONTROLLERS, PLANNERS, make_agent
 from regen_env.atomic import atomic_write_text
 from regen_env.config import EnvConfig
 from regen_env.profiles import Profile, load_profiles, paper_profile
@@ -92,8 +92,8 @@ def sweep(out_dir: str | os.PathLike, grid: Mapping[str, Sequence[Any]],
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
         raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
     env = env or EnvConfig()
-    keys, tasks = _tasks(grid, sets, agents, env)
-    with tqdm(total=sum(len(t[4]) for t in tasks), desc="sweep", unit="profile") as bar:
+    keys, tasks = _tasks(grid, sets, [make_agent(name) for name in agents], env)
+    with tqdm(total=sum(len(t[2]) for t in tasks), desc="sweep", unit="profile") as bar:
         done = run_evaluate_tasks(tasks, backend, workers, address, progress=bar.update)
     entries: dict[tuple[int, str], list[dict[str, Any]]] = {}
     for key, chunk in zip(keys, done, strict=True):
@@ -126,7 +126,7 @@ def _check_agents(agents: Sequence[str]) -> None:
                              f"{', '.join(allowed)}")
 
 
-def _tasks(grid: Mapping[str, Sequence[Any]], sets: Sequence[str], agents: Sequence[str],
+def _tasks(grid: Mapping[str, Sequence[Any]], sets: Sequence[str], agents: Sequence[Any],
            env: EnvConfig) -> tuple[list[tuple[int, str]], list[EvaluateTask]]:
     """Every point's env (validated before any work) and its sets' tasks, with their keys."""
     keys: list[tuple[int, str]] = []

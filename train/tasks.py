@@ -1,14 +1,15 @@
 """The units of work ``regen evaluate``, ``reproduce`` and ``sweep`` hand to a backend.
 
-Each task is a plain tuple (picklable, so a spawned process or a Ray worker can run it)
-that rebuilds its env and agents from names, so the work runs the same on every backend
-and :func:`agents.backends.map_chunks` returns the results in the tasks' order: the files
-written from them are the same bytes whichever backend ran them (tested).
+Each task is a plain tuple (picklable, so a spawned process or a Ray worker can run it):
+the env as its config, the agents the driver built (a learned agent travels with its
+weights, so a worker needs no models directory of its own) and a chunk of profiles. The
+work runs the same on every backend and :func:`agents.backends.map_chunks` returns the
+results in the tasks' order: the files written from them are the same bytes whichever
+backend ran them (tested).
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -31,31 +32,27 @@ def rate_limited_envs(env: EnvConfig) -> dict[bool, RegenBrakingEnv]:
             False: RegenBrakingEnv(**env.replace(max_level_step=None).to_dict())}
 
 
-EvaluateTask = tuple[dict[str, Any], tuple[str, ...], "str | None", tuple[Any, ...],
-                     list[dict[str, Any]], bool]
-"""(env as ``EnvConfig.to_dict``, agent names, models directory, extra agent objects,
-profiles as ``Profile.to_dict``, whether to keep the traces)."""
+EvaluateTask = tuple[dict[str, Any], tuple[Any, ...], list[dict[str, Any]], bool]
+"""(env as ``EnvConfig.to_dict``, the agents, profiles as ``Profile.to_dict``, whether to
+keep the traces)."""
 
 
 def evaluate_chunk(task: EvaluateTask) -> list[tuple[dict[str, Any], dict[str, Any]]]:
     """Every agent on every profile of the task: (results.json entry, traces or {})."""
-    from agents.base import make_agent
     from train.scoring import evaluate_profile
 
-    env_dict, names, models_dir, extra, profiles, keep_traces = task
+    env_dict, agents, profiles, keep_traces = task
     envs = rate_limited_envs(EnvConfig.from_dict(env_dict))
-    agents = [*(make_agent(name, models_dir) for name in names), *extra]
     out = []
     for data in profiles:
-        entry, traces = evaluate_profile(envs, Profile.from_dict(data), agents)
+        entry, traces = evaluate_profile(envs, Profile.from_dict(data), list(agents))
         out.append((entry, traces if keep_traces else {}))
     return out
 
 
-def evaluate_profiles(env: EnvConfig, profiles: Sequence[Profile], names: Sequence[str],
-                      models_dir: str | os.PathLike | None = None,
-                      extra_agents: Sequence[Any] = (), keep_traces: bool = True,
-                      backend: str = "local", workers: int = 1, address: str | None = None,
+def evaluate_profiles(env: EnvConfig, profiles: Sequence[Profile], agents: Sequence[Any],
+                      keep_traces: bool = True, backend: str = "local", workers: int = 1,
+                      address: str | None = None,
                       progress: Callable[[int], None] | None = None
                       ) -> list[tuple[dict[str, Any], dict[str, Any]]]:
     """Every agent on every profile, in chunks of :data:`EVALUATE_CHUNK` on ``backend``.
@@ -65,23 +62,19 @@ def evaluate_profiles(env: EnvConfig, profiles: Sequence[Profile], names: Sequen
 
     Raises:
         ValueError: from :func:`agents.backends.map_chunks` (a chunk that kept failing is
-            named by its profiles), or extra agents that cannot be sent to worker processes.
+            named by its profiles), or an agent that cannot be sent to worker processes.
     """
-    if extra_agents and backend == "local" and workers > 1:
-        _check_picklable(extra_agents)
-    tasks = evaluate_tasks(env, profiles, names, models_dir, extra_agents, keep_traces)
+    tasks = evaluate_tasks(env, profiles, agents, keep_traces)
+    if backend == "local" and workers > 1:
+        _check_picklable(agents)
     done = run_evaluate_tasks(tasks, backend, workers, address, progress)
     return [result for chunk in done for result in chunk]
 
 
-def evaluate_tasks(env: EnvConfig, profiles: Sequence[Profile], names: Sequence[str],
-                   models_dir: str | os.PathLike | None = None,
-                   extra_agents: Sequence[Any] = (), keep_traces: bool = True
-                   ) -> list[EvaluateTask]:
+def evaluate_tasks(env: EnvConfig, profiles: Sequence[Profile], agents: Sequence[Any],
+                   keep_traces: bool = True) -> list[EvaluateTask]:
     """The profiles cut into tasks of :data:`EVALUATE_CHUNK`, for :func:`evaluate_chunk`."""
-    # absolute: a worker on another node resolves it from its own working directory
-    models = None if models_dir is None else os.path.abspath(models_dir)
-    return [(env.to_dict(), tuple(names), models, tuple(extra_agents),
+    return [(env.to_dict(), tuple(agents),
              [p.to_dict() for p in profiles[i:i + EVALUATE_CHUNK]], keep_traces)
             for i in range(0, len(profiles), EVALUATE_CHUNK)]
 
@@ -93,7 +86,7 @@ def run_evaluate_tasks(tasks: Sequence[EvaluateTask], backend: str = "local",
     """:func:`evaluate_chunk` on every task, on ``backend``; results in the tasks' order."""
     return map_chunks(evaluate_chunk, tasks, backend, workers, address,
                       progress=(lambda chunk: progress(len(chunk))) if progress else None,
-                      describe=lambda t: "profiles " + ", ".join(p["name"] for p in t[4]))
+                      describe=lambda t: "profiles " + ", ".join(p["name"] for p in t[2]))
 
 
 def _check_picklable(agents: Sequence[Any]) -> None:
