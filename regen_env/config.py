@@ -104,6 +104,11 @@ class EnvConfig:
         return self.source if isinstance(self.source, RandomProfileConfig) \
             else RandomProfileConfig()
 
+    @property
+    def reward_per_j(self) -> float:
+        """The reward of a joule stored in the battery: kJ times :attr:`reward_scale`."""
+        return 1e-3 * self.reward_scale
+
     def randomised(self) -> EnvConfig:
         """This config if it draws random profiles, else a copy with ``profile="random"``."""
         return self if isinstance(self.source, RandomProfileConfig) \

@@ -217,7 +217,7 @@ class RegenBrakingEnv(gym.Env):
         self.metadata = {**type(self).metadata,
                          "render_fps": 1.0 / self.config.model.preset.sim.control_interval_s}
         self._renderer = EpisodeRenderer() if self.render_mode else None
-        self._reward_per_j = 1e-3 * self.config.reward_scale
+        self._reward_per_j = self.config.reward_per_j  # a float: the step's hot path
         self.model = self.config.model
         self.action_type = action_type
         self.n_levels = self.model.n_levels

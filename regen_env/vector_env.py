@@ -152,7 +152,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         out = b.out
         terminated = out[:, K.O_STOPPED] > 0.0
         truncated = (out[:, K.O_TRUNC] > 0.0) & ~terminated
-        rewards = out[:, K.O_BATT] * (1e-3 * self.config.reward_scale)
+        rewards = out[:, K.O_BATT] * self.config.reward_per_j
         if frozen is not None:
             terminated &= ~frozen
             truncated &= ~frozen
