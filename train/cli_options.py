@@ -137,7 +137,9 @@ def env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
 
 def backend_args(p: argparse.ArgumentParser, workers: str) -> None:
     """--backend, --address and --workers of the commands that run on agents.backends."""
-    p.add_argument("--backend", choices=("local", "ray"), default="local",
+    from agents.backends import BACKENDS
+
+    p.add_argument("--backend", choices=BACKENDS, default="local",
                    help="where the work runs: local processes or Ray (the same bytes)")
     p.add_argument("--address", help="with --backend ray: an existing cluster ('auto', "
                                      "'ray://HOST:10001'); default: start a local instance")

@@ -13,6 +13,8 @@ from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
 from regen_env.profiles.cycles import cycle_profiles, speed_trace
 from train.scoring import (
+    check_out_dir,
+    check_unique,
     cycle_table,
     cycle_total,
     dp_warning,
@@ -66,11 +68,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     if not names:
         raise ValueError("agents: none given (a comma-separated list of agents.base."
                          "AGENT_NAMES, e.g. dp,fixed_beta)")
-    repeated = sorted({a for a in names if names.count(a) > 1})
-    if repeated:
-        raise ValueError(f"agents: {', '.join(repeated)} given more than once")
-    if Path(out_dir).exists() and not Path(out_dir).is_dir():
-        raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
+    check_unique("agents", names)
+    check_out_dir(out_dir)
     env = env or EnvConfig()
     profiles = _profiles(profiles_file, cycle, env)
     model = env.model

@@ -9,6 +9,8 @@ groups the entries by :func:`profile_family` for ``regen evaluate``.
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -178,6 +180,19 @@ def dp_warning(results: dict[str, Any]) -> str:
             f"sliding near the grip limit), so 'dp' there is the best plan found, not the "
             f"optimum, and % of DP is relative to it (results.json: dp_dominated; "
             f"docs/dp.md)")
+
+
+def check_unique(what: str, names: Sequence[str]) -> None:
+    """Refuse a list (agents, profile sets) that names an entry twice, naming the entries."""
+    repeated = sorted({n for n in names if list(names).count(n) > 1})
+    if repeated:
+        raise ValueError(f"{what}: {', '.join(repeated)} given more than once")
+
+
+def check_out_dir(out_dir: str | os.PathLike) -> None:
+    """Refuse an output directory that is an existing file."""
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

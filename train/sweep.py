@@ -24,7 +24,13 @@ from regen_env.atomic import atomic_write_text
 from regen_env.config import EnvConfig
 from regen_env.profiles import Profile, load_profiles, paper_profile
 from regen_env.profiles.cycles import STANDARD_CYCLES, cycle_profiles, speed_trace
-from train.scoring import format_table, summarize, write_json_atomic
+from train.scoring import (
+    check_out_dir,
+    check_unique,
+    format_table,
+    summarize,
+    write_json_atomic,
+)
 from train.tasks import EvaluateTask, evaluate_tasks, run_evaluate_tasks
 
 SWEEP_AGENTS = ("dp", "fixed_beta", "max_front")
@@ -86,19 +92,16 @@ def sweep(out_dir: str | os.PathLike, grid: Mapping[str, Sequence[Any]],
     if not sets:
         raise ValueError("sets: none given (paper, udds, hwfet, cycle:FILE.csv or a profile "
                          "file)")
-    if len(set(sets)) < len(sets):
-        raise ValueError(f"sets: {', '.join(sorted({s for s in sets if sets.count(s) > 1}))} "
-                         f"given more than once")
-    if Path(out_dir).exists() and not Path(out_dir).is_dir():
-        raise ValueError(f"out: {out_dir} is an existing file; --out is a directory")
+    check_unique("sets", sets)
+    check_out_dir(out_dir)
     env = env or EnvConfig()
-    keys, tasks = _tasks(grid, sets, [make_agent(name) for name in agents], env)
+    points = grid_points(grid)
+    keys, tasks = _tasks(points, sets, [make_agent(name) for name in agents], env)
     with tqdm(total=sum(len(t[2]) for t in tasks), desc="sweep", unit="profile") as bar:
         done = run_evaluate_tasks(tasks, backend, workers, address, progress=bar.update)
     entries: dict[tuple[int, str], list[dict[str, Any]]] = {}
     for key, chunk in zip(keys, done, strict=True):
         entries.setdefault(key, []).extend(entry for entry, _ in chunk)
-    points = grid_points(grid)
     rows = [{"params": points[i], "profile_set": name, "n_profiles": len(found),
              "summary": summarize(found)} for (i, name), found in entries.items()]
     results = {"grid": {k: list(v) for k, v in grid.items()}, "sets": list(sets),
@@ -115,9 +118,7 @@ def _check_agents(agents: Sequence[str]) -> None:
     allowed = PLANNERS + CONTROLLERS
     if not agents:
         raise ValueError(f"agents: none given (some of {', '.join(allowed)})")
-    repeated = sorted({a for a in agents if list(agents).count(a) > 1})
-    if repeated:
-        raise ValueError(f"agents: {', '.join(repeated)} given more than once")
+    check_unique("agents", agents)
     for name in agents:
         if name not in allowed:
             why = ("learned for one car; score it with regen evaluate"
@@ -126,13 +127,13 @@ def _check_agents(agents: Sequence[str]) -> None:
                              f"{', '.join(allowed)}")
 
 
-def _tasks(grid: Mapping[str, Sequence[Any]], sets: Sequence[str], agents: Sequence[Any],
+def _tasks(points: Sequence[dict[str, Any]], sets: Sequence[str], agents: Sequence[Any],
            env: EnvConfig) -> tuple[list[tuple[int, str]], list[EvaluateTask]]:
     """Every point's env (validated before any work) and its sets' tasks, with their keys."""
     keys: list[tuple[int, str]] = []
     tasks: list[EvaluateTask] = []
     loaded: dict[str, list[Profile]] = {}
-    for i, point in enumerate(grid_points(grid)):
+    for i, point in enumerate(points):
         try:
             point_env = env.replace(params=dict(env.params) | point)
             model = point_env.model
