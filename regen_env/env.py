@@ -281,8 +281,9 @@ class RegenBrakingEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         """The episode so far: an RGB frame (``"rgb_array"``) or a window (``"human"``).
 
-        In human mode the window is also redrawn after every reset and step. None without
-        a render mode (with Gymnasium's warning).
+        In human mode reset() and step() redraw the window (Gymnasium's convention), so
+        this returns None without drawing the same frame again. None without a render mode
+        (with Gymnasium's warning).
         """
         if self._renderer is None:
             gym.logger.warn("render() without a render_mode: pass render_mode='rgb_array' "
@@ -290,11 +291,9 @@ class RegenBrakingEnv(gym.Env):
             return None
         if self._batch is None:
             raise gym.error.ResetNeeded("call reset() before render()")
-        frame = self._renderer.frame()
         if self.render_mode == "human":
-            show_frame(frame)
-            return None
-        return frame
+            return None  # drawn by the reset or step that made the latest frame
+        return self._renderer.frame()
 
     def _record_frame(self, out: list[float] | None, battery_kj: float = 0.0) -> None:
         """Add the step just taken (or the reset's state, ``out`` None) to the renderer."""
