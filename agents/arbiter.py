@@ -48,7 +48,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from dp_expert.baselines import FixedBeta
-from dp_expert.rollout import n_stages
+from dp_expert.rollout import Decider, decider_plan
 from regen_env import kernel as K
 from regen_env.levels import feasible_levels
 from regen_env.model import Batch, VehicleModel
@@ -149,15 +149,28 @@ def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchControll
     Raises:
         ValueError: for a horizon below 1 or a policy level outside the model's levels.
     """
+    return decider_plan(model, profile, arbiter_decider(model, profile, policy, rules, horizon),
+                        initial_level)
+
+
+def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchController,
+                    rules: Sequence[BatchController] | None = None,
+                    horizon: int = HORIZON_INTERVALS) -> Decider:
+    """The arbiter's decision for the car of ``profile`` (:func:`arbitrated_plan`'s steps).
+
+    A :data:`dp_expert.rollout.Decider`, so another safeguard can run it
+    (:func:`agents.guard.guarded_decisions`).
+
+    Raises:
+        ValueError: for a horizon below 1; the decider raises for a policy level outside
+            the model's levels.
+    """
     if not (isinstance(horizon, int) and horizon >= 1):
         raise ValueError(f"horizon: must be an integer >= 1, got {horizon!r}")
     continuations = [policy, *(base_rules(model) if rules is None else rules)]
     demand_level = all_front(model)
-    car = model.new_batch(1, profile.t_s.size)
-    model.load(car, 0, profile, initial_level)
-    model.observe(car)
-    plan = np.empty(n_stages(model, profile), dtype=np.int64)
-    for k in range(plan.size):
+
+    def decide(car: Batch) -> int:
         obs = car.obs[0]
         wanted = int(policy(car.obs)[0])
         if not 0 <= wanted < model.n_levels:
@@ -167,10 +180,9 @@ def arbitrated_plan(model: VehicleModel, profile: Profile, policy: BatchControll
         value = _values(model, profile, car, levels, continuations, horizon)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
         aim = min(wanted, int(demand_level(car.obs)[0]))
-        car.command[0] = levels[near[np.argmin(np.abs(levels[near] - aim))]]
-        model.step(car)
-        plan[k] = car.applied[0]
-    return plan
+        return int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
+
+    return decide
 
 
 def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,

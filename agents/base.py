@@ -24,6 +24,7 @@ from dp_expert.baselines import (
     predictive_plan,
 )
 from dp_expert.dp import DPSolver
+from dp_expert.rollout import Decider, decider_plan
 from regen_env import kernel as K
 from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
@@ -34,9 +35,11 @@ PLANNERS = ("dp", "greedy", "best_fixed_beta", "predictive")
 the closed-loop run of a controller that uses only the pedal up to now (``predictive_plan``)."""
 CONTROLLERS = ("fixed_beta", "fixed_beta_free", "ideal_beta", "max_front")
 LEARNED = ("bc", "ppo", "ppo_scratch")
-GUARDED = ("bc_guarded", "ppo_guarded", "max_front_guarded")
+GUARDED = ("bc_guarded", "ppo_guarded", "max_front_guarded", "bc_rollout_guarded",
+           "ppo_rollout_guarded")
 """An agent behind the baseline guard (:mod:`agents.guard`), which keeps it at or above
-fixed beta; no rate limit only."""
+fixed beta on the guard's pedal scenarios; any rate limit. ``*_rollout_guarded``: the
+rollout arbiter's decisions, guarded."""
 ROLLOUT = ("bc_rollout", "ppo_rollout")
 """A learned agent behind the rollout arbiter (:mod:`agents.arbiter`): at every interval the
 level whose simulated future, continued by the policy, max_front or fixed beta on causal
@@ -126,16 +129,16 @@ class GuardedAgent:
     """A causal agent behind a safeguard: the baseline guard or the rollout arbiter.
 
     At reset the safeguard runs the inner agent in closed loop on the episode's car, reading
-    the pedal only up to each decision (:func:`agents.guard.guarded_plan`,
+    the pedal only up to each decision (:func:`agents.guard.guarded_decisions`,
     :func:`agents.arbiter.arbitrated_plan`), and the episode then replays the levels it
-    applied.
+    applied. The guard can run an arbiter (``bc_rollout_guarded``): it guards the arbiter's
+    decisions.
     """
 
     name: str
     inner: Agent
     safeguard: str = "guard"
-    """``"guard"`` (no rate limit only: reset raises under one) or ``"rollout"`` (a learned
-    inner agent)."""
+    """``"guard"`` (any inner agent) or ``"rollout"`` (a learned inner agent)."""
     rate_limited: bool = True
     """It runs in the evaluation's env."""
     _plan: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -147,30 +150,39 @@ class GuardedAgent:
         return getattr(self.inner, "meta", None)
 
     def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
-        """Run the inner agent behind the safeguard.
-
-        Raises:
-            ValueError: the guard under a rate limit (it needs ``max_level_step=None``).
-        """
-        self.inner.reset(env, profile)
+        """Run the inner agent behind the safeguard."""
         if self.safeguard == "rollout":
-            from agents.arbiter import arbitrated_plan, policy_controller
-
-            inner: Any = self.inner
-            self._plan = arbitrated_plan(env.model, profile,
-                                         policy_controller(inner.policy, inner.coding))
+            self._plan = decider_plan(env.model, profile, self.decider(env, profile))
         else:
-            from agents.guard import guarded_plan
+            from agents.guard import guarded_decisions
 
-            self._plan = guarded_plan(env.model, profile,
-                                      lambda obs: self.inner.act(obs, env))
+            self._plan = guarded_decisions(env.model, profile,
+                                           _decider(self.inner, env, profile),
+                                           what=self.inner.name)
         self._k = 0
+
+    def decider(self, env: RegenBrakingEnv, profile: Profile) -> Decider:
+        """The arbiter's decisions over the inner learned policy, for ``profile``'s car."""
+        from agents.arbiter import arbiter_decider, policy_controller
+
+        inner: Any = self.inner
+        inner.reset(env, profile)
+        return arbiter_decider(env.model, profile,
+                               policy_controller(inner.policy, inner.coding))
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
         """The guarded run's next level."""
         level = int(self._plan[self._k])
         self._k += 1
         return level
+
+
+def _decider(agent: Agent, env: RegenBrakingEnv, profile: Profile) -> Decider:
+    """``agent``'s decisions for the guard: an arbiter's own, or ``act`` on the observation."""
+    if isinstance(agent, GuardedAgent) and agent.safeguard == "rollout":
+        return agent.decider(env, profile)
+    agent.reset(env, profile)
+    return lambda car: agent.act(car.obs[0], env)
 
 
 def _best_beta_plan(model: VehicleModel, profile: Profile) -> np.ndarray:

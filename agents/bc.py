@@ -232,6 +232,9 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             opt.zero_grad()
             loss.backward()
             opt.step()
+        if log is None and epoch + 1 < config.epochs:
+            continue  # the scores are a prediction pass over every transition: only the
+            # last epoch's are returned, so they are computed for the others only to log
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),
                    **_scores(policy, demos, coding, table_kj)}

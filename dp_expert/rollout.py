@@ -12,11 +12,16 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
+from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import Profile
 
 Controller = Callable[[np.ndarray], int]
 """Maps one observation (the env's layout) to a commanded level."""
+
+Decider = Callable[[Batch], int]
+"""Maps the car (a batch of one: its state, applied level and observation) to a commanded
+level. A :data:`Controller` reads the observation only; a safeguard that simulates ahead
+(:func:`agents.arbiter.arbiter_decider`) reads the state as well."""
 
 
 def n_stages(model: VehicleModel, profile: Profile) -> int:
@@ -81,12 +86,18 @@ def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,
 def controller_plan(model: VehicleModel, profile: Profile, controller: Controller,
                     initial_level: int = 0) -> np.ndarray:
     """Run a closed-loop controller in the kernel; return the applied levels. Shape: (K,)."""
+    return decider_plan(model, profile, lambda car: controller(car.obs[0]), initial_level)
+
+
+def decider_plan(model: VehicleModel, profile: Profile, decide: Decider,
+                 initial_level: int = 0) -> np.ndarray:
+    """:func:`controller_plan` for a :data:`Decider`. Shape: (K,)."""
     batch = model.new_batch(1, profile.t_s.size)
     model.load(batch, 0, profile, initial_level)
     model.observe(batch)
     plan = np.empty(n_stages(model, profile), dtype=np.int64)
     for k in range(plan.size):
-        batch.command[0] = controller(batch.obs[0])
+        batch.command[0] = decide(batch)
         model.step(batch)
         plan[k] = batch.applied[0]
     return plan

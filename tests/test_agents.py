@@ -47,12 +47,14 @@ def test_every_baseline_agent_runs_and_dp_is_best() -> None:
                 make_agent(name)
             continue
         agent = make_agent(name)
-        guarded = name in GUARDED  # the guard runs without a rate limit only
-        scores[name] = run_episode(env if agent.rate_limited and not guarded else free,
-                                   prof, agent)[0]["battery_kj"]
+        scores[name] = run_episode(env if agent.rate_limited else free, prof,
+                                   agent)[0]["battery_kj"]
     for name, kj in scores.items():
-        if name != "fixed_beta_free" and name not in GUARDED:  # those have no limit
+        if name != "fixed_beta_free":  # it has no limit
             assert kj <= scores["dp"] * (1 + 2e-3), name
+    for name in GUARDED:  # the guard, under the rate limit, at or above fixed beta
+        if name in scores:
+            assert scores[name] >= scores["fixed_beta"], name
     with pytest.raises(ValueError, match="unknown"):
         make_agent("nope")
 
@@ -197,14 +199,15 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
     save_profiles(profiles, random_profiles(2, 3000))
     out = tmp_path / "eval"
     proc = _run_cli("evaluate", "--profiles", str(profiles), "--agents",
-                    "dp,fixed_beta,fixed_beta_free,greedy,bc,ppo,ppo_rollout", "--models",
+                    "dp,fixed_beta,fixed_beta_free,greedy,bc,ppo,ppo_rollout,ppo_rollout_guarded",
+                    "--models",
                     str(tiny_training), "--out", str(out))
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads((out / "results.json").read_text())
     validate_results(data)
     assert len(data["profiles"]) == 2
     assert set(data["summary"]) == {"dp", "fixed_beta", "fixed_beta_free", "greedy", "bc",
-                                    "ppo", "ppo_rollout"}
+                                    "ppo", "ppo_rollout", "ppo_rollout_guarded"}
     assert set(ROLLOUT) == {"bc_rollout", "ppo_rollout"}
     assert data["summary"]["dp"]["pct_of_dp_min"] == pytest.approx(100.0)
     assert (out / "energy_pct_of_dp.png").exists() and (out / "energy_kj.png").exists()

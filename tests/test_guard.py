@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import agents.guard as guard
 from agents.base import GuardedAgent, make_agent, run_episode
 from agents.guard import PEDAL_ENDS_MM, _safe_choice, guarded_plan, scenario_ends_mm
 from dp_expert.baselines import FixedBeta, controller_plan, replay
+from dp_expert.rollout import decider_plan, replay_outputs
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
@@ -19,7 +21,14 @@ from regen_env.params import get_preset
 from regen_env.profiles import Profile, random_profiles, save_profiles
 
 FREE = VehicleModel(get_preset("paper"), 225, None)
+D3 = VehicleModel(get_preset("paper"), 225, 3)
 TOP = FREE.n_levels - 1
+
+# A light hold from rest: under D = 3 the first 3 levels above fixed beta's cost about 330 J
+# in the first interval (the front motor is poor at this torque), which ramping on to the
+# top level wins back tenfold over the hold (max_front 77.4 kJ, fixed beta 74.1 kJ).
+LIGHT_HOLD = Profile("light_hold", np.array([0.0, 0.5, 8.0]), np.array([0.0, 4.0, 4.0]),
+                     v0_mps=18.4, mu=0.8)
 
 # Profiles on which always braking the front axle at the top level (max_front) stores less
 # than fixed beta: low friction, where the front axle alone is held back by its adhesion
@@ -65,13 +74,87 @@ def test_guard_lets_safe_choices_through() -> None:
         controller_plan(FREE, profile, FixedBeta(FREE)), profile) + 10.0
 
 
-def test_guarding_fixed_beta_changes_nothing() -> None:
+@pytest.mark.parametrize("model", [FREE, D3], ids=["no_limit", "D3"])
+def test_guarding_fixed_beta_changes_nothing(model: VehicleModel) -> None:
     # The car and its shadow then drive identically: a gain of exactly zero in every
     # scenario, so fixed beta's level is always safe and always applied.
     for profile in random_profiles(3, 21):
-        baseline = FixedBeta(FREE)
-        np.testing.assert_array_equal(guarded_plan(FREE, profile, baseline),
-                                      controller_plan(FREE, profile, baseline))
+        baseline = FixedBeta(model)
+        np.testing.assert_array_equal(guarded_plan(model, profile, baseline),
+                                      controller_plan(model, profile, baseline))
+
+
+def _brute_force_gain_j(level: int, intent: int, exit_after: int) -> float:
+    """The guard's gain at t = 0 of LIGHT_HOLD under D = 3, from two whole replays."""
+    baseline = FixedBeta(D3)
+    stage = [0]
+
+    def deviate(car) -> int:  # level, then intent for exit_after intervals, then return
+        stage[0] += 1
+        if stage[0] == 1:
+            return level
+        return intent if stage[0] <= 1 + exit_after else baseline(car.obs[0])
+
+    plan = decider_plan(D3, LIGHT_HOLD, deviate)
+    _, out, applied = replay_outputs(D3, LIGHT_HOLD, plan)
+    _, out_b, applied_b = replay_outputs(D3, LIGHT_HOLD,
+                                         controller_plan(D3, LIGHT_HOLD, baseline))
+    gain = out[0, K.O_BATT] - out_b[0, K.O_BATT]
+    for t in range(1, plan.size):  # until both apply the same level, after the exit
+        if t > exit_after and applied[t] == applied_b[t]:
+            break
+        gain += out[t, K.O_BATT] - out_b[t, K.O_BATT]
+    return float(gain)
+
+
+def test_rate_limited_gains_equal_replays_by_brute_force() -> None:
+    # LIGHT_HOLD's pedal is the guard's 4 mm scenario at t = 0 (reached in the first
+    # interval, then held), so the guard's gain there is two replays' difference, counted
+    # to the return and maximised over the exit times.
+    car = D3.new_batch(1, LIGHT_HOLD.t_s.size)
+    shadow = D3.new_batch(1, LIGHT_HOLD.t_s.size)
+    for cars in (car, shadow):
+        D3.load(cars, 0, LIGHT_HOLD)
+        D3.observe(cars)
+    levels = np.arange(0, 4)
+    n_left = int(np.ceil(LIGHT_HOLD.duration_s / 0.5))
+    gain = guard._scenario_gains(D3, LIGHT_HOLD, car, shadow, levels, TOP, FixedBeta(D3),
+                                 n_left)
+    row = int(np.flatnonzero(scenario_ends_mm(car.obs[0], 0.5) == 4.0)[0])
+    expected = [max(_brute_force_gain_j(lv, TOP, e) for e in guard.EXIT_INTERVALS)
+                for lv in levels]
+    np.testing.assert_allclose(gain[row], expected, rtol=1e-9, atol=1e-6)
+    assert expected[3] > 0.0 > _brute_force_gain_j(3, TOP, 0)  # the exit is what pays
+
+
+def test_exits_let_a_paying_ramp_through(monkeypatch: pytest.MonkeyPatch) -> None:
+    fixed = _kj(D3, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)), LIGHT_HOLD)
+    ramp = _kj(D3, controller_plan(D3, LIGHT_HOLD, _max_front), LIGHT_HOLD)
+    guarded = _kj(D3, guarded_plan(D3, LIGHT_HOLD, _max_front), LIGHT_HOLD)
+    assert fixed + 3.0 < ramp  # the premise
+    assert fixed + 3.0 < guarded <= ramp
+    monkeypatch.setattr(guard, "EXIT_INTERVALS", (0,))  # return at once: no ramp is safe
+    np.testing.assert_array_equal(guarded_plan(D3, LIGHT_HOLD, _max_front),
+                                  controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)))
+
+
+def test_the_guard_runs_the_arbiter_under_a_rate_limit() -> None:
+    # The arbiter decides from the car's state (a Decider); behind the guard its levels
+    # stay at or above fixed beta's energy on the light hold.
+    from agents.arbiter import arbiter_decider
+    from agents.guard import guarded_decisions
+
+    def top(obs: np.ndarray) -> np.ndarray:
+        return np.full(obs.shape[0], TOP, np.int64)
+
+    fixed = _kj(D3, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)), LIGHT_HOLD)
+    guarded = guarded_decisions(D3, LIGHT_HOLD, arbiter_decider(D3, LIGHT_HOLD, top))
+    assert _kj(D3, guarded, LIGHT_HOLD) >= fixed
+    assert np.all(np.abs(np.diff(np.r_[0, guarded])) <= 3)  # the rate limit holds
+
+
+def _kj(model: VehicleModel, plan: np.ndarray, profile: Profile) -> float:
+    return float(replay(model, profile, plan)[1].sum()) / 1e3
 
 
 def test_guard_never_reads_the_future_pedal() -> None:
@@ -126,27 +209,22 @@ def test_scenario_ends_by_hand() -> None:
     assert scenario_ends_mm(obs, 0.5)[1] == 80.0  # clamped to the stroke
 
 
-def test_guard_refuses_a_rate_limit(tmp_path: Path) -> None:
-    limited = VehicleModel(get_preset("paper"), 225, 3)
-    with pytest.raises(ValueError, match="max_level_step"):
-        guarded_plan(limited, LOSING[0], _max_front)
+def test_guard_rejects_bad_input_and_runs_under_a_rate_limit(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="loss_factor"):
         guarded_plan(FREE, LOSING[0], _max_front, loss_factor=0.9)
     with pytest.raises(ValueError, match=r"controller: level 225 .*'low_mu'.*\[0, 224\]"):
-        guarded_plan(FREE, LOSING[0], lambda obs: TOP + 1)
+        guarded_plan(D3, LOSING[0], lambda obs: TOP + 1)
     from train.evaluate import evaluate
 
     path = tmp_path / "p.json"
     save_profiles(path, [LOSING[1]])
-    with pytest.raises(ValueError, match="max_front_guarded.*rate limit"):
-        evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
-                 env=EnvConfig(max_level_step=3), figures=False, log=lambda _: None)
-    results = evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / "o",
-                       env=EnvConfig(max_level_step=None), figures=False,
-                       log=lambda _: None)
-    runs = results["profiles"][0]["agents"]
-    assert runs["max_front_guarded"]["battery_kj"] >= runs["fixed_beta"]["battery_kj"]
-    assert json.loads((tmp_path / "o" / "results.json").read_text())["summary"]
+    for limit in (3, None):
+        results = evaluate(path, ["fixed_beta", "max_front_guarded"], tmp_path / f"o{limit}",
+                           env=EnvConfig(max_level_step=limit), figures=False,
+                           log=lambda _: None)
+        runs = results["profiles"][0]["agents"]
+        assert runs["max_front_guarded"]["battery_kj"] >= runs["fixed_beta"]["battery_kj"]
+        assert json.loads((tmp_path / f"o{limit}" / "results.json").read_text())["summary"]
 
 
 def test_guarded_agent_replays_the_guarded_plan() -> None:

@@ -199,17 +199,18 @@ def render_frame_s(n_frames: int = 20) -> float:
     return float(np.median(times))
 
 
-def guard_decision_s(repeats: int = 3) -> float:
-    """Median wall time of one baseline-guard decision [s] (agents.guard), no rate limit.
+def guard_decision_s(repeats: int = 3, max_level_step: int | None = None) -> float:
+    """Median wall time of one baseline-guard decision [s] (agents.guard).
 
     The guarded controller is ``max_front`` on the paper's profile 1, so the policy's own
-    cost (a network forward pass for a learned agent) is not included.
+    cost (a network forward pass for a learned agent) is not included. Under a rate limit
+    a decision also simulates the returns (the exit times of ``agents.guard``).
     """
     from agents.guard import guarded_plan
     from regen_env.config import EnvConfig
     from regen_env.profiles import resolve_profile
 
-    model = EnvConfig(max_level_step=None).model
+    model = EnvConfig(max_level_step=max_level_step).model
     prof = resolve_profile(1)
     top = model.n_levels - 1
     times = []
@@ -257,6 +258,8 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     res["render_frame_s"] = render_frame_s()
     res["guard_decision_s"] = guard_decision_s()
     res["guard_decision_steps"] = res["guard_decision_s"] / (res["regen_step_us"] * 1e-6)
+    res["guard_d3_decision_s"] = guard_decision_s(max_level_step=3)
+    res["guard_d3_decision_steps"] = res["guard_d3_decision_s"] / (res["regen_step_us"] * 1e-6)
     log(format_bench(res, num_envs))
     return res
 
@@ -297,6 +300,7 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"render frame      : {res['render_frame_s'] * 1e3:.0f} ms per rgb_array frame "
         f"(800 x 600; the env's render_fps is 2: one frame per control interval)",
         f"baseline guard    : {res['guard_decision_s'] * 1e3:.1f} ms per decision, no rate "
-        f"limit = {res['guard_decision_steps']:.0f} env steps (the paper's control "
-        "interval: 500 ms)",
+        f"limit = {res['guard_decision_steps']:.0f} env steps; D = 3: "
+        f"{res['guard_d3_decision_s'] * 1e3:.1f} ms = {res['guard_d3_decision_steps']:.0f} "
+        "steps (the paper's control interval: 500 ms)",
     ])

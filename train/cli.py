@@ -255,8 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
                                         "cycle CSV (t_s and speed_mps, speed_kmh or speed_mph): "
                                         "every braking event, and the cycle's total")
     p.add_argument("--agents", default="dp,fixed_beta,fixed_beta_free,greedy",
-                   help="comma-separated agent names (agents.base.AGENT_NAMES; *_guarded "
-                        "ones need --no-rate-limit)")
+                   help="comma-separated agent names (agents.base.AGENT_NAMES)")
     p.add_argument("--models", help="directory written by regen train (bc, ppo, ...)")
     p.add_argument("--policy", help="your own policy, scored as one more agent: MODULE:NAME "
                                     "(a callable obs -> level, or an object with SB3's "

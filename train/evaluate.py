@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.base import GuardedAgent, make_agent
+from agents.base import make_agent
 from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
@@ -76,10 +76,6 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     for prof in profiles:
         model.conditions(prof)  # reject bad payloads before any work
     agents = [*(make_agent(name, models_dir) for name in agent_names), *extra_agents]
-    guarded = [a.name for a in agents if isinstance(a, GuardedAgent) and a.safeguard == "guard"]
-    if guarded and env.max_level_step is not None:
-        raise ValueError(f"agents {', '.join(guarded)}: the baseline guard needs no rate "
-                         f"limit (--no-rate-limit), got max_level_step={env.max_level_step}")
     _check_models(agents, env, models_dir)
     with tqdm(total=len(profiles), desc="evaluate", unit="profile") as bar:
         done = evaluate_profiles(env, profiles, agents, backend=backend, workers=workers,

@@ -33,7 +33,9 @@ AGENT_STYLE = {"dp": ("DP", "C0", "-"),
                "ppo_guarded": ("PPO + guard", "#393b79", "--"),
                "max_front_guarded": ("max front + guard", "#637939", ":"),
                "bc_rollout": ("BC + rollout arbiter", "#e7298a", "-"),
-               "ppo_rollout": ("PPO + rollout arbiter", "#66a61e", "-")}
+               "ppo_rollout": ("PPO + rollout arbiter", "#66a61e", "-"),
+               "bc_rollout_guarded": ("BC + arbiter + guard", "#a6761d", "--"),
+               "ppo_rollout_guarded": ("PPO + arbiter + guard", "#1b9e77", "--")}
 """Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
 under the env's rate limit, whatever it is (the evaluation figures' titles say which);
 ``fixed_beta_free`` never has one."""
