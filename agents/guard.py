@@ -72,9 +72,10 @@ bends inside the interval) can lose a little more than the worst of them."""
 EXIT_INTERVALS = (0, 2, 4, 8, 16)
 """Under a rate limit, how many control intervals after the coming one a deviation may
 go on toward the policy's present choice before it returns to fixed beta (module
-docstring, step 2). Exit 0 alone makes every ramp above fixed beta's level unsafe at the
-start of a stop (a light hold loses joules in the first interval that a longer ramp wins
-back), and the guard then is fixed beta; longer exits cost rollouts (docs/generalisation.md)."""
+docstring, step 2). With exit 0 alone most ramps above fixed beta's level are unsafe at
+the start of a stop (a light hold loses joules in the first interval that a longer ramp
+wins back), and the guard mostly applies fixed beta's levels; each exit time is one more
+set of rollouts (docs/generalisation.md)."""
 
 def scenario_ends_mm(obs: np.ndarray, dt_s: float) -> np.ndarray:
     """Pedal strokes at the end of the coming interval, one per scenario [mm].
@@ -230,6 +231,8 @@ def _scenario_gains(model: VehicleModel, profile: Profile, car: Batch, shadow: B
             if not counting.any():
                 break
         gain += np.where(counting, energy[..., :m] - energy[..., m:], 0.0)
+        if fork.stopped.all():  # no car stores anything more
+            break
         command = baseline.levels(fork.obs).reshape(n_scen, n_exit, m + 1)
         command[..., :m] = np.where(waits >= step, intent, command[..., :m])
         fork.command[:] = command.reshape(-1)
