@@ -1,4 +1,4 @@
-"""The baseline guard: a causal controller that never falls below fixed beta, by construction.
+"""The baseline guard: a causal safeguard that keeps a controller at or above fixed beta.
 
 A conservative policy improvement in the sense of conservative bandits (Wu et al., 2016,
 "Conservative Bandits", ICML) and conservative exploration (Garcelon et al., 2020,
@@ -27,24 +27,33 @@ At every control interval:
    level.
 3. A level is *safe* if the lead covers its worst loss across the scenarios, times
    :data:`LOSS_FACTOR` (a worst gain above zero adds to the lead), or if its worst case is
-   no worse than that of fixed beta's level, which is therefore always safe (once the
-   car's wheels differ from the shadow's, fixed beta's level itself can lose a fraction of
-   a joule). A level other than fixed beta's must also be able to gain something in some
-   scenario (a pointless deviation still changes the wheel slip, which costs joules
-   later). The safe level nearest the controller's choice is applied.
+   no worse than that of fixed beta's level, which is therefore always safe (without a rate
+   limit, once the car's wheels differ from the shadow's, fixed beta's level itself can lose
+   a fraction of a joule; under one, in the middle of a deviation, fixed beta's level is the
+   start of the return, which can lose hundreds of joules: a level whose worst case is no
+   worse than the return's is then as safe as anything the car can do). A level other than
+   fixed beta's must also be able to gain something in some scenario (a pointless deviation
+   still changes the wheel slip, which costs joules later). The safe level nearest the
+   controller's choice is applied.
 
 Under a rate limit the return is what makes a deviation expensive: a car that ramped its
 front motor far above fixed beta's level on a hard press needs many intervals to come down
 if the driver then holds a light pedal, where the split of fixed beta stores more; the
 guard lets the ramp go on only while the lead covers that descent. Under a rate limit its
-price is high: at the start of a stop there is no lead, and some scenario (a light hold
-on a low-mu road, a heavy press with the ABS) loses by any exit, so the guard keeps the
-car on fixed beta's levels there (measured in docs/generalisation.md).
+price is high: at the start of a stop there is no lead, and some scenario loses by any
+exit (from 20 m/s on a low-mu road, an 8 mm hold), so the guard keeps the car on fixed
+beta's levels there (measured in docs/generalisation.md).
 
-What it guarantees, and what not: the guard bounds the loss over the scenarios, not over
-every pedal path (a path that bends inside an interval or wanders during a return, or the
-wheel state a deviation leaves behind, can cost a few joules more; charging the car for
-kinetic energy the shadow still has changed nothing measurable, so it is not done).
+What it guarantees, and what not: the guard reads the pedal only up to the present and not
+where the profile ends (its rollouts run on whole intervals past it; tested). It bounds the
+loss over the scenarios, not over every pedal path (a path that bends inside an interval or
+wanders during a return, or the wheel state a deviation leaves behind, can cost a few joules
+more; charging the car for kinetic energy the shadow still has changed nothing measurable,
+so it is not done), and a rollout ends after 1 + 16 + (N - 1) / D intervals (92 under D = 3)
+whether or not the car is back on fixed beta's level by then. Without a rate limit it kept
+every profile of the held-out splits of docs/agents.md at or above fixed beta, and two of
+the forty family profiles of docs/generalisation.md ended below it; under D = 3, three of
+those forty, by 0.01 to 0.05 points.
 Measured results: docs/agents.md (no rate limit) and docs/generalisation.md (both).
 """
 
@@ -141,8 +150,7 @@ def guarded_decisions(model: VehicleModel, profile: Profile, decide: Decider,
                                 kernel_max_step(model.max_level_step))
         wanted, fallback = (min(max(x, lo), hi) for x in (intent, baseline(obs)))
         levels = np.arange(min(wanted, fallback), max(wanted, fallback) + 1)
-        gain = _scenario_gains(model, profile, car, shadow, levels, intent, baseline,
-                               n_left=plan.size - k)
+        gain = _scenario_gains(model, profile, car, shadow, levels, intent, baseline)
         car.command[0] = levels[_safe_choice(levels, gain, lead_j, wanted, fallback,
                                              loss_factor)]
         shadow.command[0] = baseline(shadow.obs[0])
@@ -187,28 +195,26 @@ def exit_intervals(model: VehicleModel) -> tuple[int, ...]:
 
 
 def _scenario_gains(model: VehicleModel, profile: Profile, car: Batch, shadow: Batch,
-                    levels: np.ndarray, intent: int, baseline: FixedBeta,
-                    n_left: int) -> np.ndarray:
+                    levels: np.ndarray, intent: int, baseline: FixedBeta) -> np.ndarray:
     """Battery energy of each level minus the shadow's, until it is back on fixed beta [J].
 
     One batch of forks (:meth:`regen_env.model.VehicleModel.fork`): for each scenario and
     each exit time of :func:`exit_intervals`, ``levels.size`` copies of the car and one of
     the shadow, on the scenario's pedal (steering held at its present angle), stepped
     together (module docstring, step 2); before its exit a copy commands ``intent``, the
-    policy's present choice; ``n_left`` is the number of control intervals left in the
-    profile. A scenario's gain is that of its best exit time. One row per scenario.
-    Shape: (S, levels.size).
+    policy's present choice. The scenarios run for whole intervals whenever the profile
+    ends (its end is not in the observation, so the guard does not read it). A scenario's
+    gain is that of its best exit time. One row per scenario. Shape: (S, levels.size).
     """
     obs = car.obs[0]
     dt = model.preset.sim.control_interval_s
-    t0, t_last = float(obs[K.OBS_T]), float(profile.t_s[-1])
-    t1 = min(t0 + dt, t_last)
+    t0 = float(obs[K.OBS_T])
+    t1 = t0 + dt
     ends = scenario_ends_mm(obs, t1 - t0)
     exits = np.array(exit_intervals(model))
     m, n_scen, n_exit = levels.size, ends.size, exits.size
-    horizon = min(1 + int(exits.max()) + return_intervals(model), n_left)
-    t_end = min(t0 + horizon * dt, t_last)
-    t_pts = np.array([t0, t1] if t_end <= t1 else [t0, t1, t_end])
+    horizon = 1 + int(exits.max()) + return_intervals(model)
+    t_pts = np.array([t0, t1] if horizon == 1 else [t0, t1, t0 + horizon * dt])
     strokes = np.column_stack([np.full(n_scen, float(obs[K.OBS_PEDAL])), ends]
                               + ([ends] if t_pts.size == 3 else []))
     # rows: scenario, exit time, then the candidates and the shadow

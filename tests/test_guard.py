@@ -84,47 +84,87 @@ def test_guarding_fixed_beta_changes_nothing(model: VehicleModel) -> None:
                                       controller_plan(model, profile, baseline))
 
 
-def _brute_force_gain_j(level: int, intent: int, exit_after: int) -> float:
-    """The guard's gain at t = 0 of LIGHT_HOLD under D = 3, from two whole replays."""
+# LIGHT_HOLD's pedal held long enough for every rollout of a decision (the guard's
+# scenarios run past a profile's end, which it cannot see), for the brute force.
+LONG_HOLD = Profile("long_hold", np.array([0.0, 0.5, 120.0]), np.array([0.0, 4.0, 4.0]),
+                    v0_mps=18.4, mu=0.8)
+
+
+def _brute_force_gain_j(start: int, prefix: int, level: int, exit_after: int) -> float:
+    """The guard's gain at decision ``start`` of LONG_HOLD under D = 3, from whole replays.
+
+    Before ``start`` the car commands ``prefix`` and its shadow drives fixed beta, so the
+    two differ there unless ``start`` is 0; then the car applies ``level``, goes on toward
+    the top level for ``exit_after`` intervals and returns to fixed beta.
+    """
     baseline = FixedBeta(D3)
-    stage = [0]
+    stage = [-1]
 
-    def deviate(car) -> int:  # level, then intent for exit_after intervals, then return
+    def deviate(car) -> int:
         stage[0] += 1
-        if stage[0] == 1:
+        k = stage[0]
+        if k < start:
+            return prefix
+        if k == start:
             return level
-        return intent if stage[0] <= 1 + exit_after else baseline(car.obs[0])
+        return TOP if k <= start + exit_after else baseline(car.obs[0])
 
-    plan = decider_plan(D3, LIGHT_HOLD, deviate)
-    _, out, applied = replay_outputs(D3, LIGHT_HOLD, plan)
-    _, out_b, applied_b = replay_outputs(D3, LIGHT_HOLD,
-                                         controller_plan(D3, LIGHT_HOLD, baseline))
-    gain = out[0, K.O_BATT] - out_b[0, K.O_BATT]
-    for t in range(1, plan.size):  # until both apply the same level, after the exit
-        if t > exit_after and applied[t] == applied_b[t]:
+    plan = decider_plan(D3, LONG_HOLD, deviate)
+    _, out, applied = replay_outputs(D3, LONG_HOLD, plan)
+    _, out_b, applied_b = replay_outputs(D3, LONG_HOLD,
+                                         controller_plan(D3, LONG_HOLD, baseline))
+    gain = out[start, K.O_BATT] - out_b[start, K.O_BATT]
+    for t in range(start + 1, plan.size):  # until both apply the same level, after the exit
+        if t - start > exit_after and applied[t] == applied_b[t]:
             break
         gain += out[t, K.O_BATT] - out_b[t, K.O_BATT]
     return float(gain)
 
 
-def test_rate_limited_gains_equal_replays_by_brute_force() -> None:
-    # LIGHT_HOLD's pedal is the guard's 4 mm scenario at t = 0 (reached in the first
-    # interval, then held), so the guard's gain there is two replays' difference, counted
-    # to the return and maximised over the exit times.
-    car = D3.new_batch(1, LIGHT_HOLD.t_s.size)
-    shadow = D3.new_batch(1, LIGHT_HOLD.t_s.size)
+@pytest.mark.parametrize(("start", "prefix"), [(0, TOP), (5, TOP), (5, 0)])
+def test_rate_limited_gains_equal_replays_by_brute_force(
+        start: int, prefix: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    # LONG_HOLD's pedal is one of the guard's scenarios at every decision (at t = 0 the
+    # 4 mm one, later the held pedal), so the guard's gain there is two replays'
+    # difference, counted to the return: per exit time, and maximised over them. At
+    # decision 5 the car (ramping, or held at level 0) and its shadow (fixed beta) apply
+    # different levels; from level 0 the car's ramp toward the top meets the shadow's
+    # level while it waits, which must not end the count.
+    car, shadow = (D3.new_batch(1, LONG_HOLD.t_s.size) for _ in range(2))
+    baseline = FixedBeta(D3)
     for cars in (car, shadow):
-        D3.load(cars, 0, LIGHT_HOLD)
+        D3.load(cars, 0, LONG_HOLD)
         D3.observe(cars)
-    levels = np.arange(0, 4)
-    n_left = int(np.ceil(LIGHT_HOLD.duration_s / 0.5))
-    gain = guard._scenario_gains(D3, LIGHT_HOLD, car, shadow, levels, TOP, FixedBeta(D3),
-                                 n_left)
+    for _ in range(start):
+        car.command[0], shadow.command[0] = prefix, baseline(shadow.obs[0])
+        D3.step(car)
+        D3.step(shadow)
+    assert start == 0 or car.applied[0] != shadow.applied[0]
+    applied = int(car.applied[0])
+    levels = np.arange(max(applied - 3, 0), applied + 4)
     row = int(np.flatnonzero(scenario_ends_mm(car.obs[0], 0.5) == 4.0)[0])
-    expected = [max(_brute_force_gain_j(lv, TOP, e) for e in guard.EXIT_INTERVALS)
-                for lv in levels]
-    np.testing.assert_allclose(gain[row], expected, rtol=1e-9, atol=1e-6)
-    assert expected[3] > 0.0 > _brute_force_gain_j(3, TOP, 0)  # the exit is what pays
+    exits = guard.EXIT_INTERVALS
+    expected = np.array([[_brute_force_gain_j(start, prefix, int(lv), e) for lv in levels]
+                         for e in exits])
+    for e, want in zip(exits, expected, strict=True):
+        monkeypatch.setattr(guard, "EXIT_INTERVALS", (e,))
+        got = guard._scenario_gains(D3, LONG_HOLD, car, shadow, levels, TOP, baseline)
+        np.testing.assert_allclose(got[row], want, rtol=1e-9, atol=1e-6, err_msg=f"exit {e}")
+    monkeypatch.setattr(guard, "EXIT_INTERVALS", exits)
+    got = guard._scenario_gains(D3, LONG_HOLD, car, shadow, levels, TOP, baseline)
+    np.testing.assert_allclose(got[row], expected.max(axis=0), rtol=1e-9, atol=1e-6)
+    if start == 0:
+        assert expected.max(axis=0)[3] > 0.0 > expected[0, 3]  # the exit is what pays
+
+
+def test_the_guard_does_not_read_where_the_profile_ends() -> None:
+    # The same pedal, one profile 4 s long and one 30 s: the observation does not say
+    # which, so neither may the guard's decisions.
+    short, long = (Profile(f"low_mu_{t}", np.array([0.0, 0.5, t]), np.array([0.0, 15.0, 15.0]),
+                           v0_mps=20.0, mu=0.3) for t in (4.0, 30.0))
+    plan_short = guarded_plan(D3, short, _max_front)
+    np.testing.assert_array_equal(guarded_plan(D3, long, _max_front)[:plan_short.size],
+                                  plan_short)
 
 
 def test_exits_let_a_paying_ramp_through(monkeypatch: pytest.MonkeyPatch) -> None:
