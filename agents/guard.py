@@ -53,7 +53,7 @@ so it is not done), and a rollout ends after 1 + 16 + (N - 1) / D intervals (92 
 whether or not the car is back on fixed beta's level by then. Without a rate limit it kept
 every profile of the held-out splits of docs/agents.md at or above fixed beta, and two of
 the forty family profiles of docs/generalisation.md ended below it; under D = 3, three of
-those forty, by 0.01 to 0.05 points.
+those forty, by 0.01 to 0.06 points.
 Measured results: docs/agents.md (no rate limit) and docs/generalisation.md (both).
 """
 
