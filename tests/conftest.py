@@ -15,6 +15,12 @@ if os.environ.get("CI", "").lower() == "true":
     settings.load_profile("ci")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def sb3_log_dir(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Where SB3 puts the logger folder of models trained without one (not /tmp/SB3-*)."""
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3"))
+
+
 @pytest.fixture(scope="session")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small DP dataset (tests/agent_helpers.py), built once for the session."""

@@ -86,6 +86,9 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
 
         model = MaskablePPO(MaskableActorCriticPolicy, RegenBrakingSB3VecEnv(
             cfg.n_envs, seed=0, profile="random"), **kwargs)
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(None, []))  # no log output: SB3's default makes a /tmp folder
     model.learn(cfg.n_envs * cfg.n_steps)  # warm-up: JIT, torch
     t0 = time.perf_counter()
     model.learn(n_steps, reset_num_timesteps=False)
