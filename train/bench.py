@@ -307,3 +307,53 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"{res['guard_d3_decision_s'] * 1e3:.1f} ms = {res['guard_d3_decision_steps']:.0f} "
         "steps (the paper's control interval: 500 ms)",
     ])
+
+
+def format_markdown(res: dict[str, float], num_envs: int) -> str:
+    """The benchmark as the Markdown table of docs/speed.md.
+
+    Columns: figure, regen, reference, ratio, goal; ``regen bench --markdown`` prints it,
+    so the page's table can be regenerated from a run.
+    """
+    r, ep_ms = res, res["episode_s"] * 1e3
+    rows = [
+        ("single env step, `gymnasium.make`, paper profile 1 (median)",
+         f"{r['regen_step_us']:.1f} µs", f"CartPole {r['cartpole_step_us']:.1f} µs",
+         f"{r['single_step_ratio']:.2f}×", "≤ 2.0×"),
+        ("single env step, `profile=\"random\"`, resets included (mean)",
+         f"{r['regen_random_step_reset_us']:.1f} µs",
+         f"CartPole {r['cartpole_step_reset_us']:.1f} µs", f"{r['single_random_ratio']:.2f}×",
+         "≤ 2.0×"),
+        *((f"native vector env, {num_envs} envs, {what}",
+           f"{r[f'regen_vec_{key}_steps_per_s']:.2g} steps/s",
+           f"CartPole {r['cartpole_vec_steps_per_s']:.2g} steps/s",
+           f"{r[f'vec_{key}_ratio']:.3f}×", goal)
+          for key, what, goal in (("paper1", "paper profile 1", "≥ 0.15×"),
+                                  ("random", "`profile=\"random\"`", "≥ 0.10×"),
+                                  ("mixture", f"all {len(ALL_FAMILIES)} families mixed",
+                                   "≥ 0.10×"))),
+        ("PPO `learn` (MaskablePPO, 32 cars, random profiles; `regen ppo`'s settings)",
+         f"{r['regen_ppo_steps_per_s']:.2g} env steps/s",
+         f"SB3 PPO on 32 CartPoles {r['cartpole_ppo_steps_per_s']:.2g}", f"{r['ppo_ratio']:.2f}×",
+         "—"),
+        (f"DP solve, {EnvConfig.n_levels} levels × 20 intervals, D = {EnvConfig.max_level_step}",
+         f"{r['dp_paper_s'] * 1e3:.1f} ms ({r['dp_paper_iterations']:.0f} rounds)",
+         f"one env episode {ep_ms:.2f} ms", f"{r['dp_paper_ratio']:.1f} episodes", "≤ 5"),
+        ("DP solve, the same without a rate limit", f"{r['dp_free_s'] * 1e3:.1f} ms",
+         f"one env episode {ep_ms:.2f} ms", f"{r['dp_free_ratio']:.0f} episodes", "—"),
+        *((f"DP, {k} levels × {n} intervals of 10 ms",
+           f"{r[f'fine_{k}x{n}_s']:.2f} s, {r[f'fine_{k}x{n}_peak_mb']:.0f} MB peak", "",
+           f"{r[f'fine_{k}x{n}_ns_per_cell']:.0f} ns per K·N·(2D+1) per round", goal)
+          for k, n, goal in ((500, 250, ""), (2000, 1000, "not growing; < 200 MB"))),
+        *((f"baseline guard, one decision ({what}; `max_front` guarded on paper profile 1)",
+           f"{r[f'{key}_s'] * 1e3:.1f} ms", "one env step", f"{r[f'{key}_steps']:.0f} steps",
+           "inside the 500 ms control interval")
+          for key, what in (("guard_decision", "no rate limit"), ("guard_d3_decision", "D = 3"))),
+        ("one `rgb_array` frame, 800 × 600", f"{r['render_frame_s'] * 1e3:.0f} ms", "", "",
+         "under the 500 ms a frame stands for at `render_fps` 2"),
+        ("first step in a fresh process, numba compiling / cache warm",
+         f"{r['jit_first_step_cold_s']:.1f} s / {r['jit_first_step_cached_s']:.1f} s", "", "",
+         ""),
+    ]
+    lines = ["| figure | regen | reference | ratio | goal |", "|---|---|---|---|---|"]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])

@@ -164,6 +164,10 @@ def _bench(args: argparse.Namespace) -> None:
 
         res = run_bench(n_steps=args.steps, n_vec_steps=args.vec_steps,
                         num_envs=args.num_envs)
+        if args.markdown:
+            from train.bench import format_markdown
+
+            print(format_markdown(res, args.num_envs))
     if args.json:
         from train.reproduce import write_json_atomic
 
@@ -291,6 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead: the backends' scaling (DP demonstrations serial, on the "
                         "local pool and on Ray with 1 and 2 workers; Ray's per-task overhead)")
     p.add_argument("--json", help="also write the figures to this JSON file")
+    p.add_argument("--markdown", action="store_true",
+                   help="also print them as the Markdown table of docs/speed.md")
     p.set_defaults(func=_bench)
     return parser
 
