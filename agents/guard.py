@@ -41,7 +41,7 @@ front motor far above fixed beta's level on a hard press needs many intervals to
 if the driver then holds a light pedal, where the split of fixed beta stores more; the
 guard lets the ramp go on only while the lead covers that descent. Under a rate limit its
 price is high: at the start of a stop there is no lead, and some scenario loses by any
-exit (from 20 m/s on a low-mu road, an 8 mm hold), so the guard keeps the car on fixed
+exit (from 30 m/s at mu = 0.58, an 8 mm hold), so the guard keeps the car on fixed
 beta's levels there (measured in docs/generalisation.md).
 
 What it guarantees, and what not: the guard reads the pedal only up to the present and not
