@@ -159,8 +159,7 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     obs = np.concatenate([demos.obs, demos.aug_obs[:n_aug]])
     rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
     levels = np.concatenate([demos.actions, demos.aug_actions[:n_aug]])
-    weight = np.concatenate([np.ones(demos.obs.shape[0]),
-                             np.full(n_aug, config.off_path_weight)])
+    weight = np.concatenate([np.ones(demos.obs.shape[0]), np.full(n_aug, config.off_path_weight)])
     profiles = demos.profiles() if config.dagger_rounds else []
     def log_round(r: int) -> Any:
         return None if log is None else lambda m: log(m | {"dagger_round": r})
@@ -210,7 +209,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
     gen = torch.Generator().manual_seed(config.seed)
     n = obs.shape[0]
     metrics: dict[str, float] = {}
-    table_kj = _regret_table_kj(demos, coding)  # for the per-epoch metrics
+    table_kj = _regret_table_kj(demos, coding)  # for the metrics
     for epoch in range(config.epochs):
         perm = torch.randperm(n, generator=gen)
         for start in range(0, n, config.batch_size):
@@ -233,8 +232,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             loss.backward()
             opt.step()
         if log is None and epoch + 1 < config.epochs:
-            continue  # the scores are a prediction pass over every transition: only the
-            # last epoch's are returned, so they are computed for the others only to log
+            continue  # the scores (a prediction pass) are returned for the last epoch only
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),
                    **_scores(policy, demos, coding, table_kj)}

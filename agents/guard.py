@@ -209,12 +209,11 @@ def _scenario_gains(model: VehicleModel, profile: Profile, car: Batch, shadow: B
     obs = car.obs[0]
     dt = model.preset.sim.control_interval_s
     t0 = float(obs[K.OBS_T])
-    t1 = t0 + dt
-    ends = scenario_ends_mm(obs, t1 - t0)
+    ends = scenario_ends_mm(obs, dt)
     exits = np.array(exit_intervals(model))
     m, n_scen, n_exit = levels.size, ends.size, exits.size
     horizon = 1 + int(exits.max()) + return_intervals(model)
-    t_pts = np.array([t0, t1] if horizon == 1 else [t0, t1, t0 + horizon * dt])
+    t_pts = np.array([t0, t0 + dt] if horizon == 1 else [t0, t0 + dt, t0 + horizon * dt])
     strokes = np.column_stack([np.full(n_scen, float(obs[K.OBS_PEDAL])), ends]
                               + ([ends] if t_pts.size == 3 else []))
     # rows: scenario, exit time, then the candidates and the shadow
@@ -225,7 +224,7 @@ def _scenario_gains(model: VehicleModel, profile: Profile, car: Batch, shadow: B
     fork = model.fork(profile, states, applied,
                       (t_pts, np.repeat(strokes, n_exit * (m + 1), axis=0)))
     fork.command[:] = np.tile(np.r_[levels, baseline(shadow.obs[0])], n_block)
-    waits = np.tile(np.repeat(exits, m + 1), n_scen).reshape(n_scen, n_exit, m + 1)[..., :m]
+    waits = exits[None, :, None]  # each candidate's exit time, broadcast over (S, E, m)
     gain = np.zeros((n_scen, n_exit, m))
     counting = np.ones((n_scen, n_exit, m), bool)
     for step in range(1, horizon + 1):

@@ -20,8 +20,8 @@ FIGURES = {
     "fine_500x250_s": 0.35, "fine_500x250_peak_mb": 19.0, "fine_500x250_ns_per_cell": 44.0,
     "fine_2000x1000_s": 3.08, "fine_2000x1000_peak_mb": 129.0,
     "fine_2000x1000_ns_per_cell": 37.0, "guard_decision_s": 0.0147,
-    "guard_decision_steps": 1340.0, "guard_d3_decision_s": 0.0061,
-    "guard_d3_decision_steps": 555.0, "render_frame_s": 0.08,
+    "guard_decision_steps": 1340.0, "guard_limited_decision_s": 0.0061,
+    "guard_limited_decision_steps": 555.0, "render_frame_s": 0.08,
     "jit_first_step_cold_s": 11.1, "jit_first_step_cached_s": 0.4,
 }
 

@@ -259,10 +259,9 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     res["regen_ppo_steps_per_s"] = ppo_steps_per_s(regen_env.ENV_ID)
     res["ppo_ratio"] = res["regen_ppo_steps_per_s"] / res["cartpole_ppo_steps_per_s"]
     res["render_frame_s"] = render_frame_s()
-    res["guard_decision_s"] = guard_decision_s()
-    res["guard_decision_steps"] = res["guard_decision_s"] / (res["regen_step_us"] * 1e-6)
-    res["guard_d3_decision_s"] = guard_decision_s(max_level_step=3)
-    res["guard_d3_decision_steps"] = res["guard_d3_decision_s"] / (res["regen_step_us"] * 1e-6)
+    for key, limit in (("guard", None), ("guard_limited", EnvConfig.max_level_step)):
+        res[f"{key}_decision_s"] = guard_decision_s(max_level_step=limit)
+        res[f"{key}_decision_steps"] = res[f"{key}_decision_s"] / (res["regen_step_us"] * 1e-6)
     log(format_bench(res, num_envs))
     return res
 
@@ -303,9 +302,9 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"render frame      : {res['render_frame_s'] * 1e3:.0f} ms per rgb_array frame "
         f"(800 x 600; the env's render_fps is 2: one frame per control interval)",
         f"baseline guard    : {res['guard_decision_s'] * 1e3:.1f} ms per decision, no rate "
-        f"limit = {res['guard_decision_steps']:.0f} env steps; D = 3: "
-        f"{res['guard_d3_decision_s'] * 1e3:.1f} ms = {res['guard_d3_decision_steps']:.0f} "
-        "steps (the paper's control interval: 500 ms)",
+        f"limit = {res['guard_decision_steps']:.0f} env steps; D = {EnvConfig.max_level_step}: "
+        f"{res['guard_limited_decision_s'] * 1e3:.1f} ms = "
+        f"{res['guard_limited_decision_steps']:.0f} steps (the paper's control interval: 500 ms)",
     ])
 
 
@@ -348,7 +347,8 @@ def format_markdown(res: dict[str, float], num_envs: int) -> str:
         *((f"baseline guard, one decision ({what}; `max_front` guarded on paper profile 1)",
            f"{r[f'{key}_s'] * 1e3:.1f} ms", "one env step", f"{r[f'{key}_steps']:.0f} steps",
            "inside the 500 ms control interval")
-          for key, what in (("guard_decision", "no rate limit"), ("guard_d3_decision", "D = 3"))),
+          for key, what in (("guard_decision", "no rate limit"),
+                            ("guard_limited_decision", f"D = {EnvConfig.max_level_step}"))),
         ("one `rgb_array` frame, 800 × 600", f"{r['render_frame_s'] * 1e3:.0f} ms", "", "",
          "under the 500 ms a frame stands for at `render_fps` 2"),
         ("first step in a fresh process, numba compiling / cache warm",
