@@ -9,6 +9,7 @@ and the native vector env both build their infos here, from the kernel's output 
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from typing import Any
 
@@ -33,6 +34,11 @@ INFO_KEYS = ("applied_level", "battery_kj", "time_s", *(k for k, _ in INFO_COLUM
 """Every info key, at reset and at every step (all numbers)."""
 
 
+_STEP_KEYS = (*(k for k, _ in INFO_COLUMNS), *LEDGER_INFO_KEYS)
+_STEP_COLUMNS = operator.itemgetter(*(c for _, c in INFO_COLUMNS),
+                                    *range(K.O_LEDGER, K.O_LEDGER + K.N_LEDGER))
+
+
 def info_dict(columns: Sequence[Any] | np.ndarray, applied_level: Any,
               time_s: Any) -> dict[str, Any]:
     """The info, in :data:`INFO_KEYS`' order.
@@ -42,8 +48,8 @@ def info_dict(columns: Sequence[Any] | np.ndarray, applied_level: Any,
     """
     info = {"applied_level": applied_level, "battery_kj": columns[K.O_BATT] * 1e-3,
             "time_s": time_s}
-    info |= {key: columns[col] for key, col in INFO_COLUMNS}
-    info |= dict(zip(LEDGER_INFO_KEYS, columns[K.O_LEDGER:], strict=True))
+    # one itemgetter call for the rest: this runs at every step of every env
+    info.update(zip(_STEP_KEYS, _STEP_COLUMNS(columns), strict=True))
     return info
 
 

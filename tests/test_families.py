@@ -20,6 +20,7 @@ from regen_env.profiles.families import (
     LOW_MU,
     NOISY_NOISE_MM,
     PAYLOAD_KG,
+    breakpoints,
 )
 
 QUIET = RandomProfileConfig(noise_mm=0.0)
@@ -121,7 +122,7 @@ def test_noisy_family_adds_noise_of_its_documented_std():
         prof = random_profile(np.random.default_rng(s), QUIET, family="noisy")
         rng = np.random.default_rng(s)  # replay the draws up to the clean stroke
         duration = float(rng.uniform(*QUIET.duration_s))
-        clean = np.interp(prof.t_s, *spec.shape(rng, duration, NOISY_NOISE_MM))
+        clean = np.interp(prof.t_s, *breakpoints(spec.shape, rng, duration, NOISY_NOISE_MM))
         keep = (clean > 3 * 3 * NOISY_NOISE_MM) & (prof.pedal_mm < 80.0)
         residuals.append(prof.pedal_mm[keep] - clean[keep])
     res = np.concatenate(residuals)

@@ -3,6 +3,8 @@ valid config gives valid profiles, bad configs are named."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,10 +16,14 @@ from regen_env.profiles import (
     MAX_STROKE_MM,
     Profile,
     RandomProfileConfig,
-    generator,
     random_profile,
     random_profiles,
 )
+from regen_env.profiles.draw import _draw_code
+from regen_env.profiles.families import FAMILY_SPECS, breakpoints, clean_stroke
+from regen_env.profiles.generator import ALL_FAMILIES, _tables
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # --- random generator ---------------------------------------------------------------------
 
@@ -93,7 +99,8 @@ def test_press_release_has_several_presses(many):
 def test_press_release_releases_faster_than_presses():
     """On average a release takes less time than a press."""
     rng = np.random.default_rng(5)
-    shapes = [generator._press_release(rng, 10.0, 0.0) for _ in range(200)]
+    shape = FAMILY_SPECS["press_release"].shape
+    shapes = [breakpoints(shape, rng, 10.0, 0.0) for _ in range(200)]
     # Breakpoints: 0, onset, peak reached, hold end, back at 0, ... (first cycle only).
     press = [t[2] - t[1] for t, _ in shapes]
     release = [t[4] - t[3] for t, _ in shapes]
@@ -214,13 +221,51 @@ def test_generator_draws_pass_the_checked_constructor_unchanged() -> None:
 
 
 @pytest.mark.parametrize("weights", [None, (1.0, 3.0, 0.5, 2.0)])
-def test_family_index_draws_what_generator_choice_draws(weights) -> None:
-    from regen_env.profiles.generator import _draw_index, _linspace
-
+def test_family_draw_draws_what_generator_choice_draws(weights) -> None:
+    config = RandomProfileConfig(families=ALL_FAMILIES[2:6], family_weights=weights)
+    tables = _tables(config)
     p = None if weights is None else np.asarray(weights) / sum(weights)
     for seed in range(200):
         a, b = np.random.default_rng(seed), np.random.default_rng(seed)
-        assert _draw_index(a, 4, weights) == int(b.choice(4, p=p))
+        code = _draw_code(a, tables.codes, tables.cdf)
+        assert ALL_FAMILIES[code] == config.families[int(b.choice(4, p=p))]
         assert a.random() == b.random()  # and leaves the stream where choice leaves it
-    for stop, n in ((6.0, 61), (13.37, 135), (0.3, 2)):
-        np.testing.assert_array_equal(_linspace(stop, n), np.linspace(0.0, stop, n))
+
+
+def test_times_are_numpy_linspace(many) -> None:
+    for prof in many[:40]:
+        np.testing.assert_array_equal(prof.t_s, np.linspace(0.0, prof.duration_s,
+                                                            prof.t_s.size))
+
+
+@pytest.mark.parametrize("code", range(len(ALL_FAMILIES)))
+def test_codes_run_their_family_shapes(code) -> None:
+    # clean_stroke's chain of codes against FAMILY_SPECS' shapes: same breakpoints, same
+    # stream position afterwards
+    shape = FAMILY_SPECS[ALL_FAMILIES[code]].shape
+    for seed in range(20):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        t, x = np.empty(64), np.empty(64)
+        n = clean_stroke(code, a, 9.0, 0.6, t, x)
+        t_ref, x_ref = breakpoints(shape, b, 9.0, 0.6)
+        np.testing.assert_array_equal(t[:n], t_ref)
+        np.testing.assert_array_equal(x[:n], x_ref)
+        assert a.random() == b.random()
+
+
+def test_shift_family_draws_are_those_of_the_stored_heldout_set(tmp_path) -> None:
+    # data/heldout_families.json was drawn by the NumPy generator the compiled draw
+    # replaced; redrawing it with the script that made it must give the same file
+    import runpy
+
+    from regen_env.profiles import load_profiles
+
+    script = runpy.run_path(str(ROOT / "scripts" / "make_heldout_families.py"))
+    script["main"](str(tmp_path / "heldout.json"))
+    assert load_profiles(tmp_path / "heldout.json") == \
+        load_profiles(ROOT / "data" / "heldout_families.json")
+
+
+def test_random_profile_needs_a_generator() -> None:
+    with pytest.raises(ValueError, match="rng must be a numpy.random.Generator"):
+        random_profile(np.random.RandomState(0))  # type: ignore[arg-type]

@@ -14,29 +14,33 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from regen_env.profiles.families import SHIFT_FAMILIES, FamilySpec, press_and_hold
+from regen_env.profiles.draw import CONDITIONS, DrawTables, draw_arrays, family_table
+from regen_env.profiles.families import (
+    DEFAULT_FAMILY_SPECS,
+    EMERGENCY_MIN_PEAK_MM,
+    FAMILY_SPECS,
+    NOISE_BOUND_STD,
+)
 from regen_env.profiles.profile import (
     MAX_DURATION_S,
     MAX_GRADE_RAD,
     MAX_MU,
     MAX_SPEED_MPS,
-    MAX_STROKE_MM,
     Profile,
     check_real,
 )
 
-FAMILIES = ("ramp_hold", "press_release", "emergency", "creep")
+FAMILIES = tuple(DEFAULT_FAMILY_SPECS)
 """The default driver behaviour families of the random generator (the training mixture)."""
-ALL_FAMILIES = FAMILIES + tuple(SHIFT_FAMILIES)
+ALL_FAMILIES = tuple(FAMILY_SPECS)
 """Every family the generator draws: the defaults, then the shift families (.families)."""
 NOISE_SMOOTHING_S = 0.5
 """Moving-average window of the pedal noise [s]: a foot does not tremble faster than ~2 Hz."""
-NOISE_BOUND_STD = 3.0
-"""The smoothed noise is clipped at this many standard deviations, so it stays a tremor."""
 MAX_NOISE_MM = 5.0
 """Largest accepted pedal noise std [mm]; keeps emergency peaks above 55 mm after noise."""
-EMERGENCY_MIN_PEAK_MM = 55.0
-"""Smallest stroke an emergency stop reaches [mm] (z >= 0.9 g by eq. 1)."""
+__all__ = ["ALL_FAMILIES", "EMERGENCY_MIN_PEAK_MM", "FAMILIES", "MAX_NOISE_MM",
+           "NOISE_BOUND_STD", "NOISE_SMOOTHING_S", "RandomProfileConfig", "random_profile",
+           "random_profiles"]
 
 
 @dataclass(frozen=True)
@@ -130,99 +134,23 @@ def _check_range(
     return low, high
 
 
-_Breakpoints = tuple[list[float], list[float]]
-
-
-def _ramp_hold(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Breakpoints:
-    """Press at 5-40 mm/s to 10-45 mm, hold 1-6 s, then release (half the time) or keep."""
-    onset, rate, peak = rng.uniform(0.2, 1.0), rng.uniform(5.0, 40.0), rng.uniform(10.0, 45.0)
-    t_peak = onset + peak / rate
-    t_end = t_peak + rng.uniform(1.0, 6.0)
-    t, x = [0.0, onset, t_peak, t_end], [0.0, 0.0, peak, peak]
-    if rng.random() < 0.5:
-        t.append(t_end + peak / rng.uniform(10.0, 60.0))
-        x.append(0.0)
-    return t, x
-
-
-def _press_release(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Breakpoints:
-    """2-4 cycles of press, short hold and release, pressing longer than releasing."""
-    onset, n_cycles = rng.uniform(0.2, 1.0), int(rng.integers(2, 5))
-    cycle_s = (duration_s - onset) / n_cycles
-    t, x = [0.0, onset], [0.0, 0.0]
-    for k in range(n_cycles):
-        # Press, hold and release fill at most 0.86 of the cycle, so the pedal is back at
-        # rest for a while before the next press.
-        used = cycle_s * rng.uniform(0.7, 0.9)
-        press, hold = used * rng.uniform(0.35, 0.5), used * rng.uniform(0.0, 0.15)
-        release = used * rng.uniform(0.2, 0.3)
-        start, peak = onset + k * cycle_s, rng.uniform(10.0, 45.0)
-        t += [start + press, start + press + hold, start + press + hold + release]
-        x += [peak, peak, 0.0]
-    return t, x
-
-
-def _emergency(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Breakpoints:
-    """Stamp at 150-400 mm/s to 55-80 mm and hold to the end."""
-    # The peak keeps the noise bound clear of 55 mm so the noisy stroke still reaches it.
-    low_peak = EMERGENCY_MIN_PEAK_MM + NOISE_BOUND_STD * noise_mm
-    onset, peak = rng.uniform(0.2, 2.0), rng.uniform(low_peak, MAX_STROKE_MM)
-    return press_and_hold(onset, onset + peak / rng.uniform(150.0, 400.0), peak, duration_s)
-
-
-def _creep(rng: np.random.Generator, duration_s: float, noise_mm: float) -> _Breakpoints:
-    """Light braking between 2 and 12 mm, changing level every 1.5-3 s."""
-    t, x = [0.0, rng.uniform(0.2, 1.0)], [0.0, 0.0]
-    while t[-1] < duration_s:
-        t.append(t[-1] + (rng.uniform(0.5, 1.5) if len(t) == 2 else rng.uniform(1.5, 3.0)))
-        x.append(rng.uniform(2.0, 12.0))
-    return t, x
-
-
-_FAMILY_SPECS: dict[str, FamilySpec] = {
-    "ramp_hold": FamilySpec(_ramp_hold),
-    "press_release": FamilySpec(_press_release),
-    "emergency": FamilySpec(_emergency),
-    "creep": FamilySpec(_creep),
-} | SHIFT_FAMILIES
-
-
-_CONDITIONS = ("v0_mps", "mu", "load_kg", "grade_rad")
-
-
-def _draw_index(rng: np.random.Generator, n: int, weights: tuple[float, ...] | None) -> int:
-    """``rng.choice(n, p=weights / sum(weights))``, drawing the very same numbers, faster.
-
-    ``Generator.choice`` draws ``integers(0, n)`` without weights and one ``random()``
-    searched in the normalised cumulative weights with them; it spends most of its time
-    checking its arguments, which are valid here by construction.
-    """
-    if weights is None:
-        return int(rng.integers(0, n, dtype=np.int64))
-    return int(_cdf(weights).searchsorted(rng.random(), side="right"))
+_FAMILY_TABLE = family_table()
 
 
 @functools.lru_cache(maxsize=64)
-def _cdf(weights: tuple[float, ...]) -> np.ndarray:
-    p = np.asarray(weights) / sum(weights)
-    cdf = p.cumsum()
-    cdf /= cdf[-1]
-    return cdf
-
-
-def _linspace(stop: float, n: int) -> np.ndarray:
-    """``np.linspace(0.0, stop, n)`` (the same values: i * step, the last one ``stop``)."""
-    t = np.arange(n, dtype=np.float64) * (stop / (n - 1))
-    t[-1] = stop
-    return t
-
-
-def _smoothed_noise(rng: np.random.Generator, n: int, dt_s: float) -> np.ndarray:
-    """Unit-std white noise through a NOISE_SMOOTHING_S moving average, clipped at the bound."""
-    width = max(1, round(NOISE_SMOOTHING_S / dt_s))
-    white = rng.standard_normal(n + width - 1)
-    smooth = np.convolve(white, np.full(width, 1.0 / math.sqrt(width)), mode="valid")
-    return np.minimum(np.maximum(smooth, -NOISE_BOUND_STD), NOISE_BOUND_STD)
+def _tables(config: RandomProfileConfig) -> DrawTables:
+    """The config as the compiled draw's arrays (docs of :mod:`.draw`)."""
+    width = max(1, round(NOISE_SMOOTHING_S / config.sample_dt_s))
+    lows, highs = zip(*(getattr(config, key) for key in CONDITIONS), strict=True)
+    setup = np.array([*config.duration_s, config.sample_dt_s, config.noise_mm, width,
+                      *lows, *highs])
+    codes = np.array([ALL_FAMILIES.index(f) for f in config.families], dtype=np.int64)
+    cdf = np.empty(0)
+    if config.family_weights is not None:
+        # Generator.choice's: the weights normalised, cumulated, the last entry made 1
+        cdf = (np.asarray(config.family_weights) / sum(config.family_weights)).cumsum()
+        cdf /= cdf[-1]
+    return DrawTables(setup, codes, cdf, _FAMILY_TABLE)
 
 
 def random_profile(
@@ -251,27 +179,18 @@ def random_profile(
         The profile.
 
     """
-    if family is None:
-        family = config.families[_draw_index(rng, len(config.families), config.family_weights)]
-    elif family not in ALL_FAMILIES:
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if family is not None and family not in ALL_FAMILIES:
         raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
-    spec = _FAMILY_SPECS[family]
-    duration_s = min(float(rng.uniform(*config.duration_s)) * spec.duration_factor,
-                     MAX_DURATION_S)
-    noise_mm = config.noise_mm if spec.noise_mm is None else spec.noise_mm
-    n = max(2, math.ceil(duration_s / config.sample_dt_s - 1e-9) + 1)
-    t_s = _linspace(duration_s, n)
-    t_knots, x_knots = spec.shape(rng, duration_s, noise_mm)
-    clean = np.interp(t_s, t_knots, x_knots)
-    noisy = clean + noise_mm * _smoothed_noise(rng, n, config.sample_dt_s)
-    pedal_mm = np.where(clean > 0.0, np.minimum(np.maximum(noisy, 0.0), MAX_STROKE_MM), 0.0)
-    # one draw of the four conditions, in this order (the same numbers as four scalar draws)
-    lows, highs = zip(config.v0_mps, config.mu, config.load_kg, config.grade_rad, strict=True)
-    conditions = dict(zip(_CONDITIONS, rng.uniform(lows, highs).tolist(), strict=True))
-    for key, bounds in spec.redraw.items():
-        conditions[key] = float(rng.uniform(*bounds))
+    code = -1 if family is None else ALL_FAMILIES.index(family)
+    tab = _tables(config)
+    t_s, pedal_mm, values, code, tag = draw_arrays(rng, code, name is None, tab.setup,
+                                                   tab.codes, tab.cdf, tab.family_table)
+    family = ALL_FAMILIES[code]
     if name is None:
-        name = f"random_{family}_{int(rng.integers(2**32)):08x}"
+        name = f"random_{family}_{tag:08x}"
+    conditions = dict(zip(CONDITIONS, values.tolist(), strict=True))
     return Profile.trusted(name, t_s, pedal_mm, family=family, **conditions)
 
 

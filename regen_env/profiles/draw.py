@@ -1,0 +1,123 @@
+"""One random profile's arrays in one compiled call: family, length, stroke, noise, conditions.
+
+:func:`~regen_env.profiles.generator.random_profile` is the documented entry point; this is
+its compiled body. Its NumPy predecessor spent ~55 µs a profile in small NumPy calls, which
+dominated the env's resets (docs/speed.md); here one call costs about as much as handing
+the ``np.random.Generator`` to numba. The numbers drawn, their order, and the arithmetic on
+them are those of the NumPy code (``tests/test_generator.py`` pins the draws).
+
+A config reaches the compiled code as :class:`DrawTables` (built once per config):
+``setup`` holds its scalars (:data:`SETUP_FIELDS` order), ``codes`` the family codes it
+draws from (their places in :data:`~.families.FAMILY_SPECS`), ``cdf`` their normalised
+cumulative weights (empty: uniform) and ``family_table`` one row per family of every
+family's length factor, noise override (NaN: none) and redrawn conditions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from regen_env.jit import njit
+from regen_env.profiles.families import (
+    FAMILY_SPECS,
+    NOISE_BOUND_STD,
+    clean_stroke,
+    knot_capacity,
+)
+from regen_env.profiles.profile import MAX_DURATION_S, MAX_STROKE_MM
+
+CONDITIONS = ("v0_mps", "mu", "load_kg", "grade_rad")
+"""The conditions in the order they are drawn (one uniform draw each)."""
+SETUP_FIELDS = ("duration_lo_s", "duration_hi_s", "sample_dt_s", "noise_mm", "noise_width")
+"""The config's scalars in ``DrawTables.setup``, then the conditions' lows and highs."""
+_TABLE_FIXED = 3
+"""Columns of a family row before its redraws: factor, noise override, redraw count."""
+
+
+@dataclass(frozen=True)
+class DrawTables:
+    """A generator config as arrays for :func:`draw_arrays` (see the module docstring)."""
+
+    setup: np.ndarray
+    codes: np.ndarray
+    cdf: np.ndarray
+    family_table: np.ndarray
+
+
+def family_table() -> np.ndarray:
+    """Every family's length factor, noise override and redraws, one row per code."""
+    n_redraw = max(len(spec.redraw) for spec in FAMILY_SPECS.values())
+    table = np.zeros((len(FAMILY_SPECS), _TABLE_FIXED + 3 * n_redraw))
+    for code, spec in enumerate(FAMILY_SPECS.values()):
+        noise = math.nan if spec.noise_mm is None else spec.noise_mm
+        table[code, :_TABLE_FIXED] = spec.duration_factor, noise, len(spec.redraw)
+        for j, (key, (lo, hi)) in enumerate(spec.redraw.items()):
+            table[code, _TABLE_FIXED + 3 * j:_TABLE_FIXED + 3 * j + 3] = (
+                CONDITIONS.index(key), lo, hi)
+    return table
+
+
+@njit()
+def _smoothed_noise(rng: np.random.Generator, n: int, width: int) -> np.ndarray:
+    """Unit-std white noise through a ``width``-sample moving average, clipped at the bound.
+
+    The sum runs in index order, as NumPy's ``convolve`` does for windows of under 16
+    samples (the default's is 5); longer windows may differ from it in the last bits.
+    """
+    white = rng.standard_normal(n + width - 1)
+    gain = 1.0 / math.sqrt(width)
+    out = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for j in range(width):
+            acc += white[i + j] * gain
+        out[i] = min(max(acc, -NOISE_BOUND_STD), NOISE_BOUND_STD)
+    return out
+
+
+@njit()
+def _draw_code(rng: np.random.Generator, codes: np.ndarray, cdf: np.ndarray) -> int:
+    """``rng.choice(codes, p=weights)``: the same numbers as ``Generator.choice`` draws."""
+    if cdf.size == 0:
+        return codes[rng.integers(0, codes.size)]
+    return codes[np.searchsorted(cdf, rng.random(), side="right")]
+
+
+@njit()
+def draw_arrays(rng: np.random.Generator, code: int, draw_tag: bool, setup: np.ndarray,
+                codes: np.ndarray, cdf: np.ndarray, table: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """One profile: (t_s, pedal_mm, conditions in CONDITIONS order, family code, name tag).
+
+    ``code`` < 0 draws the family from ``codes``; the 32-bit name tag is drawn only when
+    ``draw_tag`` (else 0).
+    """
+    if code < 0:
+        code = _draw_code(rng, codes, cdf)
+    row = table[code]
+    duration_s = min(rng.uniform(setup[0], setup[1]) * row[0], MAX_DURATION_S)
+    noise_mm = setup[3] if np.isnan(row[1]) else row[1]
+    dt_s = setup[2]
+    n = max(2, math.ceil(duration_s / dt_s - 1e-9) + 1)
+    t_s = np.arange(n) * (duration_s / (n - 1))
+    t_s[-1] = duration_s
+    cap = knot_capacity(duration_s)
+    t_knots, x_knots = np.empty(cap), np.empty(cap)
+    m = clean_stroke(code, rng, duration_s, noise_mm, t_knots, x_knots)
+    clean = np.interp(t_s, t_knots[:m], x_knots[:m])
+    noise = _smoothed_noise(rng, n, int(setup[4]))
+    pedal = np.zeros(n)
+    for i in range(n):
+        if clean[i] > 0.0:  # the pedal at rest stays at exactly 0
+            pedal[i] = min(max(clean[i] + noise_mm * noise[i], 0.0), MAX_STROKE_MM)
+    conditions = np.empty(4)
+    for k in range(4):
+        conditions[k] = rng.uniform(setup[5 + k], setup[9 + k])
+    for j in range(int(row[2])):
+        col = _TABLE_FIXED + 3 * j
+        conditions[int(row[col])] = rng.uniform(row[col + 1], row[col + 2])
+    tag = int(rng.integers(0, 2**32)) if draw_tag else 0
+    return t_s, pedal, conditions, code, tag
