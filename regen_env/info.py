@@ -59,11 +59,6 @@ def empty_interval(state: np.ndarray, params: np.ndarray) -> np.ndarray:
     Zero torques and energy, ``demand_met`` 1, the planar speed
     (``components.planar_speed``) and the ledger so far. Shape: (B, N_OUT).
     """
-    out = np.zeros((state.shape[0], K.N_OUT))
-    out[:, K.O_DEMAND_MET] = 1.0
-    vx, vy = state[:, K.S_VX], state[:, K.S_VY]
-    out[:, K.O_SPEED] = np.sqrt(vx * vx + vy * vy)
-    ledger = np.empty((state.shape[0], K.N_LEDGER))
-    K.ledgers(state, params, ledger)
-    out[:, K.O_LEDGER:] = ledger
+    out = np.empty((state.shape[0], K.N_OUT))
+    K.empty_intervals(state, params, out)
     return out

@@ -76,16 +76,24 @@ from regen_env.layout import (
     P_DT_SUB,
     P_FROLL,
     P_G,
+    P_GRADE,
     P_KAERO,
     P_MASS,
     P_MU,
     P_NLEV,
     P_NPTS,
+    P_RW,
     P_SIN_GRADE,
     P_TLEV,
     P_V_STOP,
+    S_AX,
     S_DONE,
+    S_KE0,
+    S_SOC,
     S_T,
+    S_VX,
+    S_WF,
+    S_WR,
 )
 from regen_env.powertrain import (  # noqa: F401  (re-exported)
     allocate,
@@ -265,6 +273,52 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
     out[O_DT] = dt
     out[O_SPEED] = planar_speed(st)
     ledger_row(st, prm, out[O_LEDGER:])
+
+
+@njit()
+def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarray,
+              t_s: np.ndarray, pedal_mm: np.ndarray, steer_rad: np.ndarray,
+              conditions: np.ndarray) -> None:
+    """Put one car at rest on the pedal at the start of a profile (``VehicleModel.load``).
+
+    ``conditions``: v0 [m/s], mu, grade [rad], payload [kg], cos and sin of the grade
+    (NumPy's, as the parameter row always held), initial SoC. ``steer_rad`` empty: no
+    steering.
+    """
+    v0, mu, grade, load = conditions[0], conditions[1], conditions[2], conditions[3]
+    prm[:] = base
+    prm[P_MASS] += load  # payload at the CG: same l_f, l_r, h; yaw inertia unchanged
+    n = t_s.size
+    prm[P_MU], prm[P_GRADE], prm[P_NPTS] = mu, grade, n
+    prm[P_COS_GRADE], prm[P_SIN_GRADE] = conditions[4], conditions[5]
+    prof[0, :n], prof[1, :n] = t_s, pedal_mm
+    if steer_rad.size:
+        prof[2, :n] = steer_rad
+    else:
+        prof[2, :n] = 0.0
+    for k in range(n, prof.shape[1]):  # held beyond the last breakpoint
+        prof[:, k] = prof[:, n - 1]
+    st[:] = 0.0
+    st[S_VX] = v0
+    st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
+    st[S_SOC] = conditions[6]
+    st[S_KE0] = kinetic_energy(st, prm)
+    # Deceleration estimate for the first substep's predictions (later: the last one).
+    z0 = braking_intensity(pedal_mm[0])
+    st[S_AX] = -(z0 * prm[P_G] + prm[P_FROLL] * prm[P_G] + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
+
+
+@njit()
+def empty_intervals(state: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
+    """Output rows of an empty interval at these states, what a reset reports, into out.
+
+    Zero torques and energy, ``demand_met`` 1, the planar speed and the ledger so far.
+    """
+    for b in range(state.shape[0]):
+        out[b, :] = 0.0
+        out[b, O_DEMAND_MET] = 1.0
+        out[b, O_SPEED] = planar_speed(state[b])
+        ledger_row(state[b], params[b], out[b, O_LEDGER:])
 
 
 @njit()

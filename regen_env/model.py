@@ -169,25 +169,11 @@ class VehicleModel:
             raise ValueError(f"profile {profile.name!r}: {n} points exceed the batch's "
                              f"{batch.profile.shape[2]}")
         v0, mu, grade, load = self.conditions(profile)
-        row = batch.params[b]
-        row[:] = self.base_row
-        row[K.P_MASS] += load  # payload at the CG: same l_f, l_r, h; yaw inertia unchanged
-        row[[K.P_MU, K.P_GRADE, K.P_NPTS]] = [mu, grade, n]
-        row[[K.P_COS_GRADE, K.P_SIN_GRADE]] = [np.cos(grade), np.sin(grade)]
-        prof = batch.profile[b]
-        prof[0, :n], prof[1, :n] = profile.t_s, profile.pedal_mm
-        prof[2, :n] = 0.0 if profile.steer_rad is None else profile.steer_rad
-        prof[:, n:] = prof[:, n - 1:n]
-        st = batch.state[b]
-        st[:] = 0.0
-        st[K.S_VX] = v0
-        st[K.S_WF] = st[K.S_WR] = v0 / row[K.P_RW]  # free rolling: zero slip
-        st[K.S_SOC] = self.preset.battery.initial_soc
-        st[K.S_KE0] = K.kinetic_energy(st, row)
-        # Deceleration estimate for the first substep's predictions (later: the last one).
-        z0 = K.braking_intensity(float(profile.pedal_mm[0]))
-        st[K.S_AX] = -(z0 * row[K.P_G] + row[K.P_FROLL] * row[K.P_G]
-                       + row[K.P_KAERO] * v0 * v0 / row[K.P_MASS])
+        steer = _NO_STEER if profile.steer_rad is None else profile.steer_rad
+        conditions = np.array([v0, mu, grade, load, np.cos(grade), np.sin(grade),
+                               self.preset.battery.initial_soc])
+        K.start_row(batch.state[b], batch.params[b], self.base_row, batch.profile[b],
+                    profile.t_s, profile.pedal_mm, steer, conditions)
         batch.out[b] = 0.0
         batch.applied[b] = self._check_level(level)
 
@@ -331,6 +317,8 @@ class VehicleModel:
                   batch.obs)
 
 
+_NO_STEER = np.empty(0)
+"""``steer_rad`` of a profile without steering, for :func:`regen_env.kernel.start_row`."""
 BRANCH_CHUNK = 8192
 """Rows of :meth:`VehicleModel.branch` simulated per kernel call (about 2 MB of state), which
 bounds memory on fine DP grids."""

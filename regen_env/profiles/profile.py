@@ -211,8 +211,7 @@ class Profile:
         values: dict[str, object] = dict.fromkeys(_OPTIONAL_KEYS)
         values |= fields
         values |= {"name": name, "t_s": _readonly(t_s), "pedal_mm": _readonly(pedal_mm)}
-        for key, value in values.items():
-            object.__setattr__(obj, key, value)
+        obj.__dict__.update(values)  # what the frozen dataclass's setattr bypass would do
         return obj
 
     def __eq__(self, other: object) -> bool:
