@@ -291,13 +291,10 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     n = t_s.size
     prm[P_MU], prm[P_GRADE], prm[P_NPTS] = mu, grade, n
     prm[P_COS_GRADE], prm[P_SIN_GRADE] = conditions[4], conditions[5]
-    prof[0, :n], prof[1, :n] = t_s, pedal_mm
-    if steer_rad.size:
-        prof[2, :n] = steer_rad
-    else:
-        prof[2, :n] = 0.0
-    for k in range(n, prof.shape[1]):  # held beyond the last breakpoint
-        prof[:, k] = prof[:, n - 1]
+    for k in range(prof.shape[1]):  # the last breakpoint held beyond the end
+        i = min(k, n - 1)
+        prof[0, k], prof[1, k] = t_s[i], pedal_mm[i]
+        prof[2, k] = steer_rad[i] if steer_rad.size else 0.0
     st[:] = 0.0
     st[S_VX] = v0
     st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
