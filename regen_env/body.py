@@ -36,7 +36,7 @@ the substep's start). Any gain >= 0 dissipates; the second update puts the later
 within a few percent of Dugoff's at the mid-point of a fast-growing slide."""
 
 
-@njit()
+@njit(borrowed=True)
 def body_midpoint(prm: np.ndarray, st: np.ndarray, cd: float, sd: float, fxf: float,
                   fxr: float, damping: tuple, hstep: float) -> tuple[float, float, float]:
     """Mid-point body velocities (v_x, v_y, r) of the implicit mid-point step.
@@ -72,7 +72,7 @@ def body_midpoint(prm: np.ndarray, st: np.ndarray, cd: float, sd: float, fxf: fl
             (c13 * b1 + c23 * b2 + c33 * b3) / det)
 
 
-@njit()
+@njit(borrowed=True)
 def cornering_damping(prm: np.ndarray, sigma: float, w_lat: float, u: float, mu_fz: float,
                       cx: float, ca: float) -> float:
     """Secant cornering gain c >= 0 with Dugoff's F_y = -c w_lat (eq. 7) [N s/m]."""
@@ -80,7 +80,7 @@ def cornering_damping(prm: np.ndarray, sigma: float, w_lat: float, u: float, mu_
     return ca * dugoff_gain(sigma, slip_tangent(prm, w_lat, u), mu_fz, cx, ca) / den
 
 
-@njit()
+@njit(borrowed=True)
 def sliding_damping(prm: np.ndarray, u: float, tan_a: float, mu_fz: float, cx: float,
                     ca: float) -> float:
     """Secant gain k >= 0 with Dugoff's F_x = -k u for a wheel held at rest (eq. 6) [N s/m].
@@ -95,7 +95,7 @@ def sliding_damping(prm: np.ndarray, u: float, tan_a: float, mu_fz: float, cx: f
     return cx * g * (-sig / u) if u != 0.0 else cx * g / den
 
 
-@njit()
+@njit(borrowed=True)
 def body_step(prm: np.ndarray, st: np.ndarray, cd: float, sd: float, fxf: float, fxr: float,
               slips: tuple, fzf: float, fzr: float, cxd: float,
               hstep: float) -> tuple[float, float, float, float, float, float, float, float,

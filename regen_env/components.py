@@ -38,7 +38,7 @@ from regen_env.layout import (
 
 
 # --- eq. 1-2: pedal ---------------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def braking_intensity(pedal_mm: float) -> float:
     """Deceleration demand z [g] from the pedal stroke (eq. 1, 2); stroke clamped to [0, 80]."""
     x = min(max(pedal_mm, 0.0), 80.0)
@@ -47,7 +47,7 @@ def braking_intensity(pedal_mm: float) -> float:
     return 0.02 * x - 0.2
 
 
-@njit()
+@njit(borrowed=True)
 def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
     """Linear interpolation of profile row ``row`` at time t, held beyond the ends."""
     ts = profile[0]
@@ -61,7 +61,7 @@ def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
 
 
 # --- eq. 9-19: ECE R13-H bounds on beta ------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def ece_band(z: float, mu: float, cos_grade: float, lf: float, lr: float,
              h: float) -> tuple[float, float]:
     """The band [lo, hi] of front shares eq. 9-19 allow at intensity z (lo > hi: empty).
@@ -88,7 +88,7 @@ def ece_band(z: float, mu: float, cos_grade: float, lf: float, lr: float,
     return lo, hi
 
 
-@njit()
+@njit(borrowed=True)
 def ece_beta_bounds(z: float, mu: float, cos_grade: float, lf: float, lr: float,
                     h: float) -> tuple[float, float, float]:
     """Bounds [lo, hi] on the front share beta, and the intensity z_applied they hold for.
@@ -112,7 +112,7 @@ def ece_beta_bounds(z: float, mu: float, cos_grade: float, lf: float, lr: float,
     return beta, beta, z_road
 
 
-@njit()
+@njit(borrowed=True)
 def allocation_bounds(prm: np.ndarray, z: float) -> tuple[float, float, float]:
     """The allocator's band and applied intensity at demand z (:func:`ece_beta_bounds`).
 
@@ -126,7 +126,7 @@ def allocation_bounds(prm: np.ndarray, z: float) -> tuple[float, float, float]:
 
 
 # --- eq. 6-8: Dugoff tire --------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def _dugoff_lambda(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
                    ca: float) -> float:
     """Lambda of eq. 8 (infinite at zero slip: the linear range)."""
@@ -134,7 +134,7 @@ def _dugoff_lambda(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
     return mu_fz * (1.0 + sigma) / (2.0 * s) if s >= 1e-12 else math.inf
 
 
-@njit()
+@njit(borrowed=True)
 def dugoff_gain(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
                 ca: float) -> float:
     """f(lambda) / (1 + sigma) of eq. 6-8: F_x = C_x sigma g, F_y = C_alpha tan(alpha) g."""
@@ -144,7 +144,7 @@ def dugoff_gain(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
     return (1.0 if lam >= 1.0 else (2.0 - lam) * lam) / (1.0 + sigma)
 
 
-@njit()
+@njit(borrowed=True)
 def dugoff(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
            ca: float) -> tuple[float, float, float]:
     """Dugoff combined-slip forces of one axle (eq. 6-8).
@@ -174,7 +174,7 @@ def dugoff(sigma: float, tan_alpha: float, mu_fz: float, cx: float,
     return a / p * f, b / p * f, cx / (p * p) * f + a / p * (2.0 - 2.0 * lam) * dlam
 
 
-@njit()
+@njit(borrowed=True)
 def slip_denominator(prm: np.ndarray, v_wheel: float) -> float:
     """|v| of a wheel's ground speed, floored at ``slip_speed_floor_mps`` [m/s].
 
@@ -185,7 +185,7 @@ def slip_denominator(prm: np.ndarray, v_wheel: float) -> float:
     return max(abs(v_wheel), prm[P_V_FLOOR])
 
 
-@njit()
+@njit(borrowed=True)
 def wheel_slip(prm: np.ndarray, w: float, v_wheel: float) -> tuple[float, float]:
     """Clamped slip (r omega - v) / max(|v|, floor) of a wheel, and d(slip)/d(omega).
 
@@ -200,7 +200,7 @@ def wheel_slip(prm: np.ndarray, w: float, v_wheel: float) -> tuple[float, float]
     return raw, prm[P_RW] / den
 
 
-@njit()
+@njit(borrowed=True)
 def slip_tangent(prm: np.ndarray, v_lateral: float, v_wheel: float) -> float:
     """tan(alpha) of a wheel from its contact point's velocity in the wheel frame.
 
@@ -213,7 +213,7 @@ def slip_tangent(prm: np.ndarray, v_lateral: float, v_wheel: float) -> float:
 
 
 # --- kinematics and loads -------------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def contact_velocities(vx: float, vy: float, r: float, cd: float, sd: float, lf: float,
                        lr: float) -> tuple[float, float, float, float]:
     """Contact-point velocities in each wheel's frame: (u_f, w_f, u_r, w_r) [m/s].
@@ -225,13 +225,13 @@ def contact_velocities(vx: float, vy: float, r: float, cd: float, sd: float, lf:
     return vx * cd + vyf * sd, -vx * sd + vyf * cd, vx, vy - lr * r
 
 
-@njit()
+@njit(borrowed=True)
 def planar_speed(st: np.ndarray) -> float:
     """Speed of the centre of gravity in the road plane, sqrt(v_x^2 + v_y^2) [m/s]."""
     return math.sqrt(st[S_VX] * st[S_VX] + st[S_VY] * st[S_VY])
 
 
-@njit()
+@njit(borrowed=True)
 def normal_loads(prm: np.ndarray, ax: float) -> tuple[float, float]:
     """Axle loads [N] with longitudinal load transfer, floored at zero.
 
@@ -246,7 +246,7 @@ def normal_loads(prm: np.ndarray, ax: float) -> tuple[float, float]:
             max(m * (g * prm[P_LF] * c + transfer) / wb, 0.0))
 
 
-@njit()
+@njit(borrowed=True)
 def kinetic_energy(st: np.ndarray, prm: np.ndarray) -> float:
     """Translational, yaw and wheel-spin kinetic energy [J]."""
     return 0.5 * (prm[P_MASS] * (st[S_VX] ** 2 + st[S_VY] ** 2) + prm[P_IZ] * st[S_R] ** 2

@@ -127,7 +127,7 @@ suffices)."""
 
 
 # --- one substep --------------------------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.ndarray,
             t_cmd: float, hstep: float, acc: np.ndarray, sub: np.ndarray) -> None:
     """Advance one car by one substep; add interval sums to ``acc``, the trace row to ``sub``."""
@@ -243,7 +243,7 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     sub[T_SLIP_F], sub[T_SLIP_R], sub[T_ABS] = sigf, sigr, absx
 
 
-@njit()
+@njit(borrowed=True)
 def account(st: np.ndarray, prm: np.ndarray, tables: np.ndarray, acc: np.ndarray,
             hstep: float, u_oc: float, torques: tuple, wfm: float, wrm: float) -> None:
     """Integrate the brakes, machines and battery of one substep into the ledger and sums.

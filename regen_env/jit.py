@@ -45,8 +45,18 @@ CACHE_DIR = _cache_dir()
 """Where the compiled physics is cached."""
 
 
-def njit(**options: Any) -> Callable[[Callable], Callable]:
-    """``numba.njit(cache=True, **options)``, cached in :data:`CACHE_DIR`."""
+def njit(*, borrowed: bool = False, **options: Any) -> Callable[[Callable], Callable]:
+    """``numba.njit(cache=True, **options)``, cached in :data:`CACHE_DIR`.
+
+    ``borrowed``: compile without numba's reference counting (its NRT), for a function that
+    allocates nothing and only works on arrays its caller holds. numba otherwise counts a
+    reference, with an atomic instruction, for every array argument of every call and
+    every view; in the physics, whose functions pass the state, parameter and map arrays
+    down at every substep and Newton iteration, that was about 40 % of the time of a
+    car-step (docs/speed.md). A function that allocates must not be borrowed.
+    """
+    if borrowed:
+        options["_nrt"] = False
     def decorate(fn: Callable) -> Callable:
         saved = config.CACHE_DIR  # type: ignore[attr-defined]
         # read when the dispatcher sets up its cache, i.e. now

@@ -119,7 +119,7 @@ STOP_TOLERANCE = 1e-3
 fraction of that speed (regula falsi on its length)."""
 
 
-@njit()
+@njit(borrowed=True)
 def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
     """First time after t (at most t_stop) of a pedal breakpoint or a kink stroke crossing."""
     ts, xs = profile[0], profile[1]
@@ -137,7 +137,17 @@ def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
     return end
 
 
-@njit()
+@njit(borrowed=True)
+def _copy(dst: np.ndarray, src: np.ndarray) -> None:
+    """dst[:] = src for 1-d arrays, element by element.
+
+    A slice assignment may need a temporary copy, which a borrowed function cannot allocate.
+    """
+    for i in range(dst.size):
+        dst[i] = src[i]
+
+
+@njit(borrowed=True)
 def _roll_back(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarray) -> None:
     """Restore the state and sums from before a trial substep, all but O_EMF_PEAK.
 
@@ -145,12 +155,12 @@ def _roll_back(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
     sweep, so a level that changes them changes the interval).
     """
     peak = out[O_EMF_PEAK]
-    st[:] = st0
-    out[:] = out0
+    _copy(st, st0)
+    _copy(out, out0)
     out[O_EMF_PEAK] = peak
 
 
-@njit()
+@njit(borrowed=True)
 def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarray,
                prm: np.ndarray, profile: np.ndarray, tables: np.ndarray, t_cmd: float,
                h_full: float, sub: np.ndarray) -> None:
@@ -188,7 +198,7 @@ def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
         substep(st, prm, profile, tables, t_cmd, hi, out, sub)
 
 
-@njit()
+@njit(borrowed=True)
 def deceleration_bound(v: float, prm: np.ndarray) -> float:
     """An upper bound on how fast the planar speed v can fall [m/s^2].
 
@@ -199,7 +209,7 @@ def deceleration_bound(v: float, prm: np.ndarray) -> float:
             + prm[P_KAERO] * v * v / prm[P_MASS])
 
 
-@njit()
+@njit(borrowed=True)
 def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: int,
                  prm: np.ndarray, profile: np.ndarray, tables: np.ndarray, out: np.ndarray,
                  obs: np.ndarray, trace: np.ndarray | None, trace_len: np.ndarray | None,
@@ -236,8 +246,8 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
             # Keep the state before the substep only if it can end at the stop speed.
             near = v_now - 2.0 * hstep * deceleration_bound(v_now, prm) <= prm[P_V_STOP]
             if near:
-                st0[:] = st
-                out0[:] = out
+                _copy(st0, st)
+                _copy(out0, out)
             substep(st, prm, profile, tables, t_cmd, hstep, out, sub)
             v_now = planar_speed(st)
             if v_now <= prm[P_V_STOP]:  # stopped: end the substep at the stop
@@ -246,7 +256,7 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
                 st[S_DONE] = 1.0
             # None (the usual call) compiles a version without this branch
             if trace is not None and trace_len is not None and trace_len[b] < trace.shape[1]:
-                trace[b, trace_len[b]] = sub
+                _copy(trace[b, trace_len[b]], sub)
                 trace_len[b] += 1
             if st[S_DONE] != 0.0:
                 break
@@ -260,7 +270,7 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
     observe_row(st, level, prm, profile, tables, obs)
 
 
-@njit()
+@njit(borrowed=True)
 def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None:
     """Turn the interval's sums into means and shares; write speed and ledger."""
     if dt > 0.0:
@@ -275,7 +285,7 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
     ledger_row(st, prm, out[O_LEDGER:])
 
 
-@njit()
+@njit(borrowed=True)
 def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarray,
               t_s: np.ndarray, pedal_mm: np.ndarray, steer_rad: np.ndarray,
               conditions: np.ndarray) -> None:
@@ -286,7 +296,7 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     steering.
     """
     v0, mu, grade, load = conditions[0], conditions[1], conditions[2], conditions[3]
-    prm[:] = base
+    _copy(prm, base)
     prm[P_MASS] += load  # payload at the CG: same l_f, l_r, h; yaw inertia unchanged
     n = t_s.size
     prm[P_MU], prm[P_GRADE], prm[P_NPTS] = mu, grade, n
@@ -305,7 +315,7 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     st[S_AX] = -(z0 * prm[P_G] + prm[P_FROLL] * prm[P_G] + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
 
 
-@njit()
+@njit(borrowed=True)
 def empty_intervals(state: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
     """Output rows of an empty interval at these states, what a reset reports, into out.
 
@@ -327,10 +337,11 @@ def _simulate_serial(state, applied, command, params, profile, tables, out, obs,
                      obs[b], trace, trace_len, scratch)
 
 
-@njit(parallel=True)
+@njit(borrowed=True, parallel=True)
 def _simulate_parallel(state, applied, command, params, profile, tables, out, obs,  # noqa: ANN001
-                       trace, trace_len):  # noqa: ANN001
-    scratch = np.zeros((state.shape[0], N_STATE + N_OUT + N_TRACE))
+                       trace, trace_len, scratch):  # noqa: ANN001
+    # Borrowed (no reference counts): each car's row views would otherwise count references
+    # on the batch arrays' shared counters from both threads at once.
     for b in prange(state.shape[0]):  # the same row function: one physics, two schedules
         simulate_row(state[b], applied, command, b, params[b], profile[b], tables, out[b],
                      obs[b], trace, trace_len, scratch[b])
@@ -347,8 +358,9 @@ def simulate(state: np.ndarray, applied: np.ndarray, command: np.ndarray, params
     if (trace is None) != (trace_len is None):
         raise ValueError("simulate: trace and trace_len go together")
     if state.shape[0] >= PARALLEL_MIN_BATCH:
+        scratch = np.zeros((state.shape[0], N_STATE + N_OUT + N_TRACE))
         _simulate_parallel(state, applied, command, params, profile, tables, out, obs, trace,
-                           trace_len)
+                           trace_len, scratch)
     else:
         _simulate_serial(state, applied, command, params, profile, tables, out, obs, trace,
                          trace_len)

@@ -38,7 +38,7 @@ from regen_env.levels import feasible_range
 
 
 # --- eq. 20-23: electric machines ----------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def motor_torque_limit(w_motor: float, t_peak: float, p_max: float, w_max: float) -> float:
     """Shaft torque limit [N m]: peak up to base speed, constant power above, 0 above max."""
     if w_motor >= w_max:
@@ -48,7 +48,7 @@ def motor_torque_limit(w_motor: float, t_peak: float, p_max: float, w_max: float
     return p_max / w_motor
 
 
-@njit()
+@njit(borrowed=True)
 def interp1_clipped(xs: np.ndarray, ys: np.ndarray, x: float) -> float:
     """Linear interpolation clipped to the table's ends."""
     n = xs.size
@@ -60,7 +60,7 @@ def interp1_clipped(xs: np.ndarray, ys: np.ndarray, x: float) -> float:
     return ys[k] + (x - xs[k]) / (xs[k + 1] - xs[k]) * (ys[k + 1] - ys[k])
 
 
-@njit()
+@njit(borrowed=True)
 def _cell(tables: np.ndarray, off: int, n: int, x: float) -> int:
     """Index i of the axis tables[off:off+n] with axis[i] <= x <= axis[i+1] (x inside it).
 
@@ -76,14 +76,14 @@ def _cell(tables: np.ndarray, off: int, n: int, x: float) -> int:
     return i
 
 
-@njit()
+@njit(borrowed=True)
 def _bilinear(tables: np.ndarray, k: int, nt: int, u: float, v: float) -> float:
     """Bilinear blend of the cell whose (i, j) corner is at tables[k] (rows of nt values)."""
     return ((1 - u) * (1 - v) * tables[k] + u * (1 - v) * tables[k + nt]
             + (1 - u) * v * tables[k + 1] + u * v * tables[k + nt + 1])
 
 
-@njit()
+@njit(borrowed=True)
 def map_efficiency(tables: np.ndarray, off: int, ns: int, nt: int, speed: float,
                    torque: float) -> float:
     """Efficiency of a map stored flat at ``off``, at a motor speed and torque.
@@ -113,7 +113,7 @@ def map_efficiency(tables: np.ndarray, off: int, ns: int, nt: int, speed: float,
     return min(max(1.0 - loss / shaft, floor), 1.0)
 
 
-@njit()
+@njit(borrowed=True)
 def motor_efficiency(prm: np.ndarray, tables: np.ndarray, front: bool, t_wheel: float,
                      w_wheel: float) -> float:
     """Generating efficiency at a wheel-side torque and speed (motor side via the gear)."""
@@ -124,7 +124,7 @@ def motor_efficiency(prm: np.ndarray, tables: np.ndarray, front: bool, t_wheel: 
     return map_efficiency(tables, int(off), int(ns), int(nt), w_wheel * gear, t_wheel / gear)
 
 
-@njit()
+@njit(borrowed=True)
 def wheel_torque_limits(prm: np.ndarray, wf: float, wr: float) -> tuple[float, float]:
     """Front and rear EM torque limits at the wheels [N m] at wheel speeds wf, wr."""
     gf, gr = prm[P_F_GEAR], prm[P_R_GEAR]
@@ -134,14 +134,14 @@ def wheel_torque_limits(prm: np.ndarray, wf: float, wr: float) -> tuple[float, f
 
 
 # --- eq. 24-26: battery -------------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def open_circuit_voltage(prm: np.ndarray, tables: np.ndarray, soc: float) -> float:
     """U_oc(SOC) from the table [V]."""
     n, o = int(prm[P_SOC_N]), int(prm[P_SOC_OFF])
     return interp1_clipped(tables[o:o + n], tables[o + n:o + 2 * n], soc)
 
 
-@njit()
+@njit(borrowed=True)
 def charge_current(p_w: float, u_oc: float, r_chg: float) -> float:
     """Charging current I_chg [A] for a charging power P >= 0 (eq. 24).
 
@@ -153,13 +153,13 @@ def charge_current(p_w: float, u_oc: float, r_chg: float) -> float:
 
 
 # --- section 2.4: allocator ---------------------------------------------------------------
-@njit()
+@njit(borrowed=True)
 def command_torque(level: int, top_torque_nm: float, n_levels: int) -> float:
     """The front EM torque a level commands [N m]: N levels from 0 to the top level's."""
     return level * top_torque_nm / (n_levels - 1)
 
 
-@njit()
+@njit(borrowed=True)
 def rate_limit(command: int, previous: int, n_levels: int, max_step: int) -> int:
     """Applied level: the command clamped to what may follow ``previous`` (eq. 27-28).
 
@@ -169,7 +169,7 @@ def rate_limit(command: int, previous: int, n_levels: int, max_step: int) -> int
     return min(max(command, lo), hi)
 
 
-@njit()
+@njit(borrowed=True)
 def allocate(t_cmd: float, t_tot: float, lo: float, hi: float, lim_f: float,
              lim_r: float) -> tuple[float, float, float, float]:
     """Split the demand T_tot into (front EM, front friction, rear EM, rear friction) [N m].
@@ -186,7 +186,7 @@ def allocate(t_cmd: float, t_tot: float, lo: float, hi: float, lim_f: float,
     return em_f, axle_f - em_f, em_r, axle_r - em_r
 
 
-@njit()
+@njit(borrowed=True)
 def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, wf: float,
                  wr: float, u_oc: float, soc: float) -> float:
     """Factor (<= 1) on both EM torques so the charging current stays below its limit.

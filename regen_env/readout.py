@@ -61,7 +61,7 @@ from regen_env.layout import (
 from regen_env.powertrain import wheel_torque_limits
 
 
-@njit()
+@njit(borrowed=True)
 def observe_row(st: np.ndarray, level: int, prm: np.ndarray, profile: np.ndarray,
                 tables: np.ndarray, obs: np.ndarray) -> None:
     """Write the causal observation of one car (no future pedal)."""
@@ -91,7 +91,7 @@ def observe_row(st: np.ndarray, level: int, prm: np.ndarray, profile: np.ndarray
     obs[OBS_LIM_R] = lim_r
 
 
-@njit()
+@njit(borrowed=True)
 def ledger_row(st: np.ndarray, prm: np.ndarray, dest: np.ndarray) -> None:
     """Write the cumulative ledger of one car in kJ (LEDGER_KEYS, then LEDGER_DETAIL_KEYS).
 
@@ -111,7 +111,7 @@ def ledger_row(st: np.ndarray, prm: np.ndarray, dest: np.ndarray) -> None:
     dest[LG_CLOSURE] = kin + dest[LG_POTENTIAL] - total
 
 
-@njit()
+@njit(borrowed=True)
 def ledgers(state: np.ndarray, params: np.ndarray, dest: np.ndarray) -> None:
     """Ledger rows of a batch into dest (B, N_LEDGER)."""
     for b in range(state.shape[0]):
@@ -127,7 +127,7 @@ def kinetic_energies(state: np.ndarray, params: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit()
+@njit(borrowed=True)
 def observe(state: np.ndarray, applied: np.ndarray, params: np.ndarray, profile: np.ndarray,
             tables: np.ndarray, obs: np.ndarray) -> None:
     """Observation of every car of the batch (used at reset)."""

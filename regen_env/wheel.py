@@ -15,7 +15,7 @@ from regen_env.jit import njit
 from regen_env.layout import P_ABS_USE, P_JAXLE, P_RW
 
 
-@njit()
+@njit(borrowed=True)
 def _spin_residual(prm: np.ndarray, x: float, w: float, tb: float, hstep: float,
                    v_eval: float, theta: float, tan_a: float, mu_fz: float, cx: float,
                    ca: float) -> tuple[float, float, float]:
@@ -26,7 +26,7 @@ def _spin_residual(prm: np.ndarray, x: float, w: float, tb: float, hstep: float,
     return j * (x - w) + hstep * (tb + r * fx), j + hstep * r * max(dfx, 0.0) * dsig * theta, fx
 
 
-@njit()
+@njit(borrowed=True)
 def solve_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float,
                theta: float, tan_a: float, mu_fz: float, cx: float, ca: float,
                w_guess: float) -> tuple[float, float, float]:
@@ -81,7 +81,7 @@ def solve_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float
     return x, (j * (w - x) / hstep - tb) / r, tb
 
 
-@njit()
+@njit(borrowed=True)
 def spin_update(prm: np.ndarray, w: float, tb: float, hstep: float, v_wheel: float,
                 tan_a: float, mu_fz: float, cx: float, ca: float,
                 w_guess: float) -> tuple[float, float, float, bool]:
@@ -118,7 +118,7 @@ def spin_update(prm: np.ndarray, w: float, tb: float, hstep: float, v_wheel: flo
     return x, fx, tb_eff, True
 
 
-@njit()
+@njit(borrowed=True)
 def slip_dissipation(fx: float, u_mid: float, w_mid: float, r: float) -> float:
     """Power the longitudinal tire force dissipates, -F_x (u_m - r omega_m) [W].
 
