@@ -240,7 +240,7 @@ def test_times_are_numpy_linspace(many) -> None:
 
 @pytest.mark.parametrize("code", range(len(ALL_FAMILIES)))
 def test_codes_run_their_family_shapes(code) -> None:
-    # clean_stroke's chain of codes against FAMILY_SPECS' shapes: same breakpoints, same
+    # clean_stroke's dispatch by code against FAMILY_SPECS' shapes: same breakpoints, same
     # stream position afterwards
     shape = FAMILY_SPECS[ALL_FAMILIES[code]].shape
     for seed in range(20):
