@@ -240,7 +240,7 @@ def test_times_are_numpy_linspace(many) -> None:
 
 @pytest.mark.parametrize("code", range(len(ALL_FAMILIES)))
 def test_codes_run_their_family_shapes(code) -> None:
-    # clean_stroke's dispatch by code against FAMILY_SPECS' shapes: same breakpoints, same
+    # clean_stroke's chain of codes against FAMILY_SPECS' shapes: same breakpoints, same
     # stream position afterwards
     shape = FAMILY_SPECS[ALL_FAMILIES[code]].shape
     for seed in range(20):
@@ -269,3 +269,37 @@ def test_shift_family_draws_are_those_of_the_stored_heldout_set(tmp_path) -> Non
 def test_random_profile_needs_a_generator() -> None:
     with pytest.raises(ValueError, match="rng must be a numpy.random.Generator"):
         random_profile(np.random.RandomState(0))  # type: ignore[arg-type]
+
+
+def test_generator_handed_over_by_pointers_draws_as_the_generator_itself() -> None:
+    # draw.generator_at rebuilds numba's Generator from the bit generator's addresses; it
+    # must draw what numba's own handover of the same generator draws, and leave NumPy's
+    # state where that leaves it
+    from numba import njit
+
+    from regen_env.profiles.draw import generator_at, generator_pointers
+
+    def body(rng, n):  # noqa: ANN001, ANN202
+        out = np.empty(3 * n)
+        for i in range(n):
+            out[3 * i] = rng.uniform(0.2, 1.0)
+            out[3 * i + 1] = rng.integers(2, 9)
+            out[3 * i + 2] = rng.standard_normal()
+        return out
+
+    direct = njit(body)
+    via_pointers = njit(lambda ptrs, n: direct(generator_at(ptrs), n))
+    for seed in range(5):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        np.testing.assert_array_equal(via_pointers(generator_pointers(a), 50), direct(b, 50))
+        assert a.bit_generator.state == b.bit_generator.state
+
+
+def test_generator_pointers_are_read_once_per_generator() -> None:
+    from regen_env.profiles.draw import generator_pointers
+
+    rng = np.random.default_rng(3)
+    assert generator_pointers(rng) is generator_pointers(rng)
+    other = generator_pointers(np.random.default_rng(3))
+    assert other[0] != generator_pointers(rng)[0]  # its own state
+    np.testing.assert_array_equal(other[1:], generator_pointers(rng)[1:])  # PCG64's functions

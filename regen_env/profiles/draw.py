@@ -6,6 +6,12 @@ dominated the env's resets (docs/speed.md); here one call costs about as much as
 the ``np.random.Generator`` to numba. The numbers drawn, their order, and the arithmetic on
 them are those of the NumPy code (``tests/test_generator.py`` pins the draws).
 
+The generator reaches the compiled code as its bit generator's state and function pointers
+(:func:`generator_pointers`, :func:`generator_at`): numba's own handover of a
+``np.random.Generator`` costs a ``typeof`` and three ``ctypes`` casts per call (~4 µs on a
+fast day, half a reset), the pointers nothing; inside, it is numba's very Generator type,
+drawing with numba's implementation of NumPy's algorithms from NumPy's own state.
+
 A config reaches the compiled code as :class:`DrawTables` (built once per config):
 ``setup`` holds its scalars (:data:`SETUP_FIELDS` order), ``codes`` the family codes it
 draws from (their places in :data:`~.families.FAMILY_SPECS`), ``cdf`` their normalised
@@ -15,10 +21,14 @@ family's length factor, noise override (NaN: none) and redrawn conditions.
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from regen_env.jit import njit
 from regen_env.profiles.families import (
@@ -35,6 +45,56 @@ SETUP_FIELDS = ("duration_lo_s", "duration_hi_s", "sample_dt_s", "noise_mm", "no
 """The config's scalars in ``DrawTables.setup``, then the conditions' lows and highs."""
 _TABLE_FIXED = 3
 """Columns of a family row before its redraws: factor, noise override, redraw count."""
+
+
+_GENERATOR = types.NumPyRandomGeneratorType("generator")
+_BIT_GENERATOR = types.NumPyRandomBitGeneratorType("bit_generator")
+_POINTERS: dict[int, tuple[np.random.Generator, np.ndarray]] = {}
+_POINTERS_KEPT = 4096
+"""Generators whose pointers are kept (with a reference, so their state stays put)."""
+
+
+def generator_pointers(rng: np.random.Generator) -> np.ndarray:
+    """(state, next_uint64, next_uint32, next_double) addresses of ``rng``'s bit generator.
+
+    What numba's unboxing of a Generator reads (``numba.core.boxing``), read once per
+    generator: the generator is kept alive with them, so its state stays at the address.
+    """
+    entry = _POINTERS.get(id(rng))
+    if entry is not None and entry[0] is rng:
+        return entry[1]
+    c = rng.bit_generator.ctypes
+    ptrs = np.array([c.state_address,
+                     *(ctypes.cast(f, ctypes.c_void_p).value
+                       for f in (c.next_uint64, c.next_uint32, c.next_double))],
+                    dtype=np.uint64)
+    if len(_POINTERS) >= _POINTERS_KEPT:
+        _POINTERS.clear()
+    _POINTERS[id(rng)] = (rng, ptrs)
+    return ptrs
+
+
+@intrinsic
+def generator_at(typingctx, ptrs):  # type: ignore[no-untyped-def]  # noqa: ANN001, ANN201
+    """The numba Generator value over the bit generator at :func:`generator_pointers`' ``ptrs``.
+
+    Fills numba's Generator and BitGenerator structs (``numba.np.random.generator_core``)
+    as its unboxing does; no parent object and no reference count (the caller keeps the
+    Python generator alive).
+    """
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        state, next_u64, next_u32, next_double = (
+            builder.load(cgutils.gep(builder, arr.data, i)) for i in range(4))
+        bit_gen = cgutils.create_struct_proxy(_BIT_GENERATOR)(context, builder)
+        bit_gen.state_address = bit_gen.state = state
+        bit_gen.fnptr_next_uint64 = next_u64
+        bit_gen.fnptr_next_uint32 = next_u32
+        bit_gen.fnptr_next_double = next_double
+        gen = cgutils.create_struct_proxy(_GENERATOR)(context, builder)
+        gen.bit_generator = bit_gen._getvalue()
+        return gen._getvalue()
+    return _GENERATOR(ptrs), codegen
 
 
 @dataclass(frozen=True)
@@ -87,14 +147,15 @@ def _draw_code(rng: np.random.Generator, codes: np.ndarray, cdf: np.ndarray) -> 
 
 
 @njit()
-def draw_arrays(rng: np.random.Generator, code: int, draw_tag: bool, setup: np.ndarray,
+def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
                 codes: np.ndarray, cdf: np.ndarray, table: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """One profile: (t_s, pedal_mm, conditions in CONDITIONS order, family code, name tag).
 
-    ``code`` < 0 draws the family from ``codes``; the 32-bit name tag is drawn only when
-    ``draw_tag`` (else 0).
+    ``ptrs``: the generator's (:func:`generator_pointers`). ``code`` < 0 draws the family
+    from ``codes``; the 32-bit name tag is drawn only when ``draw_tag`` (else 0).
     """
+    rng: np.random.Generator = generator_at(ptrs)  # type: ignore[call-arg]  # numba typing
     if code < 0:
         code = _draw_code(rng, codes, cdf)
     row = table[code]

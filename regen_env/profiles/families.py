@@ -25,7 +25,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import literal_unroll
 
 from regen_env.jit import njit
 from regen_env.profiles.profile import MAX_STROKE_MM
@@ -258,20 +257,33 @@ FAMILY_SPECS = DEFAULT_FAMILY_SPECS | SHIFT_FAMILIES
 """Every family, by name; a family's code (:func:`clean_stroke`) is its place here."""
 
 
-_SHAPES = tuple(spec.shape for spec in FAMILY_SPECS.values())
-"""The families' shapes by code, what :func:`clean_stroke` runs."""
-
-
 @njit()
 def clean_stroke(code: int, rng: np.random.Generator, duration_s: float, noise_mm: float,
                  t: np.ndarray, x: np.ndarray) -> int:
     """The shape of the family with this code (its index in :data:`FAMILY_SPECS`)."""
-    n, i = 0, 0
-    for shape in literal_unroll(_SHAPES):  # a compiled loop over the table of functions
-        if i == code:
-            n = shape(rng, duration_s, noise_mm, t, x)
-        i += 1
-    return n
+    # A compiled function cannot index a table of functions, hence the chain; the test
+    # test_generator.test_codes_run_their_family_shapes ties it to FAMILY_SPECS.
+    if code == 0:
+        return _ramp_hold(rng, duration_s, noise_mm, t, x)
+    if code == 1:
+        return _press_release(rng, duration_s, noise_mm, t, x)
+    if code == 2:
+        return _emergency(rng, duration_s, noise_mm, t, x)
+    if code == 3:
+        return _creep(rng, duration_s, noise_mm, t, x)
+    if code == 4:
+        return _staircase(rng, duration_s, noise_mm, t, x)
+    if code == 5:
+        return _taps(rng, duration_s, noise_mm, t, x)
+    if code == 6:
+        return _late_press(rng, duration_s, noise_mm, t, x)
+    if code == 7:
+        return _easing(rng, duration_s, noise_mm, t, x)
+    if code == 8:
+        return _light_hold(rng, duration_s, noise_mm, t, x)
+    if code in (9, 11):
+        return _ramp(rng, duration_s, noise_mm, t, x)
+    return _hold_train(rng, duration_s, noise_mm, t, x)
 
 
 def breakpoints(shape: Shape, rng: np.random.Generator, duration_s: float,

@@ -14,7 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from regen_env.profiles.draw import CONDITIONS, DrawTables, draw_arrays, family_table
+from regen_env.profiles.draw import (
+    CONDITIONS,
+    DrawTables,
+    draw_arrays,
+    family_table,
+    generator_pointers,
+)
 from regen_env.profiles.families import (
     DEFAULT_FAMILY_SPECS,
     EMERGENCY_MIN_PEAK_MM,
@@ -185,8 +191,9 @@ def random_profile(
         raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
     code = -1 if family is None else ALL_FAMILIES.index(family)
     tab = _tables(config)
-    t_s, pedal_mm, values, code, tag = draw_arrays(rng, code, name is None, tab.setup,
-                                                   tab.codes, tab.cdf, tab.family_table)
+    t_s, pedal_mm, values, code, tag = draw_arrays(generator_pointers(rng), code, name is None,
+                                                   tab.setup, tab.codes, tab.cdf,
+                                                   tab.family_table)
     family = ALL_FAMILIES[code]
     if name is None:
         name = f"random_{family}_{tag:08x}"
