@@ -215,6 +215,8 @@ class VehicleModel:
         return batch
 
     def _check_level(self, level: int) -> int:
+        if type(level) is int and 0 <= level < self.n_levels:  # the usual case, at every load
+            return level
         if isinstance(level, bool | np.bool_) or not isinstance(level, numbers.Integral):
             raise ValueError(f"level: must be an integer in [0, {self.n_levels - 1}], "
                              f"got {level!r} ({type(level).__name__})")

@@ -6,7 +6,6 @@ the same profiles everywhere (env resets, datasets, held-out splits).
 
 from __future__ import annotations
 
-import functools
 import math
 import numbers
 from collections.abc import Sequence
@@ -143,9 +142,26 @@ def _check_range(
 _FAMILY_TABLE = family_table()
 
 
-@functools.lru_cache(maxsize=64)
+_TABLES: dict[int, tuple[RandomProfileConfig, DrawTables]] = {}
+
+
 def _tables(config: RandomProfileConfig) -> DrawTables:
-    """The config as the compiled draw's arrays (docs of :mod:`.draw`)."""
+    """The config as the compiled draw's arrays (docs of :mod:`.draw`), built once per config.
+
+    Looked up by identity (the config kept with its tables): hashing the frozen config's
+    fields at every reset cost more than the rest of the lookup.
+    """
+    entry = _TABLES.get(id(config))
+    if entry is not None and entry[0] is config:
+        return entry[1]
+    if len(_TABLES) >= 256:
+        _TABLES.clear()
+    tables = _build_tables(config)
+    _TABLES[id(config)] = (config, tables)
+    return tables
+
+
+def _build_tables(config: RandomProfileConfig) -> DrawTables:
     width = max(1, round(NOISE_SMOOTHING_S / config.sample_dt_s))
     lows, highs = zip(*(getattr(config, key) for key in CONDITIONS), strict=True)
     setup = np.array([*config.duration_s, config.sample_dt_s, config.noise_mm, width,
