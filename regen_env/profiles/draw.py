@@ -2,9 +2,9 @@
 
 :func:`~regen_env.profiles.generator.random_profile` is the documented entry point; this is
 its compiled body. Its NumPy predecessor spent ~55 µs a profile in small NumPy calls, which
-dominated the env's resets (docs/speed.md); here one call costs about as much as handing
-the ``np.random.Generator`` to numba. The numbers drawn, their order, and the arithmetic on
-them are those of the NumPy code (``tests/test_generator.py`` pins the draws).
+dominated the env's resets (docs/speed.md); here it is one compiled call. The numbers
+drawn, their order, and the arithmetic on them are those of the NumPy code
+(``tests/test_generator.py`` pins the draws).
 
 The generator reaches the compiled code as its bit generator's state and function pointers
 (:func:`generator_pointers`, :func:`generator_at`): numba's own handover of a
@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 from numba import types
@@ -43,35 +45,55 @@ CONDITIONS = ("v0_mps", "mu", "load_kg", "grade_rad")
 """The conditions in the order they are drawn (one uniform draw each)."""
 SETUP_FIELDS = ("duration_lo_s", "duration_hi_s", "sample_dt_s", "noise_mm", "noise_width")
 """The config's scalars in ``DrawTables.setup``, then the conditions' lows and highs."""
+_LOWS = len(SETUP_FIELDS)
+_HIGHS = _LOWS + len(CONDITIONS)
 _TABLE_FIXED = 3
 """Columns of a family row before its redraws: factor, noise override, redraw count."""
 
 
 _GENERATOR = types.NumPyRandomGeneratorType("generator")
 _BIT_GENERATOR = types.NumPyRandomBitGeneratorType("bit_generator")
-_POINTERS: dict[int, tuple[np.random.Generator, np.ndarray]] = {}
-_POINTERS_KEPT = 4096
-"""Generators whose pointers are kept (with a reference, so their state stays put)."""
+_Key = TypeVar("_Key")
+_Value = TypeVar("_Value")
 
 
-def generator_pointers(rng: np.random.Generator) -> np.ndarray:
-    """(state, next_uint64, next_uint32, next_double) addresses of ``rng``'s bit generator.
+class IdentityCache(Generic[_Key, _Value]):
+    """``build(obj)`` computed once per object and looked up by identity at every reset.
 
-    What numba's unboxing of a Generator reads (``numba.core.boxing``), read once per
-    generator: the generator is kept alive with them, so its state stays at the address.
+    The object is kept with its value, so its id is not reused while cached (and a
+    generator's state stays at its address); the cache is emptied when ``limit`` objects
+    are held. Hashing by value (``functools.lru_cache``) would rehash a frozen config's
+    fields at every call.
     """
-    entry = _POINTERS.get(id(rng))
-    if entry is not None and entry[0] is rng:
-        return entry[1]
+
+    def __init__(self, build: Callable[[_Key], _Value], limit: int) -> None:
+        """Keep ``build`` and the bound."""
+        self._build, self._limit = build, limit
+        self._entries: dict[int, tuple[_Key, _Value]] = {}
+
+    def __call__(self, obj: _Key) -> _Value:
+        """The value for ``obj``, built on its first call."""
+        entry = self._entries.get(id(obj))
+        if entry is not None and entry[0] is obj:
+            return entry[1]
+        if len(self._entries) >= self._limit:
+            self._entries.clear()
+        value = self._build(obj)
+        self._entries[id(obj)] = (obj, value)
+        return value
+
+
+def _read_pointers(rng: np.random.Generator) -> np.ndarray:
     c = rng.bit_generator.ctypes
-    ptrs = np.array([c.state_address,
+    return np.array([c.state_address,
                      *(ctypes.cast(f, ctypes.c_void_p).value
                        for f in (c.next_uint64, c.next_uint32, c.next_double))],
                     dtype=np.uint64)
-    if len(_POINTERS) >= _POINTERS_KEPT:
-        _POINTERS.clear()
-    _POINTERS[id(rng)] = (rng, ptrs)
-    return ptrs
+
+
+generator_pointers = IdentityCache(_read_pointers, 4096)
+"""(state, next_uint64, next_uint32, next_double) addresses of a generator's bit generator:
+what numba's unboxing of a Generator reads (``numba.core.boxing``), read once per generator."""
 
 
 @intrinsic
@@ -176,7 +198,7 @@ def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
             pedal[i] = min(max(clean[i] + noise_mm * noise[i], 0.0), MAX_STROKE_MM)
     conditions = np.empty(4)
     for k in range(4):
-        conditions[k] = rng.uniform(setup[5 + k], setup[9 + k])
+        conditions[k] = rng.uniform(setup[_LOWS + k], setup[_HIGHS + k])
     for j in range(int(row[2])):
         col = _TABLE_FIXED + 3 * j
         conditions[int(row[col])] = rng.uniform(row[col + 1], row[col + 2])

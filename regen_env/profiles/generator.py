@@ -16,6 +16,7 @@ import numpy as np
 from regen_env.profiles.draw import (
     CONDITIONS,
     DrawTables,
+    IdentityCache,
     draw_arrays,
     family_table,
     generator_pointers,
@@ -142,26 +143,8 @@ def _check_range(
 _FAMILY_TABLE = family_table()
 
 
-_TABLES: dict[int, tuple[RandomProfileConfig, DrawTables]] = {}
-
-
-def _tables(config: RandomProfileConfig) -> DrawTables:
-    """The config as the compiled draw's arrays (docs of :mod:`.draw`), built once per config.
-
-    Looked up by identity (the config kept with its tables): hashing the frozen config's
-    fields at every reset cost more than the rest of the lookup.
-    """
-    entry = _TABLES.get(id(config))
-    if entry is not None and entry[0] is config:
-        return entry[1]
-    if len(_TABLES) >= 256:
-        _TABLES.clear()
-    tables = _build_tables(config)
-    _TABLES[id(config)] = (config, tables)
-    return tables
-
-
 def _build_tables(config: RandomProfileConfig) -> DrawTables:
+    """The config as the compiled draw's arrays (docs of :mod:`.draw`)."""
     width = max(1, round(NOISE_SMOOTHING_S / config.sample_dt_s))
     lows, highs = zip(*(getattr(config, key) for key in CONDITIONS), strict=True)
     setup = np.array([*config.duration_s, config.sample_dt_s, config.noise_mm, width,
@@ -173,6 +156,10 @@ def _build_tables(config: RandomProfileConfig) -> DrawTables:
         cdf = (np.asarray(config.family_weights) / sum(config.family_weights)).cumsum()
         cdf /= cdf[-1]
     return DrawTables(setup, codes, cdf, _FAMILY_TABLE)
+
+
+_tables = IdentityCache(_build_tables, 256)
+"""The draw tables of a config, built once per config object."""
 
 
 def random_profile(
