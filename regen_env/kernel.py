@@ -316,6 +316,21 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
 
 
 @njit(borrowed=True)
+def start_rows(state: np.ndarray, params: np.ndarray, base: np.ndarray, profile: np.ndarray,
+               rows: np.ndarray, t_s: np.ndarray, pedal_mm: np.ndarray, sizes: np.ndarray,
+               steer_rad: np.ndarray, conditions: np.ndarray) -> None:
+    """:func:`start_row` for the cars ``rows`` (``VehicleModel.load_drawn``).
+
+    Car ``rows[j]`` starts on the first ``sizes[j]`` breakpoints of row j of ``t_s`` and
+    ``pedal_mm``, with ``conditions[j]``.
+    """
+    for j in range(rows.size):
+        b, n = rows[j], sizes[j]
+        start_row(state[b], params[b], base, profile[b], t_s[j, :n], pedal_mm[j, :n],
+                  steer_rad, conditions[j])
+
+
+@njit(borrowed=True)
 def empty_intervals(state: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
     """Output rows of an empty interval at these states, what a reset reports, into out.
 

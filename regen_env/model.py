@@ -16,7 +16,7 @@ from regen_env import kernel as K
 from regen_env.levels import kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
-from regen_env.profiles import Profile, RandomProfileConfig
+from regen_env.profiles import DrawnRows, Profile, RandomProfileConfig
 from regen_env.profiles.families import PAYLOAD_KG
 from regen_env.state import Batch, SubstepTrace, VehicleState, state_view  # noqa: F401
 
@@ -176,6 +176,28 @@ class VehicleModel:
                     profile.t_s, profile.pedal_mm, steer, conditions)
         batch.out[b] = 0.0
         batch.applied[b] = self._check_level(level)
+
+    def load_drawn(self, batch: Batch, rows: np.ndarray, drawn: DrawnRows) -> None:
+        """Put car ``rows[j]`` at the start of ``drawn``'s row j, at level 0 (one compiled call).
+
+        What :meth:`load` does with ``drawn.profile(j)``, without building it. The draws'
+        conditions are not checked here: :meth:`check_random` has checked their config.
+
+        Raises:
+            ValueError: if a draw has more breakpoints than the batch holds.
+        """
+        if drawn.sizes.size and int(drawn.sizes.max()) > batch.profile.shape[2]:
+            raise ValueError(f"drawn profiles of up to {int(drawn.sizes.max())} points exceed "
+                             f"the batch's {batch.profile.shape[2]}")
+        grade = drawn.column("grade_rad")
+        conditions = np.column_stack([
+            drawn.column("v0_mps"), drawn.column("mu"), grade, drawn.column("load_kg"),
+            np.cos(grade), np.sin(grade),
+            np.full(grade.size, self.preset.battery.initial_soc)])
+        K.start_rows(batch.state, batch.params, self.base_row, batch.profile, rows,
+                     drawn.t_s, drawn.pedal_mm, drawn.sizes, _NO_STEER, conditions)
+        batch.out[rows] = 0.0
+        batch.applied[rows] = 0
 
     def load_copies(self, batch: Batch, rows: np.ndarray, profile: Profile,
                     level: int = 0) -> None:

@@ -14,7 +14,8 @@ a keyword argument. For stable-baselines3 use :class:`regen_env.sb3.RegenBraking
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, overload
 
 import gymnasium as gym
 import numpy as np
@@ -27,11 +28,52 @@ from regen_env.config import EnvConfig
 from regen_env.env import box_to_level, check_options, observation_bounds
 from regen_env.info import empty_interval, info_dict
 from regen_env.levels import feasible_levels
-from regen_env.profiles import Profile, profile_source, random_profile
+from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
+from regen_env.profiles.draw import generator_pointers
 from regen_env.vector_info import masked, merge
 
 MAX_PROFILE_POINTS = 512
 """Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
+
+
+class RowProfiles(Sequence[Profile | None]):
+    """The sub-envs' current profiles, a random draw built as a Profile when first read.
+
+    A reset of random sub-envs only needs the draws' arrays (``VehicleModel.load_drawn``);
+    building each Profile cost as much again as drawing it (docs/speed.md).
+    """
+
+    def __init__(self, n: int) -> None:
+        """No profile yet for any of the ``n`` sub-envs."""
+        self._items: list[Profile | tuple[DrawnRows, int] | None] = [None] * n
+
+    def __len__(self) -> int:
+        """The number of sub-envs."""
+        return len(self._items)
+
+    @overload
+    def __getitem__(self, i: int) -> Profile | None: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[Profile | None]: ...
+
+    def __getitem__(self, i: int | slice) -> Profile | None | list[Profile | None]:
+        """Sub-env i's profile (a slice: a list of them)."""
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        item = self._items[i]
+        if isinstance(item, tuple):
+            drawn, j = item
+            item = self._items[i] = drawn.profile(j)
+        return item
+
+    def __setitem__(self, i: int, profile: Profile) -> None:
+        """Sub-env i drives ``profile``."""
+        self._items[i] = profile
+
+    def put_drawn(self, rows: np.ndarray, drawn: DrawnRows) -> None:
+        """Sub-env ``rows[j]`` drives ``drawn``'s row j."""
+        for j, i in enumerate(rows.tolist()):
+            self._items[i] = (drawn, j)
 
 
 class RegenBrakingVectorEnv(VectorEnv):
@@ -80,10 +122,16 @@ class RegenBrakingVectorEnv(VectorEnv):
         width = MAX_PROFILE_POINTS if not isinstance(self._source, Profile) else max(
             MAX_PROFILE_POINTS, self._source.t_s.size)
         self._batch = self.model.new_batch(num_envs, width)
-        self._rngs = [np.random.default_rng() for _ in range(num_envs)]
+        self._seed_rows([np.random.default_rng() for _ in range(num_envs)])
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._started = False
-        self.profiles: list[Profile | None] = [None] * num_envs
+        self.profiles = RowProfiles(num_envs)
+        """Each sub-env's current profile (None before the first reset)."""
+
+    def _seed_rows(self, rngs: list[np.random.Generator]) -> None:
+        """Give each sub-env its generator (and the compiled draw their addresses)."""
+        self._rngs = rngs
+        self._pointers = np.stack([generator_pointers(rng) for rng in rngs])
 
     def _fit(self, n_points: int) -> None:
         """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
@@ -107,11 +155,13 @@ class RegenBrakingVectorEnv(VectorEnv):
             for i in rows:
                 self.profiles[i] = source
             return
-        for i in rows:
-            prof = random_profile(self._rngs[i], source)
-            self.profiles[i] = prof
-            self._fit(prof.t_s.size)
-            self.model.load(self._batch, int(i), prof)
+        rows = np.asarray(rows, np.int64)
+        if rows.size == 0:
+            return
+        drawn = draw_rows(self._pointers[rows], source)
+        self._fit(int(drawn.sizes.max()))
+        self.model.load_drawn(self._batch, rows, drawn)
+        self.profiles.put_drawn(rows, drawn)
 
     def levels(self, actions: Any) -> np.ndarray:
         """Validated levels of a batch of actions. Shape: (num_envs,).
@@ -191,7 +241,7 @@ class RegenBrakingVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed: a list of {self.num_envs} seeds (one per sub-env), "
                                  f"got {len(seeds)}")
-            self._rngs = [np.random.default_rng(s) for s in seeds]
+            self._seed_rows([np.random.default_rng(s) for s in seeds])
         if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)

@@ -303,3 +303,30 @@ def test_generator_pointers_are_read_once_per_generator() -> None:
     other = generator_pointers(np.random.default_rng(3))
     assert other[0] != generator_pointers(rng)[0]  # its own state
     np.testing.assert_array_equal(other[1:], generator_pointers(rng)[1:])  # PCG64's functions
+
+
+@pytest.mark.parametrize("config", [
+    RandomProfileConfig(),
+    RandomProfileConfig(families=tuple(ALL_FAMILIES), family_weights=(1.0,) * len(ALL_FAMILIES)),
+    RandomProfileConfig(families=("descent", "taps", "noisy"), duration_s=(2.0, 30.0),
+                        mu=(0.1, 1.0), sample_dt_s=0.05),
+])
+def test_batched_draws_are_the_single_draws(config: RandomProfileConfig) -> None:
+    # a vector env's resets draw all rows in one call (draw_rows); every row must be the
+    # profile random_profile draws from the same generator, which must end in the same state
+    from regen_env.profiles import draw_rows
+    from regen_env.profiles.draw import generator_pointers
+
+    batch = [np.random.default_rng(s) for s in range(40)]
+    single = [np.random.default_rng(s) for s in range(40)]
+    for _ in range(3):  # several draws per generator: the states carry on
+        drawn = draw_rows(np.stack([generator_pointers(r) for r in batch]), config)
+        assert drawn.t_s.shape[1] == _tables(config).max_points
+        for j, rng in enumerate(single):
+            assert drawn.profile(j) == random_profile(rng, config)
+    for a, b in zip(batch, single, strict=True):
+        assert a.bit_generator.state == b.bit_generator.state
+    # the widest draw fits: max_points is attained by the longest family at the top length
+    longest = RandomProfileConfig(duration_s=(9.0, 9.0), families=("descent",))
+    sizes = draw_rows(np.stack([generator_pointers(r) for r in batch[:2]]), longest).sizes
+    assert sizes.tolist() == [_tables(longest).max_points] * 2 == [181, 181]

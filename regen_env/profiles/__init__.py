@@ -43,7 +43,9 @@ from regen_env.profiles.generator import (
     MAX_NOISE_MM,
     NOISE_BOUND_STD,
     NOISE_SMOOTHING_S,
+    DrawnRows,
     RandomProfileConfig,
+    draw_rows,
     random_profile,
     random_profiles,
 )
@@ -68,6 +70,7 @@ from regen_env.profiles.spec import (
 
 __all__ = [
     "ALL_FAMILIES",
+    "DrawnRows",
     "EMERGENCY_MIN_PEAK_MM",
     "FAMILIES",
     "FamilySpec",
@@ -86,6 +89,7 @@ __all__ = [
     "ProfileSpec",
     "RandomProfileConfig",
     "SHIFT_FAMILIES",
+    "draw_rows",
     "load_profiles",
     "paper_profile",
     "profile_family",

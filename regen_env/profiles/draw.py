@@ -128,6 +128,13 @@ class DrawTables:
     cdf: np.ndarray
     family_table: np.ndarray
 
+    @property
+    def max_points(self) -> int:
+        """The most breakpoints a draw can have: the longest family at the longest length."""
+        factor = float(self.family_table[self.codes, 0].max())
+        duration_s = min(float(self.setup[1]) * factor, MAX_DURATION_S)
+        return max(2, math.ceil(duration_s / float(self.setup[2]) - 1e-9) + 1)
+
 
 def family_table() -> np.ndarray:
     """Every family's length factor, noise override and redraws, one row per code."""
@@ -204,3 +211,24 @@ def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
         conditions[int(row[col])] = rng.uniform(row[col + 1], row[col + 2])
     tag = int(rng.integers(0, 2**32)) if draw_tag else 0
     return t_s, pedal, conditions, code, tag
+
+
+@njit()
+def draw_batch(ptrs: np.ndarray, setup: np.ndarray, codes: np.ndarray, cdf: np.ndarray,
+              table: np.ndarray, t_s: np.ndarray, pedal_mm: np.ndarray, sizes: np.ndarray,
+              conditions: np.ndarray, family_codes: np.ndarray, tags: np.ndarray) -> None:
+    """One :func:`draw_arrays` per row of ``ptrs`` (one generator each), family and tag drawn.
+
+    Row j's profile fills ``t_s[j, :sizes[j]]`` and ``pedal_mm[j, :sizes[j]]`` (the arrays
+    have :attr:`DrawTables.max_points` columns), its conditions ``conditions[j]``
+    (CONDITIONS order), its family code and name tag ``family_codes[j]``, ``tags[j]``.
+    """
+    for j in range(ptrs.shape[0]):
+        t, x, values, code, tag = draw_arrays(ptrs[j], -1, True, setup, codes, cdf, table)
+        n = t.size
+        sizes[j] = n
+        t_s[j, :n] = t
+        pedal_mm[j, :n] = x
+        conditions[j] = values
+        family_codes[j] = code
+        tags[j] = tag

@@ -18,6 +18,7 @@ from regen_env.profiles.draw import (
     DrawTables,
     IdentityCache,
     draw_arrays,
+    draw_batch,
     family_table,
     generator_pointers,
 )
@@ -44,8 +45,9 @@ NOISE_SMOOTHING_S = 0.5
 """Moving-average window of the pedal noise [s]: a foot does not tremble faster than ~2 Hz."""
 MAX_NOISE_MM = 5.0
 """Largest accepted pedal noise std [mm]; keeps emergency peaks above 55 mm after noise."""
-__all__ = ["ALL_FAMILIES", "EMERGENCY_MIN_PEAK_MM", "FAMILIES", "MAX_NOISE_MM",
-           "NOISE_BOUND_STD", "NOISE_SMOOTHING_S", "RandomProfileConfig", "random_profile",
+__all__ = ["ALL_FAMILIES", "EMERGENCY_MIN_PEAK_MM", "FAMILIES", "MAX_NOISE_MM", "DrawnRows",
+           "NOISE_BOUND_STD", "NOISE_SMOOTHING_S", "RandomProfileConfig", "draw_rows",
+           "random_profile",
            "random_profiles"]
 
 
@@ -197,11 +199,72 @@ def random_profile(
     t_s, pedal_mm, values, code, tag = draw_arrays(generator_pointers(rng), code, name is None,
                                                    tab.setup, tab.codes, tab.cdf,
                                                    tab.family_table)
+    return _profile(t_s, pedal_mm, values, code, tag, name)
+
+
+def _profile(t_s: np.ndarray, pedal_mm: np.ndarray, values: np.ndarray, code: int, tag: int,
+             name: str | None) -> Profile:
+    """The Profile of one draw (its default name from the family and the drawn tag)."""
     family = ALL_FAMILIES[code]
     if name is None:
         name = f"random_{family}_{tag:08x}"
     conditions = dict(zip(CONDITIONS, values.tolist(), strict=True))
     return Profile.trusted(name, t_s, pedal_mm, family=family, **conditions)
+
+
+@dataclass(frozen=True)
+class DrawnRows:
+    """Profiles drawn for several generators in one compiled call (:func:`draw_rows`).
+
+    Row j is what ``random_profile(rngs[j], config)`` returns, as arrays; :meth:`profile`
+    builds it as a Profile (only when someone asks: a vector env's resets need the arrays).
+    """
+
+    t_s: np.ndarray
+    """Sample times [s], row j valid up to ``sizes[j]``. Shape: (n, max_points)."""
+    pedal_mm: np.ndarray
+    """Pedal strokes [mm], as ``t_s``."""
+    sizes: np.ndarray
+    """Breakpoints of each row. Shape: (n,)."""
+    conditions: np.ndarray
+    """Conditions of each row in ``draw.CONDITIONS`` order. Shape: (n, 4)."""
+    codes: np.ndarray
+    """Family of each row (its place in ALL_FAMILIES). Shape: (n,)."""
+    tags: np.ndarray
+    """32-bit name tag of each row. Shape: (n,)."""
+
+    def column(self, name: str) -> np.ndarray:
+        """One condition of every row (a name of ``draw.CONDITIONS``). Shape: (n,)."""
+        return self.conditions[:, CONDITIONS.index(name)]
+
+    def profile(self, j: int) -> Profile:
+        """Row j as the Profile ``random_profile`` would have returned."""
+        n = int(self.sizes[j])
+        return _profile(self.t_s[j, :n].copy(), self.pedal_mm[j, :n].copy(),
+                        self.conditions[j], int(self.codes[j]), int(self.tags[j]), None)
+
+
+def draw_rows(pointers: np.ndarray, config: RandomProfileConfig) -> DrawnRows:
+    """One profile from each generator, in one compiled call.
+
+    Args:
+        pointers: each generator's :func:`~.draw.generator_pointers`, one row each
+            (shape (n, 4), uint64); the Python generators must stay alive meanwhile.
+        config: ranges and families to draw from.
+
+    Returns:
+        The draws: row j equals ``random_profile(rngs[j], config)`` and leaves generator j in
+        the same state (``tests/test_generator.py``).
+    """
+    tab = _tables(config)
+    n, width = pointers.shape[0], tab.max_points
+    drawn = DrawnRows(np.empty((n, width)), np.empty((n, width)), np.empty(n, np.int64),
+                      np.empty((n, len(CONDITIONS))), np.empty(n, np.int64),
+                      np.empty(n, np.int64))
+    draw_batch(np.ascontiguousarray(pointers, np.uint64), tab.setup, tab.codes, tab.cdf,
+               tab.family_table, drawn.t_s, drawn.pedal_mm, drawn.sizes, drawn.conditions,
+               drawn.codes, drawn.tags)
+    return drawn
 
 
 def random_profiles(
