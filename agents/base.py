@@ -44,7 +44,11 @@ ROLLOUT = ("bc_rollout", "ppo_rollout")
 """A learned agent behind the rollout arbiter (:mod:`agents.arbiter`): at every interval the
 level whose simulated future, continued by the policy, max_front or fixed beta on causal
 pedal scenarios, is best; any rate limit."""
-AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED + ROLLOUT
+REFINED = ("bc_refined", "ppo_refined")
+"""A learned agent behind the forecast refiner (:mod:`agents.refiner`): its level, unless the
+pedal's forecast over the coming interval says it stores over 0.2 % less than the best; then
+the level nearest it among those within 0.2 % of the best. Without a rate limit only."""
+AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED + ROLLOUT + REFINED
 """Every agent name ``regen evaluate`` accepts."""
 
 
@@ -126,7 +130,7 @@ class PolicyAgent:
 
 @dataclass
 class GuardedAgent:
-    """A causal agent behind a safeguard: the baseline guard or the rollout arbiter.
+    """A causal agent behind a safeguard: the baseline guard, the rollout arbiter or the refiner.
 
     At reset the safeguard runs the inner agent in closed loop on the episode's car, reading
     the pedal only up to each decision (:func:`agents.guard.guarded_decisions`,
@@ -138,7 +142,7 @@ class GuardedAgent:
     name: str
     inner: Agent
     safeguard: str = "guard"
-    """``"guard"`` (any inner agent) or ``"rollout"`` (a learned inner agent)."""
+    """``"guard"`` (any inner agent), ``"rollout"`` or ``"refine"`` (a learned inner agent)."""
     rate_limited: bool = True
     """It runs in the evaluation's env."""
     _plan: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -151,7 +155,7 @@ class GuardedAgent:
 
     def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
         """Run the inner agent behind the safeguard."""
-        if self.safeguard == "rollout":
+        if self.safeguard in ("rollout", "refine"):
             self._plan = decider_plan(env.model, profile, self.decider(env, profile))
         else:
             from agents.guard import guarded_decisions
@@ -162,13 +166,16 @@ class GuardedAgent:
         self._k = 0
 
     def decider(self, env: RegenBrakingEnv, profile: Profile) -> Decider:
-        """The arbiter's decisions over the inner learned policy, for ``profile``'s car."""
+        """The arbiter's (or refiner's) decisions over the inner learned policy."""
         from agents.arbiter import arbiter_decider, policy_controller
+        from agents.refiner import refined_decider
 
         inner: Any = self.inner
         inner.reset(env, profile)
-        return arbiter_decider(env.model, profile,
-                               policy_controller(inner.policy, inner.coding))
+        control = policy_controller(inner.policy, inner.coding)
+        if self.safeguard == "refine":
+            return refined_decider(env.model, profile, control)
+        return arbiter_decider(env.model, profile, control)
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
         """The guarded run's next level."""
@@ -260,6 +267,9 @@ def make_agent(name: str, models_dir: str | os.PathLike | None = None) -> Agent:
     if name in ROLLOUT:
         return GuardedAgent(name, make_agent(name.removesuffix("_rollout"), models_dir),
                             safeguard="rollout")
+    if name in REFINED:
+        return GuardedAgent(name, make_agent(name.removesuffix("_refined"), models_dir),
+                            safeguard="refine")
     if name in LEARNED:
         if models_dir is None:
             raise ValueError(f"agent {name!r}: needs --models DIR (written by regen train)")

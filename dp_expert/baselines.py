@@ -28,6 +28,7 @@ from regen_env import kernel as K
 from regen_env.levels import feasible_levels
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
+from regen_env.state import Batch
 
 DEFAULT_FIXED_BETA = 0.6
 """Front share of the fixed-beta baseline [-]: the smallest round value that meets eq. 9 on
@@ -116,6 +117,31 @@ def rate_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarr
     return np.array([t_s, t_end_s]), np.array([x_mm, x_end])
 
 
+def hold_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pedal held at its present stroke until ``t_end_s`` (the observation's own)."""
+    t_s, x_mm = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL])
+    return np.array([t_s, t_end_s]), np.array([x_mm, x_mm])
+
+
+def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
+                      forecast: Forecast | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Car 0's rate-feasible levels and each one's battery energy [J] in the coming interval.
+
+    One batched kernel call (:meth:`~regen_env.model.VehicleModel.branch`), on the true
+    pedal of ``profile``, or with ``forecast`` on the pedal it forecasts from the car's
+    observation (causal). Shapes: (L,), (L,).
+    """
+    levels = np.flatnonzero(feasible_levels(int(car.applied[0]), model.n_levels,
+                                            model.max_level_step))
+    pedal = None
+    if forecast is not None:
+        t_s = float(car.obs[0, K.OBS_T])
+        dt = model.preset.sim.control_interval_s
+        pedal = forecast(car.obs[0], min(t_s + dt, float(profile.t_s[-1])))
+    energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal)
+    return levels, energy
+
+
 def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
                 forecast: Forecast | None = None, prefer_high: bool = False) -> np.ndarray:
     """Per interval, the rate-feasible level that stores the most energy in that interval.
@@ -125,20 +151,12 @@ def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
     on the forecast one (the car itself always drives the true pedal). Ties go to the
     lowest level, or the highest with ``prefer_high``. Shape: (K,).
     """
-    n, d = model.n_levels, model.max_level_step
     car = model.new_batch(1, profile.t_s.size)
     model.load(car, 0, profile, initial_level)
     model.observe(car)
-    dt = model.preset.sim.control_interval_s
     plan = np.empty(n_stages(model, profile), dtype=np.int64)
     for k in range(plan.size):
-        levels = np.flatnonzero(feasible_levels(int(car.applied[0]), n, d))
-        pedal = None
-        if forecast is not None:
-            t_s = float(car.obs[0, K.OBS_T])
-            pedal = forecast(car.obs[0], min(t_s + dt, float(profile.t_s[-1])))
-        energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels,
-                                 pedal)
+        levels, energy = interval_energies(model, profile, car, forecast)
         best = levels.size - 1 - int(np.argmax(energy[::-1])) if prefer_high else int(
             np.argmax(energy))
         plan[k] = levels[best]

@@ -42,7 +42,8 @@ def test_every_baseline_agent_runs_and_dp_is_best() -> None:
     prof = random_profiles(3, 5)[2]
     scores = {}
     for name in AGENT_NAMES:
-        if name.removesuffix("_guarded").removesuffix("_rollout") in LEARNED:
+        if name.removesuffix("_guarded").removesuffix("_rollout").removesuffix(
+                "_refined") in LEARNED:
             with pytest.raises(ValueError, match="--models"):
                 make_agent(name)
             continue
@@ -258,6 +259,11 @@ def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path)
     proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "bc", "--out",
                     str(tmp_path / "o"), "--no-rate-limit", "--models", str(tiny_training))
     assert proc.returncode == 2 and "max_level_step" in proc.stderr
+    # the forecast refiner has no rate-limit version: refused, pointing to the arbiter
+    proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "bc_refined", "--out",
+                    str(tmp_path / "o"), "--models", str(tiny_training))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "without a rate limit" in proc.stderr and "bc_rollout" in proc.stderr
     # trained on the paper car, evaluated on a heavier one: refused, naming the parameter
     proc = _run_cli("evaluate", "--profiles", str(two), "--agents", "dp,bc", "--out",
                     str(tmp_path / "o"), "--models", str(tiny_training),

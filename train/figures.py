@@ -35,7 +35,9 @@ AGENT_STYLE = {"dp": ("DP", "C0", "-"),
                "bc_rollout": ("BC + rollout arbiter", "#e7298a", "-"),
                "ppo_rollout": ("PPO + rollout arbiter", "#66a61e", "-"),
                "bc_rollout_guarded": ("BC + arbiter + guard", "#a6761d", "--"),
-               "ppo_rollout_guarded": ("PPO + arbiter + guard", "#1b9e77", "--")}
+               "ppo_rollout_guarded": ("PPO + arbiter + guard", "#1b9e77", "--"),
+               "bc_refined": ("BC + forecast refiner", "#6a3d9a", "-"),
+               "ppo_refined": ("PPO + forecast refiner", "#b15928", "-")}
 """Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
 under the env's rate limit, whatever it is (the evaluation figures' titles say which);
 ``fixed_beta_free`` never has one."""

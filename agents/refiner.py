@@ -1,0 +1,105 @@
+"""The forecast refiner: a learned policy's level, moved to one the pedal's forecast rates best.
+
+Without a rate limit a level binds only the coming interval, so the best causal choice is
+the level that stores most over that interval on the pedal the driver will apply. The
+``predictive`` baseline takes the best level on a forecast of that pedal (extrapolated at
+its present rate, :func:`dp_expert.baselines.rate_forecast`); a policy cloned from the DP
+takes what the DP did in similar observations. Each fails where the other holds:
+
+- on a held pedal the forecast is right and the physics exact under any conditions, while
+  the policy, off its training conditions (a steep descent, ice), is off by 25-40 levels
+  for whole holds (docs/generalisation.md, fifth round);
+- where the pedal is about to change (a tap, a step, a press from rest) the forecast is
+  wrong and the policy's learned anticipation is what pays.
+
+The refiner keeps the policy's level unless both forecasts of the coming interval's pedal,
+held (:func:`~dp_expert.baselines.hold_forecast`) and extrapolated at its rate
+(:func:`~dp_expert.baselines.rate_forecast`), say it stores more than :data:`TOLERANCE`
+less than their best level; then it applies the level nearest the policy's among those
+within that tolerance in either forecast. On a held pedal the two agree and are right; on
+a changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
+which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level.
+
+*Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
+observation; tested), and on at least one forecast pedal the applied level stores at least
+``1 - TOLERANCE`` of the best level's energy. *Measured only*: everything against real
+profiles. Under a rate limit the one-interval forecast cannot see what a ramp buys later,
+so the refiner would undo the ramps the DP makes; use the rollout arbiter
+(:mod:`agents.arbiter`) there, which is why :func:`refined_decider` refuses a rate limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.arbiter import BatchController
+from dp_expert.baselines import hold_forecast, interval_energies, rate_forecast
+from dp_expert.rollout import Decider
+from regen_env import kernel as K
+from regen_env.model import VehicleModel
+from regen_env.profiles import Profile
+from regen_env.state import Batch
+
+TOLERANCE = 0.002
+"""Share of a forecast's best energy the policy's level may give up [-]: the largest of
+0.1, 0.2 and 0.3 % with which the default no-limit BC has no profile below fixed beta on
+two validation sets of the training families (96 profiles of seed 2000 with the
+generator's conditions, and the same draws with mu 0.1-1, grade +-0.08 rad and
+payload to 500 kg), where it costs BC 0.02 point of the mean or none. Not tuned on the
+held-out families, but the second forecast was added after the held-out ``noisy`` family
+had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
+round)."""
+
+TIE_J = 1.0
+"""A forecast in which no level stores more than this [J] (the pedal at rest) tells the
+levels nothing apart: it accepts every level."""
+
+
+def refined_decider(model: VehicleModel, profile: Profile, policy: BatchController,
+                    tolerance: float = TOLERANCE) -> Decider:
+    """The refiner's decision for the car of ``profile`` (module doc).
+
+    Args:
+        model: the vehicle model, without a rate limit.
+        profile: the pedal the car drives (read only up to the present, through the car's
+            observation).
+        policy: the policy being refined.
+        tolerance: :data:`TOLERANCE`, in [0, 1).
+
+    Raises:
+        ValueError: for a model with a rate limit or a tolerance outside [0, 1); the
+            decider raises for a policy level outside the model's levels.
+    """
+    if model.max_level_step is not None:
+        raise ValueError(f"the forecast refiner needs a model without a rate limit, got "
+                         f"max_level_step={model.max_level_step}; under a rate limit use "
+                         f"the rollout arbiter (agents bc_rollout, ppo_rollout)")
+    if not (isinstance(tolerance, float | int) and 0.0 <= tolerance < 1.0):
+        raise ValueError(f"tolerance: must be a number in [0, 1), got {tolerance!r}")
+
+    def decide(car: Batch) -> int:
+        wanted = int(policy(car.obs)[0])
+        if not 0 <= wanted < model.n_levels:
+            raise ValueError(f"policy: level {wanted} at t = {float(car.obs[0, K.OBS_T]):.2f} "
+                             f"s of {profile.name!r} is outside [0, {model.n_levels - 1}]")
+        levels, held = interval_energies(model, profile, car, hold_forecast)
+        _, rate = interval_energies(model, profile, car, rate_forecast)
+        return refine(levels, np.stack([held, rate]), wanted, tolerance)
+
+    return decide
+
+
+def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
+           tolerance: float = TOLERANCE) -> int:
+    """The level nearest ``wanted`` among those within ``tolerance`` in some forecast.
+
+    Args:
+        levels: candidate levels, sorted. Shape: (L,).
+        energy: each one's energy [J] on each forecast pedal. Shape: (F, L).
+        wanted: the policy's level.
+        tolerance: share of a forecast's best energy that may be given up.
+    """
+    best = energy.max(axis=1, keepdims=True)
+    within = (best <= TIE_J) | (energy >= best - tolerance * best)
+    near = levels[within.any(axis=0)]
+    return int(near[np.argmin(np.abs(near - wanted))])

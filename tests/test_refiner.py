@@ -1,0 +1,116 @@
+"""The forecast refiner (agents.refiner): causal, and it lifts a losing policy on held pedals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.refiner import TOLERANCE, refine, refined_decider
+from dp_expert.baselines import FixedBeta, controller_plan, interval_energies, replay
+from dp_expert.rollout import decider_plan
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset
+from regen_env.profiles import Profile
+
+FREE = VehicleModel(get_preset("paper"), 225, None)
+D3 = VehicleModel(get_preset("paper"), 225, 3)
+
+
+def _const(level: int):
+    def control(obs: np.ndarray) -> np.ndarray:
+        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
+    return control
+
+
+def _kj(profile: Profile, plan: np.ndarray) -> float:
+    return float(replay(FREE, profile, plan)[1].sum()) / 1e3
+
+
+def test_refine_by_hand() -> None:
+    levels = np.arange(5)
+    energy = np.array([[100.0, 200.0, 300.0, 299.5, 150.0]])
+    # within 0.3 % of 300 J: levels 2 and 3; the nearest to the policy's level wins
+    assert refine(levels, energy, 4, 0.003) == 3
+    assert refine(levels, energy, 0, 0.003) == 2
+    assert refine(levels, energy, 3, 0.003) == 3  # inside the tolerance: kept
+    assert refine(levels, energy, 4, 0.0) == 2  # no tolerance: the best
+    assert refine(levels, energy, 0, 0.9) == 0  # a loose one keeps everything
+    # the pedal at rest: nothing stored, nothing to tell apart, the policy decides
+    assert refine(levels, np.array([[0.0, 0.5, 1.0, 0.2, 0.0]]), 4, 0.003) == 4
+    # two forecasts: a level within the tolerance of either one's best is kept
+    two = np.array([[100.0, 200.0, 300.0, 299.5, 150.0], [100.0, 200.0, 250.0, 260.0, 400.0]])
+    assert refine(levels, two, 4, 0.003) == 4  # the second forecast's best
+    assert refine(levels, two, 1, 0.003) == 2  # neither accepts 1: the nearest accepted
+    assert refine(levels, two, 0, 0.003) == 2
+    # one forecast at rest accepts everything, whatever the other says
+    assert refine(levels, np.stack([two[0], np.zeros(5)]), 0, 0.003) == 0
+
+
+@pytest.mark.parametrize("profile", [
+    Profile("hold_descent", np.array([0.0, 0.2, 12.0]), np.array([0.0, 12.0, 12.0]),
+            v0_mps=25.0, grade_rad=-0.06),
+    Profile("hold_ice", np.array([0.0, 0.2, 8.0]), np.array([0.0, 20.0, 20.0]),
+            v0_mps=20.0, mu=0.15),
+], ids=lambda p: p.name)
+def test_refiner_lifts_a_losing_policy_above_fixed_beta_on_a_held_pedal(
+        profile: Profile) -> None:
+    # All-rear (level 0) on a press held from 0.2 s on: alone it is well below fixed beta.
+    # On a held pedal both forecasts are the pedal, so from the second interval on the
+    # refiner moves every decision to within TOLERANCE of the interval's best, and the
+    # episode ends above fixed beta (which, reading the present demand, is at 0 in the first
+    # interval too).
+    fixed = _kj(profile, controller_plan(FREE, profile, FixedBeta(FREE)))
+    bare = _kj(profile, controller_plan(FREE, profile, lambda obs: 0))
+    plan = decider_plan(FREE, profile, refined_decider(FREE, profile, _const(0)))
+    assert bare < fixed - 3.0  # the premise: alone, the policy loses
+    assert _kj(profile, plan) >= fixed
+    assert np.all(plan[1:] > 0)  # the front motor works once the pedal is pressed
+
+
+def test_refined_levels_are_within_the_tolerance_on_a_forecast() -> None:
+    # The guarantee, checked decision by decision: on the held or the rate-extrapolated
+    # pedal the applied level stores at least 1 - TOLERANCE of that forecast's best.
+    from dp_expert.baselines import hold_forecast, rate_forecast
+
+    prof = Profile("press", np.array([0.0, 2.0, 6.0]), np.array([0.0, 40.0, 25.0]),
+                   v0_mps=25.0)
+    decide = refined_decider(FREE, prof, _const(224))
+    car = FREE.new_batch(1, prof.t_s.size)
+    FREE.load(car, 0, prof, 0)
+    FREE.observe(car)
+    moved = 0
+    for _ in range(10):
+        level = decide(car)
+        kept = []
+        for forecast in (hold_forecast, rate_forecast):
+            levels, energy = interval_energies(FREE, prof, car, forecast)
+            best = energy.max()
+            kept.append(best <= 1.0 or energy[levels == level][0] >= (1 - TOLERANCE) * best)
+        assert any(kept)
+        moved += level != 224
+        car.command[0] = level
+        FREE.step(car)
+    assert moved >= 3  # the premise: the policy's level is not always acceptable
+
+
+def test_refiner_never_reads_the_future_pedal() -> None:
+    # Two drivers do the same for 2 s, then one releases and the other presses on: the
+    # decisions up to t = 2 s (stages 0..4) must agree, and the later pedal does matter.
+    t = np.array([0.0, 1.0, 2.0, 4.0])
+    a = Profile("eases", t, np.array([0.0, 20.0, 20.0, 0.0]), v0_mps=25.0)
+    b = Profile("presses", t, np.array([0.0, 20.0, 20.0, 60.0]), v0_mps=25.0)
+    plan_a = decider_plan(FREE, a, refined_decider(FREE, a, _const(0)))
+    plan_b = decider_plan(FREE, b, refined_decider(FREE, b, _const(0)))
+    np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
+    assert not np.array_equal(plan_a, plan_b)
+
+
+def test_bad_arguments_are_named() -> None:
+    prof = Profile("p", np.array([0.0, 2.0]), np.array([0.0, 30.0]), v0_mps=20.0)
+    with pytest.raises(ValueError, match="without a rate limit.*max_level_step=3"):
+        refined_decider(D3, prof, _const(0))
+    for bad in (-0.1, 1.0, "0.1"):
+        with pytest.raises(ValueError, match="tolerance: must be a number in \\[0, 1\\)"):
+            refined_decider(FREE, prof, _const(0), tolerance=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="policy: level 225 .* outside \\[0, 224\\]"):
+        decider_plan(FREE, prof, refined_decider(FREE, prof, _const(225)))
