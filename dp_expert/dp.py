@@ -166,7 +166,7 @@ class DPSolver:
             ValueError: for a profile the env rejects, an initial level outside [0, N - 1],
                 or when no stage has a feasible level (cannot happen with a valid model).
         """
-        n = self.model.n_levels  # <= regen_env.model.MAX_LEVELS: fits the int16 decisions
+        n = self.model.n_levels  # <= regen_env.levels.MAX_LEVELS: fits the int16 decisions
         if not 0 <= initial_level < n:
             raise ValueError(f"initial_level: must be in [0, {n - 1}], got {initial_level!r}")
         n_stages_ = n_stages(self.model, profile)

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from regen_env.levels import check_levels
 from regen_env.mappings import dataclass_kwargs
-from regen_env.model import VehicleModel, check_levels
+from regen_env.model import VehicleModel
 from regen_env.overrides import with_overrides
 from regen_env.params import get_preset
 from regen_env.profiles import (

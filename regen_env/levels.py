@@ -7,10 +7,13 @@ greedy baseline, every action mask and the off-path labels all call it (through
 :func:`feasible_levels` and :func:`reachable_levels` in Python).
 
 ``None`` means "no rate limit" in Python; the kernel's parameter rows carry it as -1
-(:func:`kernel_max_step`).
+(:func:`kernel_max_step`). :func:`check_levels` validates a grid (N, D) wherever one is
+built.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -59,3 +62,24 @@ def reachable_levels(n_stages: int, n_levels: int, max_level_step: int | None,
         lo, hi = feasible_range(lo, n_levels, d)[0], feasible_range(hi, n_levels, d)[1]
         out[k, lo:hi + 1] = True
     return out
+
+
+MAX_LEVELS = 32767
+"""Largest N: the DP's decision table is int16 (and 2 000 levels already resolve 0.05 % of
+the front motor's torque)."""
+
+
+def check_levels(n_levels: Any, max_level_step: Any) -> None:
+    """Validate the level grid: N an integer in [2, MAX_LEVELS], D an integer >= 1 or None.
+
+    Raises:
+        ValueError: naming ``n_levels`` or ``max_level_step``.
+    """
+    if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) \
+            or not 2 <= n_levels <= MAX_LEVELS:
+        raise ValueError(f"n_levels: must be an integer in [2, {MAX_LEVELS}], "
+                         f"got {n_levels!r}")
+    if max_level_step is not None and (isinstance(max_level_step, bool) or not isinstance(
+            max_level_step, (int, np.integer)) or max_level_step < 1):
+        raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
+                         f"got {max_level_step!r}")

@@ -8,37 +8,16 @@ env and the DP all build one and call :meth:`VehicleModel.step`.
 from __future__ import annotations
 
 import numbers
-from typing import Any
 
 import numpy as np
 
 from regen_env import kernel as K
-from regen_env.levels import kernel_max_step
+from regen_env.levels import check_levels, kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
 from regen_env.profiles import DrawnRows, Profile, RandomProfileConfig
 from regen_env.profiles.families import PAYLOAD_KG
 from regen_env.state import Batch, SubstepTrace, VehicleState, state_view  # noqa: F401
-
-MAX_LEVELS = 32767
-"""Largest N: the DP's decision table is int16 (and 2 000 levels already resolve 0.05 % of
-the front motor's torque)."""
-
-
-def check_levels(n_levels: Any, max_level_step: Any) -> None:
-    """Validate the level grid: N an integer in [2, MAX_LEVELS], D an integer >= 1 or None.
-
-    Raises:
-        ValueError: naming ``n_levels`` or ``max_level_step``.
-    """
-    if isinstance(n_levels, bool) or not isinstance(n_levels, (int, np.integer)) \
-            or not 2 <= n_levels <= MAX_LEVELS:
-        raise ValueError(f"n_levels: must be an integer in [2, {MAX_LEVELS}], "
-                         f"got {n_levels!r}")
-    if max_level_step is not None and (isinstance(max_level_step, bool) or not isinstance(
-            max_level_step, (int, np.integer)) or max_level_step < 1):
-        raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
-                         f"got {max_level_step!r}")
 
 
 class VehicleModel:

@@ -293,7 +293,7 @@ def test_max_iterations_must_be_positive(iterations: int) -> None:
 
 def test_too_many_levels_for_int16_decisions() -> None:
     # the model refuses a grid the DP's int16 decision table cannot hold
-    from regen_env.model import MAX_LEVELS
+    from regen_env.levels import MAX_LEVELS
 
     assert MAX_LEVELS == np.iinfo(np.int16).max
     with pytest.raises(ValueError, match=r"n_levels: must be an integer in \[2, 32767\]"):
