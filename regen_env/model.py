@@ -147,12 +147,10 @@ class VehicleModel:
         if n > batch.profile.shape[2]:
             raise ValueError(f"profile {profile.name!r}: {n} points exceed the batch's "
                              f"{batch.profile.shape[2]}")
-        v0, mu, grade, load = self.conditions(profile)
         steer = _NO_STEER if profile.steer_rad is None else profile.steer_rad
-        conditions = np.array([v0, mu, grade, load, np.cos(grade), np.sin(grade),
-                               self.preset.battery.initial_soc])
+        conditions = self._start_conditions(*np.array(self.conditions(profile))[:, None])
         K.start_row(batch.state[b], batch.params[b], self.base_row, batch.profile[b],
-                    profile.t_s, profile.pedal_mm, steer, conditions)
+                    profile.t_s, profile.pedal_mm, steer, conditions[0])
         batch.out[b] = 0.0
         batch.applied[b] = self._check_level(level)
 
@@ -168,15 +166,18 @@ class VehicleModel:
         if drawn.sizes.size and int(drawn.sizes.max()) > batch.profile.shape[2]:
             raise ValueError(f"drawn profiles of up to {int(drawn.sizes.max())} points exceed "
                              f"the batch's {batch.profile.shape[2]}")
-        grade = drawn.column("grade_rad")
-        conditions = np.column_stack([
-            drawn.column("v0_mps"), drawn.column("mu"), grade, drawn.column("load_kg"),
-            np.cos(grade), np.sin(grade),
-            np.full(grade.size, self.preset.battery.initial_soc)])
+        conditions = self._start_conditions(*(drawn.column(key) for key in (
+            "v0_mps", "mu", "grade_rad", "load_kg")))
         K.start_rows(batch.state, batch.params, self.base_row, batch.profile, rows,
                      drawn.t_s, drawn.pedal_mm, drawn.sizes, _NO_STEER, conditions)
         batch.out[rows] = 0.0
         batch.applied[rows] = 0
+
+    def _start_conditions(self, v0: np.ndarray, mu: np.ndarray, grade: np.ndarray,
+                          load: np.ndarray) -> np.ndarray:
+        """:func:`regen_env.kernel.start_row`'s ``conditions`` of n cars. Shape: (n, 7)."""
+        return np.column_stack([v0, mu, grade, load, np.cos(grade), np.sin(grade),
+                                np.full(grade.size, self.preset.battery.initial_soc)])
 
     def load_copies(self, batch: Batch, rows: np.ndarray, profile: Profile,
                     level: int = 0) -> None:
