@@ -22,6 +22,7 @@ family's length factor, noise override (NaN: none) and redrawn conditions.
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -128,12 +129,18 @@ class DrawTables:
     cdf: np.ndarray
     family_table: np.ndarray
 
-    @property
+    @functools.cached_property
     def max_points(self) -> int:
         """The most breakpoints a draw can have: the longest family at the longest length."""
         factor = float(self.family_table[self.codes, 0].max())
-        duration_s = min(float(self.setup[1]) * factor, MAX_DURATION_S)
-        return max(2, math.ceil(duration_s / float(self.setup[2]) - 1e-9) + 1)
+        return n_points(min(float(self.setup[1]) * factor, MAX_DURATION_S),
+                        float(self.setup[2]))
+
+
+@njit()
+def n_points(duration_s: float, dt_s: float) -> int:
+    """Breakpoints of a profile of ``duration_s`` sampled every ``dt_s`` (at least 2)."""
+    return max(2, math.ceil(duration_s / dt_s - 1e-9) + 1)
 
 
 def family_table() -> np.ndarray:
@@ -191,7 +198,7 @@ def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
     duration_s = min(rng.uniform(setup[0], setup[1]) * row[0], MAX_DURATION_S)
     noise_mm = setup[3] if np.isnan(row[1]) else row[1]
     dt_s = setup[2]
-    n = max(2, math.ceil(duration_s / dt_s - 1e-9) + 1)
+    n = n_points(duration_s, dt_s)
     t_s = np.arange(n) * (duration_s / (n - 1))
     t_s[-1] = duration_s
     cap = knot_capacity(duration_s)
