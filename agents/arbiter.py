@@ -171,11 +171,7 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
     demand_level = all_front(model)
 
     def decide(car: Batch) -> int:
-        obs = car.obs[0]
-        wanted = int(policy(car.obs)[0])
-        if not 0 <= wanted < model.n_levels:
-            raise ValueError(f"policy: level {wanted} at t = {float(obs[K.OBS_T]):.2f} s of "
-                             f"{profile.name!r} is outside [0, {model.n_levels - 1}]")
+        wanted = policy_level(model, profile, policy, car)
         levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
         value = _values(model, profile, car, levels, continuations, horizon)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
@@ -183,6 +179,20 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         return int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
 
     return decide
+
+
+def policy_level(model: VehicleModel, profile: Profile, policy: BatchController,
+                 car: Batch) -> int:
+    """The policy's level for car 0 of ``car`` (driving ``profile``), checked.
+
+    Raises:
+        ValueError: for a level outside the model's levels, naming the time and profile.
+    """
+    wanted = int(policy(car.obs)[0])
+    if not 0 <= wanted < model.n_levels:
+        raise ValueError(f"policy: level {wanted} at t = {float(car.obs[0, K.OBS_T]):.2f} s "
+                         f"of {profile.name!r} is outside [0, {model.n_levels - 1}]")
+    return wanted
 
 
 def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,

@@ -32,10 +32,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.arbiter import BatchController
+from agents.arbiter import BatchController, policy_level
 from dp_expert.baselines import hold_forecast, interval_energies, rate_forecast
 from dp_expert.rollout import Decider
-from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 from regen_env.state import Batch
@@ -78,10 +77,7 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         raise ValueError(f"tolerance: must be a number in [0, 1), got {tolerance!r}")
 
     def decide(car: Batch) -> int:
-        wanted = int(policy(car.obs)[0])
-        if not 0 <= wanted < model.n_levels:
-            raise ValueError(f"policy: level {wanted} at t = {float(car.obs[0, K.OBS_T]):.2f} "
-                             f"s of {profile.name!r} is outside [0, {model.n_levels - 1}]")
+        wanted = policy_level(model, profile, policy, car)
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         return refine(levels, np.stack([held, rate]), wanted, tolerance)
