@@ -37,7 +37,14 @@ import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 
 from agents.dataset import AUGMENT_PER_STAGE, Q_UNREACHABLE_KJ, Demonstrations
-from agents.network import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, make_policy
+from agents.network import (
+    REWARD_SCALE,
+    ActionCoding,
+    PolicyConfig,
+    coding_for,
+    make_policy,
+    masked_log_probs,
+)
 from regen_env.config import EnvConfig
 from regen_env.profiles import Profile
 
@@ -192,14 +199,15 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
     obs_np, rows, levels, weight_np = states
     torch.manual_seed(config.seed)
     policy = make_policy(demos.env, config.policy)
-    opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate, foreach=True)
     obs = torch.as_tensor(obs_np)
     acts = torch.as_tensor(coding.encode(levels, obs_np))
     masks = torch.as_tensor(coding.masks(obs_np))
-    log_q = None
+    log_q = q_feasible = None
     if config.q_temperature_kj is not None:
         log_q = torch.as_tensor(log_soft_targets(demos.q_kj, rows, obs_np, coding,
                                                  config.q_temperature_kj))
+        q_feasible = torch.isfinite(log_q)
     n_traj = demos.obs.shape[0]
     target_v = torch.zeros(obs.shape[0])
     target_v[:n_traj] = torch.as_tensor(demos.returns_to_go(config.gamma) * REWARD_SCALE,
@@ -219,9 +227,9 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
                                                               action_masks=masks[idx])
                 fit = -log_prob
             else:
-                dist = policy.get_distribution(obs[idx], action_masks=masks[idx].numpy())
-                fit = _soft_target_loss(dist.distribution.logits,  # type: ignore[union-attr]
-                                        log_q[idx], config.target_loss)
+                assert q_feasible is not None  # with log_q
+                fit = _soft_target_loss(masked_log_probs(policy, obs[idx], masks[idx]),
+                                        log_q[idx], config.target_loss, q_feasible[idx])
                 values = policy.predict_values(obs[idx])
             loss_pi = (weight[idx] * fit).sum() / weight[idx].sum()
             sel = has_v[idx]
@@ -324,12 +332,15 @@ def soft_targets(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray, coding: Ac
     return np.exp(log_soft_targets(q_kj, rows, obs, coding, temperature_kj))
 
 
-def _soft_target_loss(logits: torch.Tensor, log_q: torch.Tensor, kind: str) -> torch.Tensor:
+def _soft_target_loss(logits: torch.Tensor, log_q: torch.Tensor, kind: str,
+                      feasible: torch.Tensor | None = None) -> torch.Tensor:
     """Per-sample loss of masked policy logits against log targets (``BCConfig.target_loss``).
 
     Infeasible actions have log_q = -inf and (masked) probability 0: they contribute 0.
+    ``feasible`` is ``isfinite(log_q)``, if the caller has it already (BC: once per fit).
     """
-    feasible = torch.isfinite(log_q)
+    if feasible is None:
+        feasible = torch.isfinite(log_q)
     # 0 for both where infeasible: every term there is then 0, and no inf * 0 reaches the
     # gradient
     log_pi = torch.where(feasible, torch.log_softmax(logits, dim=1), 0.0)

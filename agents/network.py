@@ -131,3 +131,30 @@ def make_policy(env: EnvConfig, config: PolicyConfig) -> MaskableActorCriticPoli
     return MaskableActorCriticPolicy(obs_space,
                                      gym.spaces.Discrete(coding_for(env, config).n_actions),
                                      lambda _: 3e-4, **policy_kwargs(config))
+
+
+_HUGE_NEG = -1e8
+"""The logit sb3-contrib's ``MaskableCategorical`` gives a masked action."""
+
+
+def masked_log_probs(policy: MaskableActorCriticPolicy, obs: torch.Tensor,
+                     masks: torch.Tensor) -> torch.Tensor:
+    """The policy's masked action log-probabilities, ``get_distribution(...).logits``'s values.
+
+    The same operations as sb3-contrib's ``MaskableCategorical`` (normalise, mask to -1e8,
+    normalise again), bit for bit (``tests/test_bc.py``), without building two distribution
+    objects and validating their arguments at every call: BC evaluates it once per
+    minibatch, where those objects were a tenth of a fit (docs/speed.md).
+
+    Args:
+        policy: the policy.
+        obs: observations. Shape: (B, N_OBS).
+        masks: feasible actions, bool. Shape: (B, A).
+    """
+    # the call get_distribution makes (the base class's: one extractor, one tensor)
+    features = super(MaskableActorCriticPolicy, policy).extract_features(
+        obs, policy.pi_features_extractor)
+    raw = policy.action_net(policy.mlp_extractor.forward_actor(features))
+    logits = raw - raw.logsumexp(dim=-1, keepdim=True)
+    logits = torch.where(masks, logits, torch.tensor(_HUGE_NEG, dtype=logits.dtype))
+    return logits - logits.logsumexp(dim=-1, keepdim=True)

@@ -29,6 +29,7 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
+from agents.network import masked_log_probs
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
 from agents.ppo_checkpoints import AtomicCheckpoint, load_newest, save_checkpoint
 from agents.selection import SelectionScore, SelectionSplit
@@ -96,8 +97,8 @@ class PPOConfig:
 
 def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:
     """The masked log pi(a | obs) of every action, shape (batch, actions)."""
-    dist = policy.get_distribution(obs, action_masks=masks).distribution
-    return th.log_softmax(dist.logits, dim=1)
+    feasible = th.as_tensor(masks, dtype=th.bool).reshape(obs.shape[0], -1)
+    return th.log_softmax(masked_log_probs(policy, obs, feasible), dim=1)
 
 
 UPSTREAM_TRAIN_SHA256 = "79500464b6a71d5adcfdf10028df56fbaf72b7754952e760f9e377610b9cf809"

@@ -203,6 +203,45 @@ def test_soft_target_losses_by_hand() -> None:
     assert logits.grad is not None and bool(torch.isfinite(logits.grad).all())
 
 
+def test_bc_minibatch_path_is_sb3s_bit_for_bit() -> None:
+    # BC's loop skips sb3-contrib's distribution objects (masked_log_probs) and runs Adam
+    # with foreach kernels; both are speed-ups only: the same log-probabilities, the same
+    # gradients and the same weights after several steps as the reference path.
+    from agents.network import PolicyConfig, make_policy, masked_log_probs
+
+    env = EnvConfig(n_levels=31, max_level_step=None)
+    coding = coding_for(env, PolicyConfig(hidden=(32, 32), delta_actions=False))
+    rng = np.random.default_rng(3)
+    obs = torch.as_tensor(rng.uniform(0.0, 1.0, (64, K.N_OBS)).astype(np.float32))
+    masks = torch.as_tensor(rng.random((64, coding.n_actions)) < 0.7)
+    masks[:, 0] = True
+    log_q = torch.as_tensor(np.where(masks.numpy(), rng.normal(size=masks.shape), -np.inf)
+                            .astype(np.float32))
+    params = []
+    for fast in (False, True):
+        torch.manual_seed(0)
+        policy = make_policy(env, PolicyConfig(hidden=(32, 32), delta_actions=False))
+        opt = torch.optim.Adam(policy.parameters(), lr=1e-2, foreach=fast)
+        for _ in range(5):
+            if fast:
+                logits = masked_log_probs(policy, obs, masks)
+                loss = _soft_target_loss(logits, log_q, "expected_regret",
+                                         torch.isfinite(log_q)).mean()
+            else:
+                dist = policy.get_distribution(obs, action_masks=masks.numpy())
+                logits = dist.distribution.logits  # type: ignore[union-attr]
+                loss = _soft_target_loss(logits, log_q, "expected_regret").mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        params.append([v.detach().clone() for v in policy.state_dict().values()])
+        if fast:  # the log-probabilities themselves, on the trained weights
+            ref = policy.get_distribution(obs, action_masks=masks.numpy()).distribution
+            assert torch.equal(masked_log_probs(policy, obs, masks),
+                               ref.logits)  # type: ignore[union-attr]
+    assert all(torch.equal(a, b) for a, b in zip(*params, strict=True))
+
+
 def test_cli_target_losses_are_the_policys() -> None:
     # The parser lists them itself, to keep torch out of its import; they must agree.
     from agents.policy import TARGET_LOSSES
