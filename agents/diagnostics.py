@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.bc import coded_action_values
+from agents.bc_targets import coded_action_values
 from agents.dataset import Demonstrations
 from agents.network import ActionCoding
 from regen_env import kernel as K

@@ -2,24 +2,22 @@
 
 The parts: :mod:`agents.network` (the actor-critic and the action coding), :mod:`agents.bc`
 (behaviour cloning of the DP's action values, DAgger; its docstring explains the targets and
-the losses), :mod:`agents.checkpoints` (``policy.pt`` and ``policy.json``). This module
-gathers their public names.
+the losses), :mod:`agents.bc_targets` (the targets and the fit's scores),
+:mod:`agents.checkpoints` (``policy.pt`` and ``policy.json``). This module gathers their
+public names.
 """
 
 from __future__ import annotations
 
-from agents.bc import (
+from agents.bc import TARGET_LOSSES, BCConfig, train_bc, visited_states
+from agents.bc_targets import (
     OPTIMAL_TOL_KJ,
-    TARGET_LOSSES,
-    BCConfig,
     bc_accuracy,
     bc_regret_kj,
     coded_action_values,
     dp_best_levels,
     log_soft_targets,
     soft_targets,
-    train_bc,
-    visited_states,
 )
 from agents.checkpoints import (
     POLICY_FORMAT_VERSION,

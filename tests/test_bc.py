@@ -12,7 +12,7 @@ import torch
 from agent_helpers import ENV, ENV_KWARGS
 
 from agents.base import make_agent, run_episode
-from agents.bc import _soft_target_loss
+from agents.bc_targets import soft_target_loss
 from agents.dataset import (
     Q_UNREACHABLE_KJ,
     Demonstrations,
@@ -195,8 +195,8 @@ def test_soft_target_losses_by_hand() -> None:
     # pi = (1/4, 3/4, 0) with the third action masked; targets (1/2, 1/2, 0)
     logits = torch.tensor([[0.0, float(np.log(3.0)), -1e8]], requires_grad=True)
     log_q = torch.log(torch.tensor([[0.5, 0.5, 0.0]]))
-    kl = _soft_target_loss(logits, log_q, "expected_regret")
-    ce = _soft_target_loss(logits, log_q, "cross_entropy")
+    kl = soft_target_loss(logits, log_q, "expected_regret")
+    ce = soft_target_loss(logits, log_q, "cross_entropy")
     assert kl.item() == pytest.approx(0.25 * np.log(0.5) + 0.75 * np.log(1.5), rel=1e-5)
     assert ce.item() == pytest.approx(-0.5 * (np.log(0.25) + np.log(0.75)), rel=1e-5)
     (kl + ce).sum().backward()
@@ -225,12 +225,12 @@ def test_bc_minibatch_path_is_sb3s_bit_for_bit() -> None:
         for _ in range(5):
             if fast:
                 logits = masked_log_probs(policy, obs, masks)
-                loss = _soft_target_loss(logits, log_q, "expected_regret",
+                loss = soft_target_loss(logits, log_q, "expected_regret",
                                          torch.isfinite(log_q)).mean()
             else:
                 dist = policy.get_distribution(obs, action_masks=masks.numpy())
                 logits = dist.distribution.logits  # type: ignore[union-attr]
-                loss = _soft_target_loss(logits, log_q, "expected_regret").mean()
+                loss = soft_target_loss(logits, log_q, "expected_regret").mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
