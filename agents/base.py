@@ -45,9 +45,10 @@ ROLLOUT = ("bc_rollout", "ppo_rollout")
 level whose simulated future, continued by the policy, max_front or fixed beta on causal
 pedal scenarios, is best; any rate limit."""
 REFINED = ("bc_refined", "ppo_refined")
-"""A learned agent behind the forecast refiner (:mod:`agents.refiner`): its level, unless the
-pedal's forecast over the coming interval says it stores over 0.2 % less than the best; then
-the level nearest it among those within 0.2 % of the best. Without a rate limit only."""
+"""A learned agent behind the forecast refiner (:mod:`agents.refiner`): its level, unless both
+forecasts of the coming interval's pedal (held, and extrapolated at its rate) say it stores
+over 0.2 % less than their best; then the level nearest it among those within 0.2 % of the
+best in either. Without a rate limit only."""
 AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED + ROLLOUT + REFINED
 """Every agent name ``regen evaluate`` accepts."""
 

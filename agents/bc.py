@@ -237,7 +237,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             else:
                 assert q_feasible is not None  # with log_q
                 fit = soft_target_loss(masked_log_probs(policy, obs[idx], masks[idx]),
-                                        log_q[idx], config.target_loss, q_feasible[idx])
+                                       log_q[idx], config.target_loss, q_feasible[idx])
                 values = policy.predict_values(obs[idx])
             loss_pi = (weight[idx] * fit).sum() / weight[idx].sum()
             sel = has_v[idx]

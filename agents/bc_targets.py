@@ -26,8 +26,6 @@ def dp_best_levels(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
     return coding.to_level(best, obs)
 
 
-
-
 def coded_action_values(q_kj: np.ndarray, rows: np.ndarray, obs: np.ndarray,
                         coding: ActionCoding) -> tuple[np.ndarray, np.ndarray]:
     """The DP's action values of each row's policy actions, and which actions are feasible.
@@ -134,7 +132,7 @@ def _regrets_kj(actions: np.ndarray, table_kj: np.ndarray) -> np.ndarray:
 
 
 def fit_scores(policy: MaskableActorCriticPolicy, demos: Demonstrations, coding: ActionCoding,
-            table_kj: np.ndarray) -> dict[str, float]:
+               table_kj: np.ndarray) -> dict[str, float]:
     """Accuracy, optimal rate and mean regret from one prediction pass.
 
     Accuracy: the DP's very action; optimal rate: an action as good as the DP's (ties count,

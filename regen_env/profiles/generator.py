@@ -45,10 +45,9 @@ NOISE_SMOOTHING_S = 0.5
 """Moving-average window of the pedal noise [s]: a foot does not tremble faster than ~2 Hz."""
 MAX_NOISE_MM = 5.0
 """Largest accepted pedal noise std [mm]; keeps emergency peaks above 55 mm after noise."""
-__all__ = ["ALL_FAMILIES", "EMERGENCY_MIN_PEAK_MM", "FAMILIES", "MAX_NOISE_MM", "DrawnRows",
-           "NOISE_BOUND_STD", "NOISE_SMOOTHING_S", "RandomProfileConfig", "draw_rows",
-           "random_profile",
-           "random_profiles"]
+__all__ = ["ALL_FAMILIES", "EMERGENCY_MIN_PEAK_MM", "FAMILIES", "MAX_NOISE_MM",
+           "NOISE_BOUND_STD", "NOISE_SMOOTHING_S", "DrawnRows", "RandomProfileConfig",
+           "draw_rows", "random_profile", "random_profiles"]
 
 
 @dataclass(frozen=True)
