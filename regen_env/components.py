@@ -47,6 +47,30 @@ def braking_intensity(pedal_mm: float) -> float:
     return 0.02 * x - 0.2
 
 
+SHORT_TABLE = 8
+"""Tables of at most this many points are searched by walking from the start."""
+
+
+@njit(borrowed=True)
+def segment_index(xs: np.ndarray, n: int, x: float) -> int:
+    """Index k of the segment [xs[k], xs[k+1]) holding x, for sorted xs[:n] (n >= 2).
+
+    ``np.searchsorted(xs[:n], x, side="right") - 1`` clamped to [0, n - 2], found from the
+    guess that even spacing gives (exact for the generator's evenly sampled profiles) and
+    a walk from it: the physics looks the pedal up twice a substep, where a bisection's
+    unpredictable branches cost more than the walk (docs/speed.md).
+    """
+    i = 0
+    x0, x1 = xs[0], xs[n - 1]
+    if n > SHORT_TABLE and x0 < x < x1:  # a short table is walked from its start
+        i = min(max(int((x - x0) / (x1 - x0) * (n - 1)), 0), n - 2)
+    while i > 0 and xs[i] > x:
+        i -= 1
+    while i < n - 2 and xs[i + 1] <= x:
+        i += 1
+    return i
+
+
 @njit(borrowed=True)
 def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
     """Linear interpolation of profile row ``row`` at time t, held beyond the ends."""
@@ -55,7 +79,7 @@ def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
         return profile[row, 0]
     if t >= ts[n - 1]:
         return profile[row, n - 1]
-    k = np.searchsorted(ts[:n], t, side="right") - 1
+    k = segment_index(ts, n, t)
     w = (t - ts[k]) / (ts[k + 1] - ts[k])
     return profile[row, k] + w * (profile[row, k + 1] - profile[row, k])
 

@@ -44,6 +44,7 @@ from regen_env.components import (  # noqa: F401  (re-exported)
     normal_loads,
     planar_speed,
     profile_at,
+    segment_index,
     slip_tangent,
     wheel_slip,
 )
@@ -108,7 +109,13 @@ from regen_env.powertrain import (  # noqa: F401  (re-exported)
     wheel_torque_limits,
 )
 from regen_env.readout import kinetic_energies, ledger_row, ledgers, observe, observe_row  # noqa: F401
-from regen_env.wheel import _spin_residual, solve_spin, spin_update  # noqa: F401
+from regen_env.wheel import (  # noqa: F401  (re-exported)
+    _spin_residual,
+    closed_form_root,
+    newton_spin,
+    solve_spin,
+    spin_update,
+)
 
 KINK_STROKES_MM = (0.0, 10.0, 15.0, 20.0, 40.5, 50.0, 80.0)
 """Strokes where the demand or the allocator is not smooth: the clamps of eq. 1 (0, 80),
@@ -119,20 +126,32 @@ STOP_TOLERANCE = 1e-3
 fraction of that speed (regula falsi on its length)."""
 
 
+MIN_SUBSTEP_S = 1e-5
+"""Pedal events this close to a substep's start or its interval's end are straddled: a
+substep of a few ulps divides the wheel equation's rounding by its length, and that force
+set the next substep's load transfer (docs/model.md)."""
+
+
 @njit(borrowed=True)
 def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
-    """First time after t (at most t_stop) of a pedal breakpoint or a kink stroke crossing."""
+    """The end of a substep from t (at most t_stop).
+
+    The first pedal breakpoint or kink stroke crossing after t + MIN_SUBSTEP_S, or t_stop if
+    that is sooner or within MIN_SUBSTEP_S of it.
+    """
     ts, xs = profile[0], profile[1]
-    if t >= ts[n - 1]:
+    s = t + MIN_SUBSTEP_S
+    if s >= ts[n - 1] or s >= t_stop - MIN_SUBSTEP_S:
         return t_stop
-    k: int = max(int(np.searchsorted(ts[:n], t, side="right")) - 1, 0)
-    end = min(t_stop, ts[k + 1])
+    k = segment_index(ts, n, s)
+    last = t_stop - MIN_SUBSTEP_S  # events from here on are straddled
+    end = ts[k + 1] if ts[k + 1] < last else t_stop
     slope = (xs[k + 1] - xs[k]) / (ts[k + 1] - ts[k])
     if slope != 0.0:
         x = xs[k] + slope * (t - ts[k])
         for kink in KINK_STROKES_MM:
             tc = t + (kink - x) / slope
-            if t + 1e-9 < tc < end:
+            if s < tc < min(end, last):
                 end = tc
     return end
 

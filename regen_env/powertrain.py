@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from regen_env.components import segment_index
 from regen_env.jit import njit
 from regen_env.layout import (
     P_F_GEAR,
@@ -56,7 +57,7 @@ def interp1_clipped(xs: np.ndarray, ys: np.ndarray, x: float) -> float:
         return ys[0]
     if x >= xs[n - 1]:
         return ys[n - 1]
-    k = np.searchsorted(xs, x, side="right") - 1
+    k = segment_index(xs, n, x)
     return ys[k] + (x - xs[k]) / (xs[k + 1] - xs[k]) * (ys[k + 1] - ys[k])
 
 

@@ -1,18 +1,21 @@
 """One wheel's spin over a substep: the implicit update and the ideal ABS.
 
-J (w' - w) = -h (T_b + r F_x), solved by bracketed Newton with the Dugoff force evaluated at
-the end (backward Euler, L-stable for the stiff slip dynamics at every speed) or at the
-mid-point (where the slip velocity changes sign, :mod:`regen_env.integrator`). The ABS keeps
+J (w' - w) = -h (T_b + r F_x), with the Dugoff force evaluated at the end (backward Euler,
+L-stable for the stiff slip dynamics at every speed) or at the mid-point (where the slip
+velocity changes sign, :mod:`regen_env.integrator`); solved as a quadratic in the tire's
+linear range and in saturated pure braking, by bracketed Newton elsewhere. The ABS keeps
 the wheel within ``vehicle.abs_adhesion_use`` of its friction (docs/model.md).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from regen_env.components import dugoff, slip_denominator, wheel_slip
 from regen_env.jit import njit
-from regen_env.layout import P_ABS_USE, P_JAXLE, P_RW
+from regen_env.layout import P_ABS_USE, P_JAXLE, P_RW, P_V_FLOOR, SLIP_MAX, SLIP_MIN
 
 
 @njit(borrowed=True)
@@ -27,23 +30,114 @@ def _spin_residual(prm: np.ndarray, x: float, w: float, tb: float, hstep: float,
 
 
 @njit(borrowed=True)
+def closed_form_root(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float,
+                     theta: float, tan_a: float, mu_fz: float, cx: float, ca: float) -> float:
+    """:func:`solve_spin`'s root where Dugoff's force makes the equation a quadratic, or -1.
+
+    Per unit of rim speed u = r y (y = w + theta (x - w) the evaluated wheel speed) the
+    equation is a (u - r w) + h T_b / r + h F_x(u) = 0 with a = J / (theta r^2). For a
+    ground speed v at or above the slip floor, sigma = (u - v) / v, and Dugoff's force
+    (eq. 6-8) is F_x = C_x (u - v) / u in the linear range (lambda >= 1) and, in pure
+    braking (tan alpha = 0, u < v) with the tire saturated (lambda < 1),
+    F_x = -mu F_z (1 - lambda / 2) = -mu F_z + (mu F_z)^2 / (4 C_x) u / (v - u). Times the
+    force's denominator either is a quadratic in u; its root is the equation's if that
+    regime holds there (F_x grows with the wheel speed, so the root is unique). Elsewhere
+    (a saturated tire with lateral slip, a ground speed under the floor, the slip clamp, a
+    lock) this returns -1 and :func:`newton_spin` solves.
+    """
+    if mu_fz <= 0.0 or v_eval < prm[P_V_FLOOR]:
+        return -1.0
+    r = prm[P_RW]
+    a, u0, tau = prm[P_JAXLE] / (theta * r * r), r * w, tb / r
+    u = _linear_range_rim(a, u0, tau, hstep, v_eval, tan_a, mu_fz, cx, ca)
+    if u < 0.0 and tan_a == 0.0:
+        u = _saturated_braking_rim(a, u0, tau, hstep, v_eval, mu_fz, cx)
+    if u < 0.0:
+        return -1.0
+    x = w + (u / r - w) / theta
+    return x if x > 0.0 else -1.0
+
+
+@njit(borrowed=True)
+def _linear_range_rim(a: float, u0: float, tau: float, hstep: float, v: float, tan_a: float,
+                      mu_fz: float, cx: float, ca: float) -> float:
+    """Rim speed of a (u - u0) + h tau + h C_x (u - v) / u = 0, or -1 outside the range.
+
+    Times u: a u^2 + b u - h C_x v = 0, b = h tau + h C_x - a u0; its positive root is
+    taken in the form without cancellation.
+    """
+    b = hstep * (tau + cx) - a * u0
+    c = hstep * cx * v
+    root = math.sqrt(b * b + 4.0 * a * c)
+    u = 2.0 * c / (b + root) if b >= 0.0 else (root - b) / (2.0 * a)
+    sig = (u - v) / v
+    if not SLIP_MIN <= sig <= SLIP_MAX:
+        return -1.0
+    grip = mu_fz * (1.0 + sig)  # lambda >= 1  <=>  (mu F_z (1 + sigma))^2 >= 4 s^2
+    if grip * grip < 4.0 * ((cx * sig) ** 2 + (ca * tan_a) ** 2):
+        return -1.0
+    return u
+
+
+@njit(borrowed=True)
+def _saturated_braking_rim(a: float, u0: float, tau: float, hstep: float, v: float,
+                           mu_fz: float, cx: float) -> float:
+    """Rim speed of a (u - u0) + h (tau - mu F_z) + h k u / (v - u) = 0, or -1.
+
+    k = (mu F_z)^2 / (4 C_x). Times (v - u): a u^2 - B u - C = 0 with
+    B = a (v + u0) - h (tau - mu F_z) + h k and C = v (h (tau - mu F_z) - a u0). The
+    left side is -h k v < 0 at u = v, so one root lies below v; it is positive only if
+    C < 0 (else the wheel locks), and then it is -2 C / (B + sqrt(B^2 + 4 a C)). -1 also
+    where that root is outside the regime (slip clamp, lambda >= 1).
+    """
+    c1 = hstep * (tau - mu_fz)
+    big_c = v * (c1 - a * u0)
+    if big_c >= 0.0:
+        return -1.0
+    q = hstep * mu_fz * mu_fz / (4.0 * cx)
+    big_b = a * (v + u0) - c1 + q
+    u = -2.0 * big_c / (big_b + math.sqrt(big_b * big_b + 4.0 * a * big_c))
+    sig = (u - v) / v
+    if not SLIP_MIN <= sig < 0.0 or mu_fz * (1.0 + sig) >= -2.0 * cx * sig:  # lambda < 1
+        return -1.0
+    return u
+
+
+@njit(borrowed=True)
 def solve_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float,
                theta: float, tan_a: float, mu_fz: float, cx: float, ca: float,
                w_guess: float) -> tuple[float, float, float]:
     """Wheel speed after a substep, J (x - w) = -h (T_b + r F_x(w + theta (x - w))).
 
     theta = 1 is backward Euler, theta = 1/2 the implicit mid-point rule; the tire force is
-    evaluated against the ground speed ``v_eval`` (the end's, or the mid-point's). F_x grows
-    monotonically with the wheel speed, so the residual has one root in [0, hi]; it is found
-    by safeguarded Newton (a bisection step whenever Newton leaves the bracket or stops
-    halving the residual), so it always converges. A brake never drives the wheel backwards:
-    if the residual at 0 is >= 0 the wheel stops at 0 (locked) and takes another torque.
+    evaluated against the ground speed ``v_eval`` (the end's, or the mid-point's). In the
+    tire's linear range and in saturated pure braking the root is a quadratic's
+    (:func:`closed_form_root`: nearly every substep of straight-line braking above the
+    slip floor); elsewhere it is :func:`newton_spin`'s.
 
     Returns:
         (omega', F_x, brake torque applied) [rad/s, N, N m]. Unless locked, the torque is
         ``tb`` and F_x the force that closes the wheel equation (it differs from Dugoff's
-        value by the solver tolerance). Locked, the torque is the one that stops the wheel,
-        which is negative where the ground pulls the wheel backwards and the brake holds it.
+        value by the solver tolerance, or by rounding for the closed form). Locked, the
+        torque is the one that stops the wheel, which is negative where the ground pulls the
+        wheel backwards and the brake holds it.
+    """
+    x = closed_form_root(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
+    if x > 0.0:
+        return x, (prm[P_JAXLE] * (w - x) / hstep - tb) / prm[P_RW], tb
+    return newton_spin(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca, w_guess)
+
+
+@njit(borrowed=True)
+def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float,
+                theta: float, tan_a: float, mu_fz: float, cx: float, ca: float,
+                w_guess: float) -> tuple[float, float, float]:
+    """:func:`solve_spin`'s root anywhere, by safeguarded Newton from ``w_guess``.
+
+    F_x grows monotonically with the wheel speed, so the residual has one root in [0, hi];
+    Newton takes a bisection step whenever it leaves the bracket or stops halving the
+    residual, so it always converges. A brake never drives the wheel backwards: if the
+    residual at 0 is >= 0 the wheel stops at 0 (locked) and takes another torque.
     """
     j, r = prm[P_JAXLE], prm[P_RW]
     tol = 1e-9 * (j * w + hstep * tb) + 1e-12  # residual [N m s]: F_x error ~ tol / (h r)

@@ -214,6 +214,34 @@ def test_substep_halving_well_inside_adhesion() -> None:
     _assert_substep_halving(PAPER_PROFILES + inside)
 
 
+def test_substeps_end_at_pedal_events_but_never_a_few_ulps_apart() -> None:
+    # Hand case: 40 mm/s from 0 crosses the kink strokes 10 and 15 at 0.25 and 0.375 s.
+    prof = np.zeros((3, 4))
+    prof[0, :3], prof[1, :3] = [0.0, 1.0, 2.0], [0.0, 40.0, 40.0]
+    assert K.next_event(prof, 3, 0.0, 0.5) == 0.25
+    assert K.next_event(prof, 3, 0.25, 0.5) == 0.375
+    # a breakpoint, or a kink crossing, a few ulps away is straddled, not a substep end
+    assert K.next_event(prof, 3, 1.0 - 1e-13, 1.5) == 1.5  # the old rule: 1.0
+    assert K.next_event(prof, 3, 0.0, 0.25 + 0.5 * K.MIN_SUBSTEP_S) == 0.25 + 0.5 * K.MIN_SUBSTEP_S
+    # In episodes: every substep but a car's stopping one lasts at least MIN_SUBSTEP_S
+    # (before, a kink crossing rounded just before a breakpoint made substeps of 4e-16 s,
+    # whose wheel-closing force was rounding / h: about 1 in 7 000 substeps under 1e-5 s).
+    model = model_for(None, None)
+    profiles = random_profiles(512, seed=21)
+    b = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
+    for i, p in enumerate(profiles):
+        model.load(b, i, p)
+    rec = model.new_trace(len(profiles), 600)
+    b.command[:] = TOP // 3
+    for _ in range(60):
+        model.step(b, rec)
+    for i in range(len(profiles)):
+        dt = rec.rows[i, :rec.length[i], K.T_DT]
+        assert rec.length[i] < 600
+        stopped = b.state[i, K.S_DONE] != 0.0
+        assert np.all(dt[:-1 if stopped else None] >= K.MIN_SUBSTEP_S), profiles[i].name
+
+
 @pytest.mark.parametrize("max_level_step", [3, None])
 def test_emergency_stop_closes_ledger_without_nan(max_level_step: int | None) -> None:
     profiles = [random_profile(np.random.default_rng([9, i]), family="emergency")

@@ -284,6 +284,42 @@ def test_wheel_update_solves_its_implicit_equation(theta: float) -> None:
     assert np.all(torques >= -1e-6), f"min torque {torques.min():.1f} N m"
 
 
+def test_closed_form_root_is_newtons_root() -> None:
+    # Where Dugoff's force makes the wheel equation a quadratic (the linear range, and
+    # saturated pure braking), its closed-form root must be the root bracketed Newton finds
+    # (to Newton's tolerance, 1e-9 of J omega + h T_b), and the residual there must vanish
+    # to rounding. Everywhere else (lateral slip on a saturated tire, a ground speed under
+    # the slip floor, the slip clamp, a lock) solve_spin must give Newton's answer exactly.
+    prm = model_for(NO_ABS).base_row
+    rng = np.random.default_rng(5)
+    counts = {"linear": 0, "saturated": 0, "newton": 0}
+    for _ in range(4000):
+        v = rng.uniform(0.0, 50.0) if rng.random() < 0.9 else rng.uniform(0.0, 0.6)
+        w = v / R_W * (1.0 + rng.choice([rng.uniform(-0.1, 0.02), rng.uniform(-1.0, 0.05)]))
+        mu_fz, cx, ca = rng.uniform(500.0, 12000.0), rng.uniform(5e4, 2e5), 1.0e5
+        tb, h = rng.uniform(0.0, 1.2) * R_W * mu_fz, rng.choice([0.05, 0.01, 1.2e-3])
+        theta, tan_a = rng.choice([1.0, 0.5]), rng.choice([0.0, rng.uniform(-0.05, 0.05)])
+        args = (prm, w, tb, h, v, theta, tan_a, mu_fz, cx, ca)
+        x = K.closed_form_root(*args)
+        ref = K.newton_spin(*args, w)
+        got = K.solve_spin(*args, w)
+        where = f"w={w}, tb={tb}, h={h}, v={v}, theta={theta}, tan_a={tan_a}, mu_fz={mu_fz}"
+        if x < 0.0:
+            counts["newton"] += 1
+            assert got == ref, where
+            continue
+        assert v >= prm[K.P_V_FLOOR] and got[0] == x and got[2] == tb, where
+        scale = 1.126 * w + h * tb
+        assert abs(x - ref[0]) * 1.126 <= 2e-9 * scale + 1e-11, where
+        residual = K._spin_residual(prm, x, w, tb, h, v, theta, tan_a, mu_fz, cx, ca)[0]
+        assert abs(residual) <= 1e-12 * scale + 1e-12, where
+        sigma = (R_W * (w + theta * (x - w)) - v) / v
+        lam = mu_fz * (1 + sigma) / (2 * np.hypot(cx * sigma, ca * tan_a))  # eq. 8
+        counts["linear" if lam >= 1 else "saturated"] += 1
+        assert lam >= 1 or (tan_a == 0 and sigma < 0), where
+    assert min(counts.values()) > 400, counts  # every path exercised
+
+
 def test_locked_wheel_stays_locked_without_abs() -> None:
     # Regression: a wheel already at omega = 0 under a brake torque above r mu F_z must stay
     # locked and transmit the sliding force (|F_x| <= mu F_z), not the brake torque / r.
