@@ -100,13 +100,36 @@ def vector_steps_per_s(venv: Any, actions: np.ndarray, n_steps: int, repeats: in
     venv.reset(seed=0)
     for _ in range(10):
         venv.step(actions)
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n_steps):
-            venv.step(actions)
-        rates.append(venv.num_envs * n_steps / (time.perf_counter() - t0))
-    return float(np.median(rates))
+    return float(np.median([_chunk_rate(venv, actions, n_steps) for _ in range(repeats)]))
+
+
+def _chunk_rate(venv: Any, actions: np.ndarray, n_steps: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        venv.step(actions)
+    return venv.num_envs * n_steps / (time.perf_counter() - t0)
+
+
+def paired_vector_rates(venv: Any, actions: np.ndarray, n_steps: int, ref: Any,
+                        ref_actions: np.ndarray, ref_steps: int,
+                        pairs: int = 7) -> tuple[float, float, float]:
+    """Steps per second of ``venv`` and ``ref``, timed in alternating chunks, and their ratio.
+
+    This machine's speed drifts by tens of percent within a minute; a reference timed
+    once, before, moved a ratio as much as a code change. Each pair times a chunk of the
+    reference right before one of ours, and the ratio is the median of the pairs' ratios.
+
+    Returns:
+        (median rate of ``venv``, median rate of ``ref``, median of the pair ratios).
+    """
+    for env, act in ((venv, actions), (ref, ref_actions)):
+        env.reset(seed=0)
+        for _ in range(10):
+            env.step(act)
+    rates = np.array([(_chunk_rate(venv, actions, n_steps),
+                        _chunk_rate(ref, ref_actions, ref_steps)) for _ in range(pairs)])
+    return (float(np.median(rates[:, 0])), float(np.median(rates[:, 1])),
+            float(np.median(rates[:, 0] / rates[:, 1])))
 
 
 def first_step_s(cold: bool) -> float:
@@ -245,15 +268,18 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
                                   / res["cartpole_step_reset_us"])
     cart_vec = gym.make_vec("CartPole-v1", num_envs=num_envs,
                             vectorization_mode="vector_entry_point")
-    res["cartpole_vec_steps_per_s"] = vector_steps_per_s(
-        cart_vec, np.zeros(num_envs, np.int64), n_vec_steps * 5)
     mixture = {"random": {"families": list(ALL_FAMILIES)}}
+    cart_rates = []
     for name, profile in (("paper1", 1), ("random", "random"), ("mixture", mixture)):
         venv = gym.make_vec(regen_env.ENV_ID, num_envs=num_envs,
                             vectorization_mode="vector_entry_point", profile=profile)
-        rate = vector_steps_per_s(venv, np.full(num_envs, 60, np.int64), n_vec_steps)
+        rate, cart_rate, ratio = paired_vector_rates(
+            venv, np.full(num_envs, 60, np.int64), n_vec_steps // 2, cart_vec,
+            np.zeros(num_envs, np.int64), n_vec_steps * 2)
         res[f"regen_vec_{name}_steps_per_s"] = rate
-        res[f"vec_{name}_ratio"] = rate / res["cartpole_vec_steps_per_s"]
+        res[f"vec_{name}_ratio"] = ratio
+        cart_rates.append(cart_rate)
+    res["cartpole_vec_steps_per_s"] = float(np.median(cart_rates))
     res |= run_dp_bench()
     res["cartpole_ppo_steps_per_s"] = ppo_steps_per_s("CartPole-v1")
     res["regen_ppo_steps_per_s"] = ppo_steps_per_s(regen_env.ENV_ID)
