@@ -42,19 +42,35 @@ def median_step_us(env: gym.Env, action: Callable[[int], Any], n_steps: int) -> 
     return float(np.median(times) * 1e6)
 
 
-def mean_step_us(env: gym.Env, action: Callable[[int], Any], n_steps: int) -> float:
+def _mean_chunk_us(env: gym.Env, action: Callable[[int], Any], n_steps: int) -> float:
     """Mean wall time per env.step [us] over n_steps, the resets they end in included.
 
     What a training loop pays per transition, with ``profile="random"`` a new profile drawn
     at every reset.
     """
-    env.reset(seed=0)
     t0 = time.perf_counter()
     for k in range(n_steps):
         _, _, terminated, truncated, _ = env.step(action(k))
         if terminated or truncated:
             env.reset()
     return (time.perf_counter() - t0) / n_steps * 1e6
+
+
+def paired_mean_step_us(env: gym.Env, action: Callable[[int], Any], ref: gym.Env,
+                        ref_action: Callable[[int], Any], n_steps: int,
+                        chunks: int = 10) -> tuple[float, float, float]:
+    """:func:`_mean_chunk_us` of ``env`` and ``ref`` in alternating chunks, and their ratio.
+
+    Returns:
+        (mean step of ``env`` [us], of ``ref`` [us], median of the chunks' ratios); the
+        means are over all chunks (see :func:`paired_vector_rates` for why pairs).
+    """
+    env.reset(seed=0)
+    ref.reset(seed=0)
+    k = max(n_steps // chunks, 1)
+    us = np.array([(_mean_chunk_us(env, action, k), _mean_chunk_us(ref, ref_action, k))
+                   for _ in range(chunks)])
+    return float(us[:, 0].mean()), float(us[:, 1].mean()), float(np.median(us[:, 0] / us[:, 1]))
 
 
 def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
@@ -95,15 +111,8 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
     return n_steps / (time.perf_counter() - t0)
 
 
-def vector_steps_per_s(venv: Any, actions: np.ndarray, n_steps: int, repeats: int = 3) -> float:
-    """Sub-env steps per second of a Gymnasium vector env (median of ``repeats`` runs)."""
-    venv.reset(seed=0)
-    for _ in range(10):
-        venv.step(actions)
-    return float(np.median([_chunk_rate(venv, actions, n_steps) for _ in range(repeats)]))
-
-
 def _chunk_rate(venv: Any, actions: np.ndarray, n_steps: int) -> float:
+    """Sub-env steps per second of a vector env over n_steps."""
     t0 = time.perf_counter()
     for _ in range(n_steps):
         venv.step(actions)
@@ -260,12 +269,10 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     res["regen_step_us"] = median_step_us(ours, lambda k: np.int64((k * 7) % n_levels),
                                           n_steps)
     res["single_step_ratio"] = res["regen_step_us"] / res["cartpole_step_us"]
-    res["cartpole_step_reset_us"] = mean_step_us(cart, lambda k: k % 2, n_steps)
-    res["regen_random_step_reset_us"] = mean_step_us(
+    (res["regen_random_step_reset_us"], res["cartpole_step_reset_us"],
+     res["single_random_ratio"]) = paired_mean_step_us(
         gym.make(regen_env.ENV_ID, profile="random"), lambda k: np.int64((k * 7) % n_levels),
-        n_steps)
-    res["single_random_ratio"] = (res["regen_random_step_reset_us"]
-                                  / res["cartpole_step_reset_us"])
+        cart, lambda k: k % 2, n_steps)
     cart_vec = gym.make_vec("CartPole-v1", num_envs=num_envs,
                             vectorization_mode="vector_entry_point")
     mixture = {"random": {"families": list(ALL_FAMILIES)}}
