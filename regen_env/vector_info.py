@@ -24,7 +24,9 @@ def masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     every = bool(mask.all())
-    for key, value in values.items():
+    # each key's own mask: a row of one block (one allocation, not one per key)
+    masks = np.repeat(mask[None, :], len(values), axis=0)
+    for (key, value), key_mask in zip(values.items(), masks, strict=True):
         if isinstance(value, dict):
             out[key] = masked(value, mask)
         elif every:
@@ -33,7 +35,7 @@ def masked(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
             arr = np.array(value, copy=True)
             arr[~mask] = None if arr.dtype == object else 0
             out[key] = arr
-        out[f"_{key}"] = mask.copy()
+        out[f"_{key}"] = key_mask
     return out
 
 

@@ -254,6 +254,17 @@ def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
     assert resets >= 3
 
 
+def test_info_masks_are_each_keys_own() -> None:
+    # As SyncVectorEnv's: writing one key's mask (Gymnasium's _add_info merges infos in
+    # place) must not change another's, nor the next step's.
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    _, info = venv.reset(seed=0)
+    info["_beta"][0] = False
+    assert info["_speed_mps"][0] and info["_ledger_battery_kj"][0]
+    _, _, _, _, step_info = venv.step(np.zeros(3, np.int64))
+    assert step_info["_beta"].all()
+
+
 def test_native_vector_env_refuses_misuse() -> None:
     venv = RegenBrakingVectorEnv(num_envs=2)
     with pytest.raises(gym.error.ResetNeeded):
