@@ -56,13 +56,14 @@ def segment_index(xs: np.ndarray, n: int, x: float) -> int:
     """Index k of the segment [xs[k], xs[k+1]) holding x, for sorted xs[:n] (n >= 2).
 
     ``np.searchsorted(xs[:n], x, side="right") - 1`` clamped to [0, n - 2], found from the
-    guess that even spacing gives (exact for the generator's evenly sampled profiles) and
-    a walk from it: the physics looks the pedal up twice a substep, where a bisection's
-    unpredictable branches cost more than the walk (docs/speed.md).
+    guess that even spacing gives (exact for the generator's evenly sampled profiles and
+    the generated efficiency maps' axes) and a walk from it: the physics looks the pedal up
+    twice a substep and each map axis once, where a bisection's unpredictable branches cost
+    more than the walk (docs/speed.md).
     """
     i = 0
     x0, x1 = xs[0], xs[n - 1]
-    if n > SHORT_TABLE and x0 < x < x1:  # a short table is walked from its start
+    if n > SHORT_TABLE and x0 <= x <= x1 and x0 < x1:  # a short table is walked from 0
         i = min(max(int((x - x0) / (x1 - x0) * (n - 1)), 0), n - 2)
     while i > 0 and xs[i] > x:
         i -= 1

@@ -140,11 +140,10 @@ def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
     that is sooner or within MIN_SUBSTEP_S of it.
     """
     ts, xs = profile[0], profile[1]
-    s = t + MIN_SUBSTEP_S
-    if s >= ts[n - 1] or s >= t_stop - MIN_SUBSTEP_S:
+    s, last = t + MIN_SUBSTEP_S, t_stop - MIN_SUBSTEP_S  # events outside (s, last): straddled
+    if s >= ts[n - 1] or s >= last:
         return t_stop
     k = segment_index(ts, n, s)
-    last = t_stop - MIN_SUBSTEP_S  # events from here on are straddled
     end = ts[k + 1] if ts[k + 1] < last else t_stop
     slope = (xs[k + 1] - xs[k]) / (ts[k + 1] - ts[k])
     if slope != 0.0:

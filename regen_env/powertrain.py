@@ -62,22 +62,6 @@ def interp1_clipped(xs: np.ndarray, ys: np.ndarray, x: float) -> float:
 
 
 @njit(borrowed=True)
-def _cell(tables: np.ndarray, off: int, n: int, x: float) -> int:
-    """Index i of the axis tables[off:off+n] with axis[i] <= x <= axis[i+1] (x inside it).
-
-    The first guess is exact for evenly spaced axes (the generated maps); uneven axes walk
-    from it.
-    """
-    x0, x1 = tables[off], tables[off + n - 1]
-    i = min(max(int((x - x0) / (x1 - x0) * (n - 1)), 0), n - 2)
-    while i > 0 and tables[off + i] > x:
-        i -= 1
-    while i < n - 2 and tables[off + i + 1] < x:
-        i += 1
-    return i
-
-
-@njit(borrowed=True)
 def _bilinear(tables: np.ndarray, k: int, nt: int, u: float, v: float) -> float:
     """Bilinear blend of the cell whose (i, j) corner is at tables[k] (rows of nt values)."""
     return ((1 - u) * (1 - v) * tables[k] + u * (1 - v) * tables[k + nt]
@@ -101,8 +85,8 @@ def map_efficiency(tables: np.ndarray, off: int, ns: int, nt: int, speed: float,
     oy, ot = off + ns, off + ns + nt
     x = min(max(speed, tables[off]), tables[off + ns - 1])
     y = min(max(torque, tables[oy]), tables[oy + nt - 1])
-    i = _cell(tables, off, ns, x)
-    j = _cell(tables, oy, nt, y)
+    i = segment_index(tables[off:oy], ns, x)
+    j = segment_index(tables[oy:ot], nt, y)
     u = (x - tables[off + i]) / (tables[off + i + 1] - tables[off + i])
     v = (y - tables[oy + j]) / (tables[oy + j + 1] - tables[oy + j])
     k = ot + i * nt + j
