@@ -68,9 +68,14 @@ def paired_mean_step_us(env: gym.Env, action: Callable[[int], Any], ref: gym.Env
     env.reset(seed=0)
     ref.reset(seed=0)
     k = max(n_steps // chunks, 1)
-    us = np.array([(_mean_chunk_us(env, action, k), _mean_chunk_us(ref, ref_action, k))
-                   for _ in range(chunks)])
+    us = _alternating(lambda: _mean_chunk_us(env, action, k),
+                      lambda: _mean_chunk_us(ref, ref_action, k), chunks)
     return float(us[:, 0].mean()), float(us[:, 1].mean()), float(np.median(us[:, 0] / us[:, 1]))
+
+
+def _alternating(ours: Callable[[], float], ref: Callable[[], float], pairs: int) -> np.ndarray:
+    """``pairs`` measurements of each, ours then the reference's. Shape: (pairs, 2)."""
+    return np.array([(ours(), ref()) for _ in range(pairs)])
 
 
 def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
@@ -126,7 +131,7 @@ def paired_vector_rates(venv: Any, actions: np.ndarray, n_steps: int, ref: Any,
 
     This machine's speed drifts by tens of percent within a minute; a reference timed
     once, before, moved a ratio as much as a code change. Each pair times a chunk of the
-    reference right before one of ours, and the ratio is the median of the pairs' ratios.
+    reference right after one of ours, and the ratio is the median of the pairs' ratios.
 
     Returns:
         (median rate of ``venv``, median rate of ``ref``, median of the pair ratios).
@@ -135,8 +140,8 @@ def paired_vector_rates(venv: Any, actions: np.ndarray, n_steps: int, ref: Any,
         env.reset(seed=0)
         for _ in range(10):
             env.step(act)
-    rates = np.array([(_chunk_rate(venv, actions, n_steps),
-                        _chunk_rate(ref, ref_actions, ref_steps)) for _ in range(pairs)])
+    rates = _alternating(lambda: _chunk_rate(venv, actions, n_steps),
+                         lambda: _chunk_rate(ref, ref_actions, ref_steps), pairs)
     return (float(np.median(rates[:, 0])), float(np.median(rates[:, 1])),
             float(np.median(rates[:, 0] / rates[:, 1])))
 
