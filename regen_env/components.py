@@ -24,6 +24,7 @@ from regen_env.layout import (
     P_LR,
     P_MASS,
     P_MU,
+    P_MU_VARIES,
     P_RW,
     P_SIN_GRADE,
     P_V_FLOOR,
@@ -83,6 +84,16 @@ def profile_at(profile: np.ndarray, n: int, row: int, t: float) -> float:
     k = segment_index(ts, n, t)
     w = (t - ts[k]) / (ts[k + 1] - ts[k])
     return profile[row, k] + w * (profile[row, k + 1] - profile[row, k])
+
+
+@njit(borrowed=True)
+def road_mu(prm: np.ndarray, profile: np.ndarray, n: int, t: float) -> float:
+    """The road's friction coefficient at time t: the profile's row 3 where it varies.
+
+    A profile with a ``mu_points`` row sets ``P_MU_VARIES``; the integrator then writes
+    this into ``P_MU`` at each substep's mid-point, so every equation reads the present mu.
+    """
+    return profile_at(profile, n, 3, t) if prm[P_MU_VARIES] != 0.0 else prm[P_MU]
 
 
 # --- eq. 9-19: ECE R13-H bounds on beta ------------------------------------------------

@@ -36,6 +36,7 @@ from regen_env.components import (
     normal_loads,
     planar_speed,
     profile_at,
+    road_mu,
     slip_tangent,
     wheel_slip,
 )
@@ -135,6 +136,7 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     tm = st[S_T] + 0.5 * hstep
     z = braking_intensity(profile_at(profile, n, 1, tm))
     delta = profile_at(profile, n, 2, tm)
+    prm[P_MU] = road_mu(prm, profile, n, tm)  # every equation below reads the present mu
     m, g, rw, mu = prm[P_MASS], prm[P_G], prm[P_RW], prm[P_MU]
     lf, lr = prm[P_LF], prm[P_LR]
     t_tot = m * z * g * rw  # eq. 2: demand at the wheels, all four together

@@ -9,8 +9,8 @@ DP with a batch of levels) calls :func:`simulate`. The arrays it works on:
 - ``command`` (B,) int64: the commanded level of this control interval.
 - ``params`` (B, N_PARAM) float64: one packed parameter row per car (columns ``P_*``,
   written by :mod:`regen_env.model`); rows may differ (mass, friction, grade).
-- ``profile`` (B, 3, L) float64: pedal profile breakpoints, rows time [s], stroke [mm],
-  steer [rad], padded beyond ``params[b, P_NPTS]``.
+- ``profile`` (B, 4, L) float64: pedal profile breakpoints, rows time [s], stroke [mm],
+  steer [rad] and road mu [-], padded beyond ``params[b, P_NPTS]``.
 - ``tables`` (M,) float64: the efficiency maps and the U_oc table, flattened; the offsets
   and sizes are parameter columns.
 - ``out`` (B, N_OUT) float64: this interval's outputs (columns ``O_*``).
@@ -81,6 +81,8 @@ from regen_env.layout import (
     P_KAERO,
     P_MASS,
     P_MU,
+    P_MU_MAX,
+    P_MU_VARIES,
     P_NLEV,
     P_NPTS,
     P_RW,
@@ -220,10 +222,11 @@ def stop_sweep(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
 def deceleration_bound(v: float, prm: np.ndarray) -> float:
     """An upper bound on how fast the planar speed v can fall [m/s^2].
 
-    The tires give at most mu F_z each and the loads sum to m g cos a; rolling resistance,
-    the grade and drag add f_r g cos a, g |sin a| and k v^2 / m.
+    The tires give at most mu F_z each (mu at most the profile's largest) and the loads
+    sum to m g cos a; rolling resistance, the grade and drag add f_r g cos a, g |sin a|
+    and k v^2 / m.
     """
-    return (prm[P_G] * ((prm[P_MU] + prm[P_FROLL]) * prm[P_COS_GRADE] + abs(prm[P_SIN_GRADE]))
+    return (prm[P_G] * ((prm[P_MU_MAX] + prm[P_FROLL]) * prm[P_COS_GRADE] + abs(prm[P_SIN_GRADE]))
             + prm[P_KAERO] * v * v / prm[P_MASS])
 
 
@@ -306,12 +309,13 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
 @njit(borrowed=True)
 def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarray,
               t_s: np.ndarray, pedal_mm: np.ndarray, steer_rad: np.ndarray,
-              conditions: np.ndarray) -> None:
+              mu_pts: np.ndarray, conditions: np.ndarray) -> None:
     """Put one car at rest on the pedal at the start of a profile (``VehicleModel.load``).
 
     ``conditions``: v0 [m/s], mu, grade [rad], payload [kg], cos and sin of the grade
     (NumPy's, as the parameter row always held), initial SoC. ``steer_rad`` empty: no
-    steering.
+    steering; ``mu_pts`` empty: mu constant (else mu at each breakpoint, from
+    ``conditions``' mu at t = 0).
     """
     v0, mu, grade, load = conditions[0], conditions[1], conditions[2], conditions[3]
     _copy(prm, base)
@@ -319,10 +323,14 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     n = t_s.size
     prm[P_MU], prm[P_GRADE], prm[P_NPTS] = mu, grade, n
     prm[P_COS_GRADE], prm[P_SIN_GRADE] = conditions[4], conditions[5]
+    prm[P_MU_VARIES], prm[P_MU_MAX] = (1.0 if mu_pts.size else 0.0), mu
+    for i in range(mu_pts.size):  # (no ndarray.max: a borrowed function cannot allocate)
+        prm[P_MU_MAX] = max(prm[P_MU_MAX], mu_pts[i])
     for k in range(prof.shape[1]):  # the last breakpoint held beyond the end
         i = min(k, n - 1)
         prof[0, k], prof[1, k] = t_s[i], pedal_mm[i]
         prof[2, k] = steer_rad[i] if steer_rad.size else 0.0
+        prof[3, k] = mu_pts[i] if mu_pts.size else mu
     st[:] = 0.0
     st[S_VX] = v0
     st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
@@ -336,16 +344,17 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
 @njit(borrowed=True)
 def start_rows(state: np.ndarray, params: np.ndarray, base: np.ndarray, profile: np.ndarray,
                rows: np.ndarray, t_s: np.ndarray, pedal_mm: np.ndarray, sizes: np.ndarray,
-               steer_rad: np.ndarray, conditions: np.ndarray) -> None:
+               steer_rad: np.ndarray, mu_pts: np.ndarray, mu_varies: np.ndarray,
+               conditions: np.ndarray) -> None:
     """:func:`start_row` for the cars ``rows`` (``VehicleModel.load_drawn``).
 
-    Car ``rows[j]`` starts on the first ``sizes[j]`` breakpoints of row j of ``t_s`` and
-    ``pedal_mm``, with ``conditions[j]``.
+    Car ``rows[j]`` starts on the first ``sizes[j]`` breakpoints of row j of ``t_s``,
+    ``pedal_mm`` and, where ``mu_varies[j]``, ``mu_pts``, with ``conditions[j]``.
     """
     for j in range(rows.size):
         b, n = rows[j], sizes[j]
         start_row(state[b], params[b], base, profile[b], t_s[j, :n], pedal_mm[j, :n],
-                  steer_rad, conditions[j])
+                  steer_rad, mu_pts[j, :n if mu_varies[j] else 0], conditions[j])
 
 
 @njit(borrowed=True)

@@ -55,7 +55,9 @@ P_SOC_OFF = 42
 P_COS_GRADE = 43
 P_SIN_GRADE = 44
 P_ABS_USE = 45
-N_PARAM = 46
+P_MU_VARIES = 46  # 1.0: mu follows the profile's row 3 (set per substep); 0.0: constant P_MU
+P_MU_MAX = 47  # the largest mu of the profile (the stop check's deceleration bound)
+N_PARAM = 48
 
 # --- state columns (SI units; ledger in J) ----------------------------------------------
 S_VX = 0

@@ -133,7 +133,7 @@ class VehicleModel:
         return Batch(state=np.zeros((size, K.N_STATE)), applied=np.zeros(size, np.int64),
                      command=np.zeros(size, np.int64),
                      params=np.tile(self.base_row, (size, 1)),
-                     profile=np.zeros((size, 3, max_points)),
+                     profile=np.zeros((size, 4, max_points)),
                      out=np.zeros((size, K.N_OUT)), obs=np.zeros((size, K.N_OBS), np.float32))
 
     def load(self, batch: Batch, b: int, profile: Profile, level: int = 0) -> None:
@@ -147,10 +147,11 @@ class VehicleModel:
         if n > batch.profile.shape[2]:
             raise ValueError(f"profile {profile.name!r}: {n} points exceed the batch's "
                              f"{batch.profile.shape[2]}")
-        steer = _NO_STEER if profile.steer_rad is None else profile.steer_rad
+        steer = _EMPTY if profile.steer_rad is None else profile.steer_rad
+        mu_pts = _EMPTY if profile.mu_points is None else profile.mu_points
         conditions = self._start_conditions(*np.array(self.conditions(profile))[:, None])
         K.start_row(batch.state[b], batch.params[b], self.base_row, batch.profile[b],
-                    profile.t_s, profile.pedal_mm, steer, conditions[0])
+                    profile.t_s, profile.pedal_mm, steer, mu_pts, conditions[0])
         batch.out[b] = 0.0
         batch.applied[b] = self._check_level(level)
 
@@ -169,7 +170,8 @@ class VehicleModel:
         conditions = self._start_conditions(*(drawn.column(key) for key in (
             "v0_mps", "mu", "grade_rad", "load_kg")))
         K.start_rows(batch.state, batch.params, self.base_row, batch.profile, rows,
-                     drawn.t_s, drawn.pedal_mm, drawn.sizes, _NO_STEER, conditions)
+                     drawn.t_s, drawn.pedal_mm, drawn.sizes, _EMPTY, drawn.mu_points,
+                     drawn.mu_varies, conditions)
         batch.out[rows] = 0.0
         batch.applied[rows] = 0
 
@@ -321,8 +323,9 @@ class VehicleModel:
                   batch.obs)
 
 
-_NO_STEER = np.empty(0)
-"""``steer_rad`` of a profile without steering, for :func:`regen_env.kernel.start_row`."""
+_EMPTY = np.empty(0)
+"""``steer_rad`` (``mu_points``) of a profile without steering (with a constant mu), for
+:func:`regen_env.kernel.start_row`."""
 BRANCH_CHUNK = 8192
 """Rows of :meth:`VehicleModel.branch` simulated per kernel call (about 2 MB of state), which
 bounds memory on fine DP grids."""
@@ -332,7 +335,8 @@ def _pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.nda
                 m: int) -> None:
     """Give the first ``m`` rows a hypothetical pedal: breakpoints t_pts (P,), x_pts (m, P).
 
-    The steering is held at the true profile's angle at t_pts[0] (the present).
+    The steering and the road's mu are held at the true profile's at t_pts[0] (the
+    present): a forecast knows the road it is on, not the road ahead.
     """
     p = t_pts.size
     batch.profile[:m, 0, :] = t_pts[-1]  # the padding repeats the last point, as load does
@@ -341,6 +345,11 @@ def _pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.nda
     batch.profile[:m, 1, :p] = x_pts
     batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else float(
         np.interp(t_pts[0], profile.t_s, profile.steer_rad))
+    if profile.mu_points is not None:
+        mu = float(np.interp(t_pts[0], profile.t_s, profile.mu_points))
+        batch.profile[:m, 3, :] = mu
+        batch.params[:m, K.P_MU] = batch.params[:m, K.P_MU_MAX] = mu
+        batch.params[:m, K.P_MU_VARIES] = 0.0
     batch.params[:m, K.P_NPTS] = p
 
 

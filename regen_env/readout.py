@@ -12,6 +12,7 @@ from regen_env.components import (
     kinetic_energy,
     planar_speed,
     profile_at,
+    road_mu,
     wheel_slip,
 )
 from regen_env.jit import njit
@@ -43,7 +44,6 @@ from regen_env.layout import (
     P_LF,
     P_LR,
     P_MASS,
-    P_MU,
     P_NLEV,
     P_NPTS,
     P_RW,
@@ -82,7 +82,7 @@ def observe_row(st: np.ndarray, level: int, prm: np.ndarray, profile: np.ndarray
     obs[OBS_Z] = z
     obs[OBS_LEVEL] = level / (prm[P_NLEV] - 1)
     obs[OBS_T] = t
-    obs[OBS_MU] = prm[P_MU]
+    obs[OBS_MU] = road_mu(prm, profile, n, t)
     obs[OBS_SLIP_F] = wheel_slip(prm, st[S_WF], uf)[0]
     obs[OBS_SLIP_R] = wheel_slip(prm, st[S_WR], ur)[0]
     obs[OBS_SOC] = min(max(st[S_SOC], 0.0), 1.0)

@@ -32,7 +32,11 @@ PRESS_RELEASE = Profile("press_release", np.array([0.0, 1.0, 2.5]),
                         np.array([0.0, 40.0, 0.0]), v0_mps=28.0)
 LOW_MU = Profile("low_mu", np.array([0.0, 1.0, 2.5]), np.array([0.0, 40.0, 40.0]),
                  v0_mps=20.0, mu=0.4)
-TINY_PROFILES = (P1_SHORT, PRESS_RELEASE, LOW_MU)
+ICE_PATCH = Profile("ice_patch", np.array([0.0, 0.8, 1.0, 1.1, 1.9, 2.0, 2.5]),
+                    np.array([0.0, 35.0, 35.0, 35.0, 35.0, 35.0, 35.0]), v0_mps=20.0,
+                    mu_points=np.array([0.8, 0.8, 0.8, 0.15, 0.15, 0.8, 0.8]))
+"""A held press that crosses a patch of ice from 1.0-1.1 s to 1.9-2.0 s (mu 0.8 -> 0.15)."""
+TINY_PROFILES = (P1_SHORT, PRESS_RELEASE, LOW_MU, ICE_PATCH)
 TINY_N = 6
 
 

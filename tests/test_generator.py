@@ -214,10 +214,13 @@ def test_generator_draws_pass_the_checked_constructor_unchanged() -> None:
     for profile in random_profiles(300, 17, config):
         checked = Profile(profile.name, profile.t_s, profile.pedal_mm, profile.v0_mps,
                           profile.mu, profile.grade_rad, profile.steer_rad, profile.load_kg,
-                          profile.family)
+                          profile.family, profile.mu_points)
         assert checked == profile
         assert not profile.t_s.flags.writeable and not profile.pedal_mm.flags.writeable
         assert profile.t_s.dtype == np.float64 == profile.pedal_mm.dtype
+        if profile.mu_points is not None:  # the ice patch's
+            assert not profile.mu_points.flags.writeable
+            assert profile.mu_points.dtype == np.float64
 
 
 @pytest.mark.parametrize("weights", [None, (1.0, 3.0, 0.5, 2.0)])

@@ -24,10 +24,15 @@ from regen_env.vector_env import RegenBrakingVectorEnv
 
 
 def _compare_vector_to_singles(venv: RegenBrakingVectorEnv, singles: list[RegenBrakingEnv],
-                               actions: np.ndarray) -> tuple[int, int, int]:
-    """Step both side by side; returns (#terminated, #truncated, #autoreset steps)."""
+                               actions: np.ndarray,
+                               pending: list[bool] | None = None) -> tuple[int, int, int]:
+    """Step both side by side; returns (#terminated, #truncated, #autoreset steps).
+
+    ``pending`` (updated in place) carries the sub-envs whose reset is due at the next
+    step from one call to the next.
+    """
     n = venv.num_envs
-    pending = [False] * n
+    pending = [False] * n if pending is None else pending
     counts = [0, 0, 0]
     for k, act in enumerate(actions):
         obs, rew, term, trunc, info = venv.step(act)
@@ -276,17 +281,20 @@ def test_native_vector_env_refuses_misuse() -> None:
 def test_vector_env_matches_single_envs_on_a_family_mixture_across_autoresets():
     # the vector env draws and loads all resetting rows at once, and builds their Profiles
     # only when read: the cars, and the profiles read back, must be the single envs'
-    mix = {"random": {"families": ["taps", "emergency", "descent", "low_mu", "creep"],
-                      "family_weights": [1, 2, 1, 1, 1], "grade_rad": [-0.08, 0.08]}}
+    mix = {"random": {"families": ["taps", "emergency", "descent", "low_mu", "creep",
+                                   "ice_patch"],
+                      "family_weights": [1, 2, 1, 1, 1, 2], "grade_rad": [-0.08, 0.08]}}
     venv = RegenBrakingVectorEnv(num_envs=12, profile=mix)
     obs, _ = venv.reset(seed=[100 + 7 * i for i in range(12)])
     singles = [RegenBrakingEnv(profile=mix) for _ in range(12)]
     for i, env in enumerate(singles):
         np.testing.assert_array_equal(obs[i], env.reset(seed=100 + 7 * i)[0])
     actions = np.random.default_rng(4).integers(0, N_LEVELS, (70, 12))
-    n_term, n_trunc, n_auto = _compare_vector_to_singles(venv, singles, actions[:35])
+    pending = [False] * 12
+    n_term, n_trunc, n_auto = _compare_vector_to_singles(venv, singles, actions[:35], pending)
     assert [env.profile for env in singles] == list(venv.profiles)
-    n_auto += _compare_vector_to_singles(venv, singles, actions[35:])[2]
+    n_auto += _compare_vector_to_singles(venv, singles, actions[35:], pending)[2]
     assert n_auto >= 12, n_auto
     assert [env.profile for env in singles] == venv.profiles[:]
     assert len({p.family for p in venv.profiles}) >= 3
+    assert any(p.mu_points is not None for p in venv.profiles)  # an ice patch among them

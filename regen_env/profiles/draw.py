@@ -50,6 +50,8 @@ _LOWS = len(SETUP_FIELDS)
 _HIGHS = _LOWS + len(CONDITIONS)
 _TABLE_FIXED = 3
 """Columns of a family row before its redraws: factor, noise override, redraw count."""
+_PATCH_COLUMNS = 7
+"""Columns of a family row after its redraws: :meth:`~.families.MuPatch.row` (0: none)."""
 
 
 _GENERATOR = types.NumPyRandomGeneratorType("generator")
@@ -144,15 +146,17 @@ def n_points(duration_s: float, dt_s: float) -> int:
 
 
 def family_table() -> np.ndarray:
-    """Every family's length factor, noise override and redraws, one row per code."""
+    """Every family's length factor, noise override, redraws and mu patch, one row per code."""
     n_redraw = max(len(spec.redraw) for spec in FAMILY_SPECS.values())
-    table = np.zeros((len(FAMILY_SPECS), _TABLE_FIXED + 3 * n_redraw))
+    table = np.zeros((len(FAMILY_SPECS), _TABLE_FIXED + 3 * n_redraw + _PATCH_COLUMNS))
     for code, spec in enumerate(FAMILY_SPECS.values()):
         noise = math.nan if spec.noise_mm is None else spec.noise_mm
         table[code, :_TABLE_FIXED] = spec.duration_factor, noise, len(spec.redraw)
         for j, (key, (lo, hi)) in enumerate(spec.redraw.items()):
             table[code, _TABLE_FIXED + 3 * j:_TABLE_FIXED + 3 * j + 3] = (
                 CONDITIONS.index(key), lo, hi)
+        if spec.mu_patch is not None:
+            table[code, -_PATCH_COLUMNS:] = spec.mu_patch.row()
     return table
 
 
@@ -185,11 +189,12 @@ def _draw_code(rng: np.random.Generator, codes: np.ndarray, cdf: np.ndarray) -> 
 @njit()
 def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
                 codes: np.ndarray, cdf: np.ndarray, table: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
-    """One profile: (t_s, pedal_mm, conditions in CONDITIONS order, family code, name tag).
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, np.ndarray]:
+    """One profile: (t_s, pedal_mm, conditions, family code, name tag, mu_points).
 
-    ``ptrs``: the generator's (:func:`generator_pointers`). ``code`` < 0 draws the family
-    from ``codes``; the 32-bit name tag is drawn only when ``draw_tag`` (else 0).
+    Conditions in CONDITIONS order; mu_points empty where mu is constant. ``ptrs``: the
+    generator's (:func:`generator_pointers`). ``code`` < 0 draws the family from ``codes``;
+    the 32-bit name tag is drawn only when ``draw_tag`` (else 0).
     """
     rng: np.random.Generator = generator_at(ptrs)  # type: ignore[call-arg]  # numba typing
     if code < 0:
@@ -216,23 +221,49 @@ def draw_arrays(ptrs: np.ndarray, code: int, draw_tag: bool, setup: np.ndarray,
     for j in range(int(row[2])):
         col = _TABLE_FIXED + 3 * j
         conditions[int(row[col])] = rng.uniform(row[col + 1], row[col + 2])
+    mu_pts = _mu_patch(rng, row[row.size - _PATCH_COLUMNS:], t_s, conditions[1])
     tag = int(rng.integers(0, 2**32)) if draw_tag else 0
-    return t_s, pedal, conditions, code, tag
+    return t_s, pedal, conditions, code, tag, mu_pts
+
+
+@njit()
+def _mu_patch(rng: np.random.Generator, patch: np.ndarray, t_s: np.ndarray,
+              mu: float) -> np.ndarray:
+    """Mu at each sample time: ``mu``, and the patch's mu on the samples inside the patch.
+
+    ``patch``: a family row's patch columns (:meth:`~.families.MuPatch.row`); a zero flag
+    draws nothing and returns an empty array.
+    """
+    if patch[0] == 0.0:
+        return np.empty(0)
+    start = t_s[-1] * rng.uniform(patch[1], patch[2])
+    end = start + rng.uniform(patch[3], patch[4])
+    mu_patch = rng.uniform(patch[5], patch[6])
+    out = np.full(t_s.size, mu)
+    for i in range(t_s.size):
+        if start <= t_s[i] < end:
+            out[i] = mu_patch
+    return out
 
 
 @njit()
 def draw_batch(ptrs: np.ndarray, setup: np.ndarray, codes: np.ndarray, cdf: np.ndarray,
               table: np.ndarray, t_s: np.ndarray, pedal_mm: np.ndarray, sizes: np.ndarray,
-              conditions: np.ndarray, family_codes: np.ndarray, tags: np.ndarray) -> None:
+              conditions: np.ndarray, family_codes: np.ndarray, tags: np.ndarray,
+              mu_pts: np.ndarray, mu_varies: np.ndarray) -> None:
     """One :func:`draw_arrays` per row of ``ptrs`` (one generator each), family and tag drawn.
 
     Row j's profile fills ``t_s[j, :sizes[j]]`` and ``pedal_mm[j, :sizes[j]]`` (the arrays
     have :attr:`DrawTables.max_points` columns), its conditions ``conditions[j]``
-    (CONDITIONS order), its family code and name tag ``family_codes[j]``, ``tags[j]``.
+    (CONDITIONS order), its family code and name tag ``family_codes[j]``, ``tags[j]``, and
+    where its mu varies (``mu_varies[j]``) its mu at each breakpoint ``mu_pts[j, :sizes[j]]``.
     """
     for j in range(ptrs.shape[0]):
-        t, x, values, code, tag = draw_arrays(ptrs[j], -1, True, setup, codes, cdf, table)
+        t, x, values, code, tag, mu = draw_arrays(ptrs[j], -1, True, setup, codes, cdf, table)
         n = t.size
+        mu_varies[j] = mu.size > 0
+        if mu.size:
+            mu_pts[j, :n] = mu
         sizes[j] = n
         t_s[j, :n] = t
         pedal_mm[j, :n] = x

@@ -3,14 +3,15 @@
 The four default families (:data:`FAMILIES`) are what the learned agents train on. The
 shift families (:data:`SHIFT_FAMILIES`) are what new users tried on them (docs/
 generalisation.md): staircases, repeated taps, late presses, easing presses, long
-descents on grade, low friction, noisy human traces and heavy payloads. Each is a
+descents on grade, low friction, noisy human traces, heavy payloads and a patch of ice. Each is a
 documented distribution; a profile of one is drawn by the same
 :func:`~regen_env.profiles.generator.random_profile`, so the default families' draws do
 not change when the others exist.
 
 A family is a :class:`FamilySpec`: its clean stroke (breakpoints drawn from the rng), a
 factor on the profile length, a pedal noise std override, and conditions redrawn *after*
-the standard ones (so the standard draws keep their place in the rng stream).
+the standard ones and a stretch of other friction (:class:`MuPatch`) drawn after those (so
+the standard draws keep their place in the rng stream).
 
 The shapes are compiled (numba) so that a whole profile is drawn in one compiled call
 (:mod:`.draw`): each writes its breakpoints into the arrays ``t`` [s] and ``x`` [mm] it is
@@ -48,6 +49,31 @@ PAYLOAD_KG = (300.0, 500.0)
 
 
 @dataclass(frozen=True)
+class MuPatch:
+    """A stretch of road with another friction coefficient, drawn after the conditions.
+
+    It starts at a uniform fraction of the profile, lasts a uniform time and has a uniform
+    mu; the drawn mu holds before and after. On the sampled profile each edge is spread over
+    one sample interval (0.1 s by default): about the time the wheelbase takes to cross it.
+    """
+
+    start_fraction: tuple[float, float]
+    """When the patch starts, as a fraction of the profile length [-]."""
+    length_s: tuple[float, float]
+    """How long the car is on it [s] (it may run past the profile's end)."""
+    mu: tuple[float, float]
+    """Its friction coefficient [-]."""
+
+    def row(self) -> tuple[float, ...]:
+        """The draw table's patch columns: a flag, then the three ranges."""
+        return (1.0, *self.start_fraction, *self.length_s, *self.mu)
+
+
+ICE_PATCH = MuPatch(start_fraction=(0.2, 0.6), length_s=(1.0, 4.0), mu=(0.1, 0.2))
+"""The ``ice_patch`` family's patch: black ice on a bridge or in a shaded bend."""
+
+
+@dataclass(frozen=True)
 class FamilySpec:
     """How one family draws a profile."""
 
@@ -59,6 +85,8 @@ class FamilySpec:
     """Pedal noise std [mm] instead of the config's; None = the config's."""
     redraw: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     """Conditions redrawn uniformly from these ranges after the standard draws, in order."""
+    mu_patch: MuPatch | None = None
+    """A stretch of other friction, drawn after the redraws; None = mu constant."""
 
 
 @njit()
@@ -251,6 +279,7 @@ SHIFT_FAMILIES: dict[str, FamilySpec] = {
     "low_mu": FamilySpec(_ramp, redraw={"mu": LOW_MU}),
     "noisy": FamilySpec(_hold_train, noise_mm=NOISY_NOISE_MM),
     "payload": FamilySpec(_ramp, redraw={"load_kg": PAYLOAD_KG}),
+    "ice_patch": FamilySpec(_ramp, mu_patch=ICE_PATCH),
 }
 """The shift families by name, in documentation order (docs/generalisation.md)."""
 FAMILY_SPECS = DEFAULT_FAMILY_SPECS | SHIFT_FAMILIES
@@ -281,7 +310,7 @@ def clean_stroke(code: int, rng: np.random.Generator, duration_s: float, noise_m
         return _easing(rng, duration_s, noise_mm, t, x)
     if code == 8:
         return _light_hold(rng, duration_s, noise_mm, t, x)
-    if code in (9, 11):
+    if code in (9, 11, 12):
         return _ramp(rng, duration_s, noise_mm, t, x)
     return _hold_train(rng, duration_s, noise_mm, t, x)
 

@@ -113,7 +113,7 @@ def read_csv_columns(path: Path, text: str, required: tuple[str, ...],
 
 
 def _parse_csv(path: Path, text: str) -> Profile:
-    columns = read_csv_columns(path, text, ("t_s", "pedal_mm"), ("steer_rad",))
+    columns = read_csv_columns(path, text, ("t_s", "pedal_mm"), ("steer_rad", "mu_points"))
     try:
         return Profile(name=path.stem, **columns)  # type: ignore[arg-type]
     except ValueError as exc:

@@ -195,20 +195,21 @@ def random_profile(
         raise ValueError(f"family must be one of {ALL_FAMILIES}, got {family!r}")
     code = -1 if family is None else ALL_FAMILIES.index(family)
     tab = _tables(config)
-    t_s, pedal_mm, values, code, tag = draw_arrays(generator_pointers(rng), code, name is None,
-                                                   tab.setup, tab.codes, tab.cdf,
-                                                   tab.family_table)
-    return _profile(t_s, pedal_mm, values, code, tag, name)
+    t_s, pedal_mm, values, code, tag, mu_pts = draw_arrays(
+        generator_pointers(rng), code, name is None, tab.setup, tab.codes, tab.cdf,
+        tab.family_table)
+    return _profile(t_s, pedal_mm, values, code, tag, name, mu_pts if mu_pts.size else None)
 
 
 def _profile(t_s: np.ndarray, pedal_mm: np.ndarray, values: np.ndarray, code: int, tag: int,
-             name: str | None) -> Profile:
+             name: str | None, mu_points: np.ndarray | None) -> Profile:
     """The Profile of one draw (its default name from the family and the drawn tag)."""
     family = ALL_FAMILIES[code]
     if name is None:
         name = f"random_{family}_{tag:08x}"
     conditions = dict(zip(CONDITIONS, values.tolist(), strict=True))
-    return Profile.trusted(name, t_s, pedal_mm, family=family, **conditions)
+    return Profile.trusted(name, t_s, pedal_mm, family=family, mu_points=mu_points,
+                           **conditions)
 
 
 @dataclass(frozen=True)
@@ -231,6 +232,10 @@ class DrawnRows:
     """Family of each row (its place in ALL_FAMILIES). Shape: (n,)."""
     tags: np.ndarray
     """32-bit name tag of each row. Shape: (n,)."""
+    mu_points: np.ndarray
+    """mu at each breakpoint [-], as ``t_s``; read only where ``mu_varies``."""
+    mu_varies: np.ndarray
+    """Whether a row's mu varies (its family has a mu patch). Shape: (n,), bool."""
 
     def column(self, name: str) -> np.ndarray:
         """One condition of every row (a name of ``draw.CONDITIONS``). Shape: (n,)."""
@@ -239,8 +244,9 @@ class DrawnRows:
     def profile(self, j: int) -> Profile:
         """Row j as the Profile ``random_profile`` would have returned."""
         n = int(self.sizes[j])
+        mu = self.mu_points[j, :n].copy() if self.mu_varies[j] else None
         return _profile(self.t_s[j, :n].copy(), self.pedal_mm[j, :n].copy(),
-                        self.conditions[j], int(self.codes[j]), int(self.tags[j]), None)
+                        self.conditions[j], int(self.codes[j]), int(self.tags[j]), None, mu)
 
 
 def draw_rows(pointers: np.ndarray, config: RandomProfileConfig) -> DrawnRows:
@@ -259,10 +265,10 @@ def draw_rows(pointers: np.ndarray, config: RandomProfileConfig) -> DrawnRows:
     n, width = pointers.shape[0], tab.max_points
     drawn = DrawnRows(np.empty((n, width)), np.empty((n, width)), np.empty(n, np.int64),
                       np.empty((n, len(CONDITIONS))), np.empty(n, np.int64),
-                      np.empty(n, np.int64))
+                      np.empty(n, np.int64), np.empty((n, width)), np.empty(n, np.bool_))
     draw_batch(np.ascontiguousarray(pointers, np.uint64), tab.setup, tab.codes, tab.cdf,
                tab.family_table, drawn.t_s, drawn.pedal_mm, drawn.sizes, drawn.conditions,
-               drawn.codes, drawn.tags)
+               drawn.codes, drawn.tags, drawn.mu_points, drawn.mu_varies)
     return drawn
 
 

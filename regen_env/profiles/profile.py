@@ -29,7 +29,7 @@ MAX_STEER_RAD = 0.5
 """Largest accepted front steer angle magnitude [rad]."""
 
 _REQUIRED_KEYS = ("name", "t_s", "pedal_mm")
-_OPTIONAL_KEYS = ("v0_mps", "mu", "grade_rad", "steer_rad", "load_kg", "family")
+_OPTIONAL_KEYS = ("v0_mps", "mu", "grade_rad", "steer_rad", "load_kg", "family", "mu_points")
 
 
 # --- validation helpers -------------------------------------------------------------------
@@ -140,6 +140,10 @@ class Profile:
     """Extra payload at the CG [kg], >= 0 (upper bound checked by the env); None = 0."""
     family: str | None = None
     """Behaviour family the profile belongs to, for evaluation by family; None = none."""
+    mu_points: np.ndarray | None = None
+    """Road friction coefficient at each breakpoint [-], 0 < mu <= MAX_MU, linearly
+    interpolated like the pedal (a patch of ice, a wet stretch). Shape: (L,); None = ``mu``
+    throughout. ``mu`` is then mu at t = 0: left None it is set to ``mu_points[0]``."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -171,6 +175,23 @@ class Profile:
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "pedal_mm", x)
         object.__setattr__(self, "steer_rad", steer)
+        object.__setattr__(self, "mu_points", self._validate_mu_points(prefix, t))
+
+    def _validate_mu_points(self, prefix: str, t: np.ndarray) -> np.ndarray | None:
+        if self.mu_points is None:
+            return None
+        mu = _check_array(prefix, "mu_points", self.mu_points)
+        _check_same_length(prefix, "mu_points", mu, t)
+        bad = np.flatnonzero((mu <= 0.0) | (mu > MAX_MU))
+        if bad.size:
+            raise ValueError(f"{prefix}: mu_points must satisfy 0 < mu_points <= {MAX_MU} "
+                             f"(mu_points[{bad[0]}]={mu[bad[0]]})")
+        if self.mu is None:
+            object.__setattr__(self, "mu", float(mu[0]))
+        elif check_real(prefix, "mu", self.mu) != mu[0]:
+            raise ValueError(f"{prefix}: mu ({self.mu}) is mu at t = 0 and must equal "
+                             f"mu_points[0] ({mu[0]}); leave mu out to take it from mu_points")
+        return mu
 
     def _validate_scalars(self, prefix: str) -> None:
         checks = {
@@ -195,11 +216,12 @@ class Profile:
             steer,
             self.load_kg,
             self.family,
+            None if self.mu_points is None else tuple(self.mu_points.tolist()),
         )
 
     @classmethod
     def trusted(cls, name: str, t_s: np.ndarray, pedal_mm: np.ndarray,
-                **fields: float | str | None) -> Profile:
+                **fields: float | str | np.ndarray | None) -> Profile:
         """A profile from values that are valid by construction, built without the checks.
 
         For the random generator, whose draws obey every rule of the checked constructor
@@ -211,6 +233,8 @@ class Profile:
         values: dict[str, object] = dict.fromkeys(_OPTIONAL_KEYS)
         values |= fields
         values |= {"name": name, "t_s": _readonly(t_s), "pedal_mm": _readonly(pedal_mm)}
+        if values["mu_points"] is not None:
+            values["mu_points"] = _readonly(values["mu_points"])  # type: ignore[arg-type]
         obj.__dict__.update(values)  # what the frozen dataclass's setattr bypass would do
         return obj
 
@@ -224,8 +248,8 @@ class Profile:
 
     def __setstate__(self, state: dict) -> None:
         # Unpickling (e.g. into a vector env's worker) would otherwise give writeable arrays.
-        self.__dict__.update(state)
-        for arr in (self.t_s, self.pedal_mm, self.steer_rad):
+        self.__dict__.update({"mu_points": None} | state)  # pickled before mu_points existed
+        for arr in (self.t_s, self.pedal_mm, self.steer_rad, self.mu_points):
             if arr is not None:
                 arr.flags.writeable = False
 
