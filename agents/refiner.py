@@ -19,12 +19,17 @@ less than their best level; then it applies the level nearest the policy's among
 within that tolerance in either forecast. On a held pedal the two agree and are right; on
 a changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
 which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level.
+Once the pedal has been held for :data:`HOLD_S` (:class:`HoldDetector`), a forecast also
+accepts only levels that store at least fixed beta's level in it: on a long hold the
+forecasts are right, and a 0.2 % tolerance per interval is more than fixed beta's whole gap
+to the DP on a light hold (docs/generalisation.md, fifth and seventh rounds).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
-``1 - TOLERANCE`` of the best level's energy. *Measured only*: everything against real
-profiles. Under a rate limit the one-interval forecast cannot see what a ramp buys later,
-so the refiner would undo the ramps the DP makes; use the rollout arbiter
+``1 - TOLERANCE`` of the best level's energy, and in a hold at least fixed beta's level's.
+*Measured only*: everything against real profiles. Under a rate limit the one-interval
+forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
+makes; use the rollout arbiter
 (:mod:`agents.arbiter`) there, which is why :func:`refined_decider` refuses a rate limit.
 """
 
@@ -33,8 +38,9 @@ from __future__ import annotations
 import numpy as np
 
 from agents.arbiter import BatchController, policy_level
-from dp_expert.baselines import hold_forecast, interval_energies, rate_forecast
+from dp_expert.baselines import FixedBeta, hold_forecast, interval_energies, rate_forecast
 from dp_expert.rollout import Decider
+from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 from regen_env.state import Batch
@@ -48,6 +54,19 @@ payload to 500 kg), where it costs BC 0.02 point of the mean or none. Not tuned 
 held-out families, but the second forecast was added after the held-out ``noisy`` family
 had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
 round)."""
+
+HOLD_S = 3.0
+"""How long the pedal must have stayed in a :data:`HOLD_BAND_MM` band, pressed, before the
+refiner also floors the level at fixed beta's [s]: longer than a training staircase's or
+press train's dwell (1-2.5 s, 1-3 s), so the floor meets holds the policy has no step to
+anticipate in. Chosen on the validation sets of :data:`TOLERANCE`, where it costs no mean
+(docs/generalisation.md, seventh round)."""
+HOLD_BAND_MM = 4.0
+"""Largest spread of the observed strokes over :data:`HOLD_S` that is still a hold [mm]:
+the default tremor (0.6 mm std, clipped at 3 std) stays inside it, a staircase step
+(5-12 mm) does not."""
+HOLD_MIN_MM = 1.0
+"""Smallest stroke of a hold [mm]: a pedal leaving rest is a press, not a hold."""
 
 TIE_J = 1.0
 """A forecast in which no level stores more than this [J] (the pedal at rest) tells the
@@ -76,17 +95,24 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
     if not (isinstance(tolerance, float | int) and 0.0 <= tolerance < 1.0):
         raise ValueError(f"tolerance: must be a number in [0, 1), got {tolerance!r}")
 
+    fixed = FixedBeta(model)
+    in_hold = HoldDetector(model.preset.sim.control_interval_s)
+
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
-        return refine(levels, np.stack([held, rate]), wanted, tolerance)
+        energy = np.stack([held, rate])
+        floor = None
+        if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
+            floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
+        return refine(levels, energy, wanted, tolerance, floor)
 
     return decide
 
 
 def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
-           tolerance: float = TOLERANCE) -> int:
+           tolerance: float = TOLERANCE, floor_j: np.ndarray | None = None) -> int:
     """The level nearest ``wanted`` among those within ``tolerance`` in some forecast.
 
     Args:
@@ -94,8 +120,40 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
         energy: each one's energy [J] on each forecast pedal. Shape: (F, L).
         wanted: the policy's level.
         tolerance: share of a forecast's best energy that may be given up.
+        floor_j: the energy a level must also store in each forecast to be accepted by it
+            [J] (fixed beta's level's). Shape: (F,); None = no floor.
     """
     best = energy.max(axis=1, keepdims=True)
-    within = (best <= TIE_J) | (energy >= best - tolerance * best)
+    within = energy >= best - tolerance * best
+    if floor_j is not None:
+        within &= energy >= np.asarray(floor_j)[:, None]
+    within |= best <= TIE_J
     near = levels[within.any(axis=0)]
     return int(near[np.argmin(np.abs(near - wanted))])
+
+
+class HoldDetector:
+    """Whether the pedal is in a hold, from the strokes observed so far (one per interval).
+
+    A hold: over the last :data:`HOLD_S` (its observations, the present one included) every
+    stroke was at least :data:`HOLD_MIN_MM` and they spread over at most
+    :data:`HOLD_BAND_MM`. It reads only strokes already observed; a second call at the same
+    time replaces that time's stroke, an earlier time starts a new episode.
+    """
+
+    def __init__(self, interval_s: float) -> None:
+        """Remember the strokes of the last HOLD_S at this control interval."""
+        self._n = round(HOLD_S / interval_s) + 1
+        self._t_s: list[float] = []
+        self._strokes: list[float] = []
+
+    def __call__(self, t_s: float, stroke_mm: float) -> bool:
+        """Add the stroke [mm] observed at t_s [s]; True while the pedal is in a hold."""
+        if self._t_s and t_s <= self._t_s[-1]:
+            keep = 0 if t_s < self._t_s[-1] else len(self._t_s) - 1
+            self._t_s, self._strokes = self._t_s[:keep], self._strokes[:keep]
+        self._t_s = [*self._t_s[1 - self._n:], t_s]
+        self._strokes = [*self._strokes[1 - self._n:], stroke_mm]
+        recent = self._strokes
+        return (len(recent) == self._n and min(recent) >= HOLD_MIN_MM
+                and max(recent) - min(recent) <= HOLD_BAND_MM)

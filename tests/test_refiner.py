@@ -5,9 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.refiner import TOLERANCE, refine, refined_decider
+from agents.refiner import (
+    HOLD_BAND_MM,
+    HOLD_MIN_MM,
+    HOLD_S,
+    TOLERANCE,
+    HoldDetector,
+    refine,
+    refined_decider,
+)
 from dp_expert.baselines import FixedBeta, controller_plan, interval_energies, replay
 from dp_expert.rollout import decider_plan
+from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
 from regen_env.profiles import Profile
@@ -44,6 +53,31 @@ def test_refine_by_hand() -> None:
     assert refine(levels, two, 0, 0.003) == 2
     # one forecast at rest accepts everything, whatever the other says
     assert refine(levels, np.stack([two[0], np.zeros(5)]), 0, 0.003) == 0
+    # a floor (in a hold: fixed beta's level's energy) also rejects levels below it
+    assert refine(levels, energy, 3, 0.003, np.array([299.8])) == 2
+    assert refine(levels, energy, 4, 0.5, np.array([250.0])) == 3  # 150 J is under it
+    assert refine(levels, energy, 4, 0.5, np.array([100.0])) == 4  # 150 J is not
+    assert refine(levels, two, 4, 0.003, np.array([299.8, 0.0])) == 4  # the 2nd accepts it
+    assert refine(levels, two, 4, 0.003, np.array([299.8, 401.0])) == 2
+    # at rest a forecast still accepts everything
+    assert refine(levels, np.zeros((1, 5)), 1, 0.003, np.array([5.0])) == 1
+
+
+def test_hold_detector_by_hand() -> None:
+    dt = 0.5
+    n = round(HOLD_S / dt) + 1  # observations spanning HOLD_S
+    hold = HoldDetector(dt)
+    calls = [hold(k * dt, 12.0 + (0.4 * HOLD_BAND_MM if k % 2 else 0.0)) for k in range(n + 3)]
+    assert calls == [False] * (n - 1) + [True] * 4  # in the band for HOLD_S: a hold
+    assert not hold((n + 3) * dt, 12.0 + 1.2 * HOLD_BAND_MM)  # out of the band
+    assert not hold((n + 4) * dt, 12.0)  # and the hold starts over
+    assert not HoldDetector(dt)(0.0, 12.0)
+    light = HoldDetector(dt)
+    assert not any(light(k * dt, 0.5 * HOLD_MIN_MM) for k in range(2 * n))  # not pressed
+    again = HoldDetector(dt)
+    assert [again(k * dt, 12.0) for k in range(n)][-1]
+    assert again((n - 1) * dt, 12.0)  # the same time again: replaced, still a hold
+    assert not again(0.0, 12.0)  # back to t = 0: a new episode
 
 
 @pytest.mark.parametrize("profile", [
@@ -91,6 +125,33 @@ def test_refined_levels_are_within_the_tolerance_on_a_forecast() -> None:
         car.command[0] = level
         FREE.step(car)
     assert moved >= 3  # the premise: the policy's level is not always acceptable
+
+
+def test_in_a_hold_the_refined_level_stores_at_least_fixed_betas() -> None:
+    # A light hold on a descent, a policy above the best level (35) and fixed beta's (42):
+    # within the tolerance alone the refiner keeps it, under fixed beta's level's energy;
+    # once the pedal has been held for HOLD_S, never (checked decision by decision on the
+    # exact held forecast).
+    from dp_expert.baselines import hold_forecast
+
+    prof = Profile("light_hold", np.array([0.0, 0.3, 15.0]), np.array([0.0, 13.5, 13.5]),
+                   v0_mps=15.0, grade_rad=-0.06)
+    decide = refined_decider(FREE, prof, _const(47))
+    car = FREE.new_batch(1, prof.t_s.size)
+    FREE.load(car, 0, prof, 0)
+    FREE.observe(car)
+    fixed = FixedBeta(FREE)
+    gaps = []
+    for _ in range(28):
+        level = decide(car)
+        levels, energy = interval_energies(FREE, prof, car, hold_forecast)
+        beta = energy[levels == fixed(car.obs[0])][0]
+        gaps.append((float(car.obs[0, K.OBS_T]), energy[levels == level][0] - beta))
+        car.command[0] = level
+        FREE.step(car)
+    held = [gap for t, gap in gaps if t >= 0.5 + HOLD_S]  # pressed from 0.5 s on
+    assert len(held) >= 20 and min(held) >= 0.0
+    assert min(gap for t, gap in gaps if 0.5 <= t < 0.5 + HOLD_S) < 0.0  # the premise
 
 
 def test_refiner_never_reads_the_future_pedal() -> None:
