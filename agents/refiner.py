@@ -19,14 +19,16 @@ less than their best level; then it applies the level nearest the policy's among
 within that tolerance in either forecast. On a held pedal the two agree and are right; on
 a changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
 which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level.
-Once the pedal has been held for :data:`HOLD_S` (:class:`HoldDetector`), a forecast also
-accepts only levels that store at least fixed beta's level in it: on a long hold the
-forecasts are right, and a 0.2 % tolerance per interval is more than fixed beta's whole gap
-to the DP on a light hold (docs/generalisation.md, fifth and seventh rounds).
+Once the pedal has been held for :data:`HOLD_S` (:class:`HoldDetector`), the held forecast
+alone judges, and it accepts only levels that also store at least fixed beta's level in
+it: on a long hold it is right (the rate forecast extrapolates tremor), and a 0.2 %
+tolerance per interval is more than fixed beta's whole gap to the DP on a light hold
+(docs/generalisation.md, fifth and seventh rounds).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
-``1 - TOLERANCE`` of the best level's energy, and in a hold at least fixed beta's level's.
+``1 - TOLERANCE`` of the best level's energy; in a hold, on the held pedal, and at least
+fixed beta's level's.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -105,6 +107,7 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         energy = np.stack([held, rate])
         floor = None
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
+            energy = energy[:1]  # in a hold: the held forecast alone
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
         return refine(levels, energy, wanted, tolerance, floor)
 
