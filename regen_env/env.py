@@ -128,7 +128,7 @@ class RegenBrakingEnv(gym.Env):
     | 4 | braking_intensity | g (eq. 1) | 0 | 1.4 |
     | 5 | applied_level_frac | level / (N - 1) | 0 | 1 |
     | 6 | time_s | s | 0 | 3600 |
-    | 7 | mu | - | 0 | 1.5 |
+    | 7 | mu | -, of the road under the car now (a profile's `mu_points` may change it) | 0 | 1.5 |
     | 8, 9 | slip_front, slip_rear | - (along each wheel's heading) | -0.99 | 1 |
     | 10 | soc | - | 0 | 1 |
     | 11 | grade_rad | rad | -0.3 | 0.3 |

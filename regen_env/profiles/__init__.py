@@ -22,12 +22,13 @@ File format (docs/contracts.md):
   ``grade_rad`` (road grade, positive uphill) and ``steer_rad`` (front steer angle, same
   length as ``t_s``) are optional and take the preset's defaults when absent. ``load_kg``
   (extra payload at the centre of gravity, default 0) and ``family`` (a label such as
-  ``"staircase"``, used by ``regen evaluate`` to group results) are our extensions of the
-  format.
+  ``"staircase"``, used by ``regen evaluate`` to group results) and ``mu_points`` (road
+  friction at each breakpoint, same length as ``t_s``, interpolated like the pedal; ``mu``
+  is then its value at t = 0) are our extensions of the format.
   Unknown keys are an error, so a misspelt key never silently falls back to a default.
 * CSV: a header with the columns ``t_s`` and ``pedal_mm`` (any order) and optionally
-  ``steer_rad``, then one row per breakpoint. The file is one profile named after the file
-  stem, with every other field at its default.
+  ``steer_rad`` and ``mu_points``, then one row per breakpoint. The file is one profile
+  named after the file stem, with every other field at its default.
 
 Files are written as JSON only, atomically (temporary file, fsync, rename).
 """
