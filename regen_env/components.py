@@ -53,6 +53,16 @@ SHORT_TABLE = 8
 
 
 @njit(borrowed=True)
+def copy_into(dst: np.ndarray, src: np.ndarray) -> None:
+    """dst[:] = src for 1-d arrays, element by element.
+
+    A slice assignment may need a temporary copy, which a borrowed function cannot allocate.
+    """
+    for i in range(dst.size):
+        dst[i] = src[i]
+
+
+@njit(borrowed=True)
 def segment_index(xs: np.ndarray, n: int, x: float) -> int:
     """Index k of the segment [xs[k], xs[k+1]) holding x, for sorted xs[:n] (n >= 2).
 

@@ -20,7 +20,8 @@ DP with a batch of levels) calls :func:`simulate`. The arrays it works on:
   with T = 0 records nothing.
 
 The column layout is :mod:`regen_env.layout`, the equations :mod:`regen_env.components`
-and :mod:`regen_env.powertrain`, one substep :mod:`regen_env.integrator`; this module runs
+and :mod:`regen_env.powertrain`, one substep :mod:`regen_env.integrator`, a car put at the
+start of a profile :mod:`regen_env.start`; this module runs
 the control interval: substeps that never straddle a pedal kink, the stop event, the
 observation and the ledger. Its names re-export all of them, so ``kernel.X`` is the one
 place callers look.
@@ -37,6 +38,7 @@ from regen_env.components import (  # noqa: F401  (re-exported)
     allocation_bounds,
     braking_intensity,
     contact_velocities,
+    copy_into,
     dugoff,
     ece_band,
     ece_beta_bounds,
@@ -77,26 +79,16 @@ from regen_env.layout import (
     P_DT_SUB,
     P_FROLL,
     P_G,
-    P_GRADE,
     P_KAERO,
     P_MASS,
-    P_MU,
     P_MU_MAX,
-    P_MU_VARIES,
     P_NLEV,
     P_NPTS,
-    P_RW,
     P_SIN_GRADE,
     P_TLEV,
     P_V_STOP,
-    S_AX,
     S_DONE,
-    S_KE0,
-    S_SOC,
     S_T,
-    S_VX,
-    S_WF,
-    S_WR,
 )
 from regen_env.powertrain import (  # noqa: F401  (re-exported)
     allocate,
@@ -111,6 +103,7 @@ from regen_env.powertrain import (  # noqa: F401  (re-exported)
     wheel_torque_limits,
 )
 from regen_env.readout import kinetic_energies, ledger_row, ledgers, observe, observe_row  # noqa: F401
+from regen_env.start import start_row, start_rows  # noqa: F401  (re-exported)
 from regen_env.wheel import (  # noqa: F401  (re-exported)
     _spin_residual,
     closed_form_root,
@@ -158,16 +151,6 @@ def next_event(profile: np.ndarray, n: int, t: float, t_stop: float) -> float:
 
 
 @njit(borrowed=True)
-def _copy(dst: np.ndarray, src: np.ndarray) -> None:
-    """dst[:] = src for 1-d arrays, element by element.
-
-    A slice assignment may need a temporary copy, which a borrowed function cannot allocate.
-    """
-    for i in range(dst.size):
-        dst[i] = src[i]
-
-
-@njit(borrowed=True)
 def _roll_back(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarray) -> None:
     """Restore the state and sums from before a trial substep, all but O_EMF_PEAK.
 
@@ -175,8 +158,8 @@ def _roll_back(st: np.ndarray, st0: np.ndarray, out: np.ndarray, out0: np.ndarra
     sweep, so a level that changes them changes the interval).
     """
     peak = out[O_EMF_PEAK]
-    _copy(st, st0)
-    _copy(out, out0)
+    copy_into(st, st0)
+    copy_into(out, out0)
     out[O_EMF_PEAK] = peak
 
 
@@ -267,8 +250,8 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
             # Keep the state before the substep only if it can end at the stop speed.
             near = v_now - 2.0 * hstep * deceleration_bound(v_now, prm) <= prm[P_V_STOP]
             if near:
-                _copy(st0, st)
-                _copy(out0, out)
+                copy_into(st0, st)
+                copy_into(out0, out)
             substep(st, prm, profile, tables, t_cmd, hstep, out, sub)
             v_now = planar_speed(st)
             if v_now <= prm[P_V_STOP]:  # stopped: end the substep at the stop
@@ -277,7 +260,7 @@ def simulate_row(st: np.ndarray, applied: np.ndarray, command: np.ndarray, b: in
                 st[S_DONE] = 1.0
             # None (the usual call) compiles a version without this branch
             if trace is not None and trace_len is not None and trace_len[b] < trace.shape[1]:
-                _copy(trace[b, trace_len[b]], sub)
+                copy_into(trace[b, trace_len[b]], sub)
                 trace_len[b] += 1
             if st[S_DONE] != 0.0:
                 break
@@ -304,57 +287,6 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
     out[O_DT] = dt
     out[O_SPEED] = planar_speed(st)
     ledger_row(st, prm, out[O_LEDGER:])
-
-
-@njit(borrowed=True)
-def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarray,
-              t_s: np.ndarray, pedal_mm: np.ndarray, steer_rad: np.ndarray,
-              mu_pts: np.ndarray, conditions: np.ndarray) -> None:
-    """Put one car at rest on the pedal at the start of a profile (``VehicleModel.load``).
-
-    ``conditions``: v0 [m/s], mu, grade [rad], payload [kg], cos and sin of the grade
-    (NumPy's, as the parameter row always held), initial SoC. ``steer_rad`` empty: no
-    steering; ``mu_pts`` empty: mu constant (else mu at each breakpoint, from
-    ``conditions``' mu at t = 0).
-    """
-    v0, mu, grade, load = conditions[0], conditions[1], conditions[2], conditions[3]
-    _copy(prm, base)
-    prm[P_MASS] += load  # payload at the CG: same l_f, l_r, h; yaw inertia unchanged
-    n = t_s.size
-    prm[P_MU], prm[P_GRADE], prm[P_NPTS] = mu, grade, n
-    prm[P_COS_GRADE], prm[P_SIN_GRADE] = conditions[4], conditions[5]
-    prm[P_MU_VARIES], prm[P_MU_MAX] = (1.0 if mu_pts.size else 0.0), mu
-    for i in range(mu_pts.size):  # (no ndarray.max: a borrowed function cannot allocate)
-        prm[P_MU_MAX] = max(prm[P_MU_MAX], mu_pts[i])
-    for k in range(prof.shape[1]):  # the last breakpoint held beyond the end
-        i = min(k, n - 1)
-        prof[0, k], prof[1, k] = t_s[i], pedal_mm[i]
-        prof[2, k] = steer_rad[i] if steer_rad.size else 0.0
-        prof[3, k] = mu_pts[i] if mu_pts.size else mu
-    st[:] = 0.0
-    st[S_VX] = v0
-    st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
-    st[S_SOC] = conditions[6]
-    st[S_KE0] = kinetic_energy(st, prm)
-    # Deceleration estimate for the first substep's predictions (later: the last one).
-    z0 = braking_intensity(pedal_mm[0])
-    st[S_AX] = -(z0 * prm[P_G] + prm[P_FROLL] * prm[P_G] + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
-
-
-@njit(borrowed=True)
-def start_rows(state: np.ndarray, params: np.ndarray, base: np.ndarray, profile: np.ndarray,
-               rows: np.ndarray, t_s: np.ndarray, pedal_mm: np.ndarray, sizes: np.ndarray,
-               steer_rad: np.ndarray, mu_pts: np.ndarray, mu_varies: np.ndarray,
-               conditions: np.ndarray) -> None:
-    """:func:`start_row` for the cars ``rows`` (``VehicleModel.load_drawn``).
-
-    Car ``rows[j]`` starts on the first ``sizes[j]`` breakpoints of row j of ``t_s``,
-    ``pedal_mm`` and, where ``mu_varies[j]``, ``mu_pts``, with ``conditions[j]``.
-    """
-    for j in range(rows.size):
-        b, n = rows[j], sizes[j]
-        start_row(state[b], params[b], base, profile[b], t_s[j, :n], pedal_mm[j, :n],
-                  steer_rad, mu_pts[j, :n if mu_varies[j] else 0], conditions[j])
 
 
 @njit(borrowed=True)
