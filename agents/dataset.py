@@ -32,7 +32,9 @@ whose ``q_kj`` row holds their action values.
 
 The header also records the seed of the episodes' profiles (``Demonstrations.profiles``), so
 BC can drive them again with its own policy and label the states it visits (true DAgger,
-``agents.policy.visited_states``).
+``agents.policy.visited_states``). Fixed profiles recorded after the random ones (e.g. a
+drive cycle's braking events, ``TrainConfig.demo_cycles``) are stored whole in the header
+(``extra_profiles``, their ``Profile.to_dict`` forms).
 """
 
 from __future__ import annotations
@@ -96,6 +98,8 @@ class Demonstrations:
     profiles in order (None: not recorded, e.g. a dataset written before it was)."""
     path: str | None = None
     """The file it was loaded from (named in error messages)."""
+    extra_profiles: tuple[Profile, ...] = ()
+    """Fixed profiles recorded after the random ones, in order: the last episodes."""
 
     @property
     def n_episodes(self) -> int:
@@ -103,7 +107,7 @@ class Demonstrations:
         return self.episode_starts.size - 1
 
     def profiles(self) -> list[Profile]:
-        """The episodes' pedal profiles, regenerated from ``profile_seed``.
+        """The episodes' pedal profiles: regenerated from ``profile_seed``, then the extras.
 
         Raises:
             ValueError: if the seed is not recorded, or the regenerated profiles do not
@@ -113,11 +117,13 @@ class Demonstrations:
         if self.profile_seed is None:
             raise ValueError(f"{where}: its profiles are not recorded (no profile seed); "
                              "rebuild it with regen dataset, or use no DAgger rounds")
-        profiles = random_profiles(self.n_episodes, self.profile_seed, self.env.generator)
+        n_random = self.n_episodes - len(self.extra_profiles)
+        profiles = [*random_profiles(n_random, self.profile_seed, self.env.generator),
+                    *self.extra_profiles]
         first = self.obs[self.episode_starts[:-1]]
         v0 = np.array([p.v0_mps for p in profiles], np.float32)
         if not np.allclose(first[:, K.OBS_V], v0, rtol=1e-5):
-            raise ValueError(f"{where}: random_profiles({self.n_episodes}, "
+            raise ValueError(f"{where}: random_profiles({n_random}, "
                              f"{self.profile_seed}) does not regenerate its profiles "
                              "(another generator version); rebuild it with regen dataset")
         return profiles
@@ -212,8 +218,11 @@ def _record_chunk(args: tuple[dict[str, Any], list[tuple[int, dict]]]
 def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
                   env: EnvConfig | None = None, workers: int = 2,
                   progress: Callable[[int], None] | None = None, backend: str = "local",
-                  address: str | None = None) -> Path:
+                  address: str | None = None, extra_profiles: Sequence[Profile] = ()) -> Path:
     """Record DP demonstrations on ``random_profiles(n_episodes, seed, env.generator)``.
+
+    ``extra_profiles`` (e.g. a drive cycle's braking events) are recorded after them, each
+    DP-labelled the same way; ``progress`` then counts them too.
 
     Episodes are solved in chunks of 8 on ``backend`` (:func:`agents.backends.map_chunks`:
     ``"local"``, ``workers`` processes that exit if this process is killed, or ``"ray"``,
@@ -223,23 +232,31 @@ def build_dataset(path: str | os.PathLike, n_episodes: int, seed: int,
     distribution. Returns the path written.
     """
     env = (env or EnvConfig()).randomised()
-    profiles = [(seed * 100_003 + i, p.to_dict())
-                for i, p in enumerate(random_profiles(n_episodes, seed, env.generator))]
+    extra = tuple(extra_profiles)
+    for p in extra:
+        env.model.check_source(p)  # the env's own checks, before any DP is solved
+    profiles = [(seed * 100_003 + i, p.to_dict()) for i, p in enumerate(
+        [*random_profiles(n_episodes, seed, env.generator), *extra])]
     chunks = [(env.to_dict(), profiles[i:i + 8]) for i in range(0, len(profiles), 8)]
     done = map_chunks(_record_chunk, chunks, backend, workers, address,
                       progress=(lambda chunk: progress(len(chunk))) if progress else None,
                       describe=lambda c: "profiles " + ", ".join(p["name"] for _, p in c[1]))
     episodes = [episode for chunk in done for episode in chunk]
-    return save_dataset(path, episodes, env, profile_seed=seed)
+    return save_dataset(path, episodes, env, profile_seed=seed, extra_profiles=extra)
 
 
 def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarray]],
-                 env: EnvConfig, profile_seed: int | None = None) -> Path:
+                 env: EnvConfig, profile_seed: int | None = None,
+                 extra_profiles: Sequence[Profile] = ()) -> Path:
     """Write episodes atomically with a checksummed header; return the path.
 
-    ``profile_seed``: the episodes are ``random_profiles(len(episodes), profile_seed,
-    env.generator)`` in order (``Demonstrations.profiles``; DAgger rollouts replay them).
+    ``profile_seed``: the episodes are ``random_profiles(len(episodes) - len(extra_profiles),
+    profile_seed, env.generator)`` in order, then ``extra_profiles``
+    (``Demonstrations.profiles``; DAgger rollouts replay them).
     """
+    if len(extra_profiles) > len(episodes):
+        raise ValueError(f"extra_profiles: {len(extra_profiles)} profiles for "
+                         f"{len(episodes)} episodes")
     lengths = [ep["actions"].size for ep in episodes]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     arrays: dict[str, np.ndarray] = {
@@ -262,6 +279,7 @@ def save_dataset(path: str | os.PathLike, episodes: Sequence[dict[str, np.ndarra
     header = {"format": "regen-demonstrations", "version": FORMAT_VERSION,
               "env": env.to_dict(), "observation_names": list(OBSERVATION_NAMES),
               "augment_per_stage": AUGMENT_PER_STAGE, "profile_seed": profile_seed,
+              "extra_profiles": [p.to_dict() for p in extra_profiles],
               "sha256": _digest(arrays)}
     return atomic_write(path, lambda fh: np.savez_compressed(
         fh, header=np.array(json.dumps(header)), **arrays))  # type: ignore[arg-type]
@@ -302,7 +320,16 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
         raise ValueError(f"dataset {p}: checksum mismatch (incomplete or altered file)")
     return Demonstrations(**arrays, env=EnvConfig.from_dict(header["env"], f"dataset {p}"),
                           augment_per_stage=int(header["augment_per_stage"]),
-                          profile_seed=header.get("profile_seed"), path=str(p))
+                          profile_seed=header.get("profile_seed"), path=str(p),
+                          extra_profiles=_extra_profiles(header, p))
+
+
+def _extra_profiles(header: dict[str, Any], path: Path) -> tuple[Profile, ...]:
+    """The header's fixed profiles (none in a file written before they were recorded)."""
+    try:
+        return tuple(Profile.from_dict(d) for d in header.get("extra_profiles", []))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"dataset {path}: extra_profiles: {exc}") from exc
 
 
 def export_minari(demos: Demonstrations, dataset_id: str) -> Any:

@@ -74,12 +74,61 @@ def _run_cli(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout, check=False)
 
 
+CITY_KMH = (0, 20, 40, 50, 50, 45, 35, 20, 8, 0, 0, 15, 30, 30, 22, 12, 0)
+"""A short speed trace with two braking events (tests/test_cycles.py's)."""
+
+
+def write_city_cycle(folder: Path) -> Path:
+    """CITY_KMH as a speed-trace CSV, one sample a second."""
+    path = folder / "city.csv"
+    path.write_text("t_s,speed_kmh\n" + "".join(f"{i},{v}\n" for i, v in enumerate(CITY_KMH)))
+    return path
+
+
 @pytest.fixture(scope="module")
 def tiny_training(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("train")
-    proc = _run_cli("train", "--out", str(out), "--config", "configs/tiny.yaml")
+    city = write_city_cycle(out)
+    proc = _run_cli("train", "--out", str(out), "--config", "configs/tiny.yaml",
+                    "--demo-cycle", str(city))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
+
+
+def test_train_learns_from_the_drive_cycle_events_it_is_given(tiny_training: Path) -> None:
+    from regen_env.params import get_preset
+    from regen_env.profiles.cycles import cycle_profiles, load_speed_trace
+
+    report = json.loads((tiny_training / "report.json").read_text())
+    events = cycle_profiles(load_speed_trace(tiny_training / "city.csv"), get_preset("paper"))
+    assert report["dataset"]["cycle_events"] == len(events) == 2
+    demos = load_dataset(tiny_training / "dataset.npz")
+    assert demos.n_episodes == 16 + 2  # configs/tiny.yaml's dataset_episodes, then the events
+    assert [p.name for p in demos.extra_profiles] == ["city_0", "city_1"]
+    assert [p.name for p in demos.profiles()[-2:]] == ["city_0", "city_1"]
+    assert json.loads((tiny_training / "config.json").read_text())["demo_cycles"] == [
+        str(tiny_training / "city.csv")]
+    # a resumed run with other cycle events refuses the dataset, by name
+    proc = _run_cli("train", "--out", str(tiny_training), "--config", "configs/tiny.yaml",
+                    "--resume")
+    assert proc.returncode != 0 and "other drive-cycle events" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_train_refuses_a_bad_demo_cycle_by_name(tmp_path: Path) -> None:
+    proc = _run_cli("train", "--out", str(tmp_path / "o"), "--config", "configs/tiny.yaml",
+                    "--demo-cycle", str(tmp_path / "missing.csv"))
+    assert proc.returncode != 0 and "missing.csv" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    flat = tmp_path / "flat.csv"
+    flat.write_text("t_s,speed_mps\n0,10\n1,10\n2,10\n")
+    proc = _run_cli("train", "--out", str(tmp_path / "o"), "--config", "configs/tiny.yaml",
+                    "--demo-cycle", str(flat))
+    assert proc.returncode != 0 and "no braking event" in proc.stderr
+    assert not (tmp_path / "o" / "dataset.npz").exists()
+    proc = _run_cli("train", "--out", str(tmp_path / "o"), "--config", "configs/tiny.yaml",
+                    "--demo-cycle", str(flat), "--demo-cycle", str(flat))
+    assert proc.returncode != 0 and "each cycle once" in proc.stderr
 
 
 def test_train_writes_models_and_ppo_never_ends_below_bc(tiny_training: Path) -> None:

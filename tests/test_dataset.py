@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import warnings
@@ -16,6 +17,7 @@ import regen_env
 from agents.dataset import (
     FORMAT_VERSION,
     Q_UNREACHABLE_KJ,
+    build_dataset,
     load_dataset,
     record_episode,
     save_dataset,
@@ -29,6 +31,42 @@ from regen_env.profiles import random_profiles
 
 
 # --- dataset -------------------------------------------------------------------------------
+def test_fixed_profiles_are_recorded_after_the_random_ones(dataset: Path,
+                                                           tmp_path: Path) -> None:
+    from regen_env.params import get_preset
+    from regen_env.profiles.cycles import SpeedTrace, cycle_profiles
+
+    kmh = np.array([0, 30, 50, 50, 40, 25, 10, 0, 0, 20, 35, 35, 20, 5, 0], float)
+    events = cycle_profiles(SpeedTrace("town", np.arange(kmh.size, dtype=float), kmh / 3.6),
+                            get_preset("paper"))
+    assert len(events) == 2
+    path = build_dataset(tmp_path / "d.npz", 3, seed=11, env=ENV, workers=1,
+                         extra_profiles=events)
+    demos, base = load_dataset(path), load_dataset(dataset)
+    assert demos.n_episodes == 5 and [p.name for p in demos.extra_profiles] == ["town_0",
+                                                                               "town_1"]
+    # the random episodes are the same draws as a dataset without extras (seed 11)
+    n = base.episode_starts[3]
+    np.testing.assert_array_equal(demos.actions[:n], base.actions[:n])
+    np.testing.assert_array_equal(demos.obs[:n], base.obs[:n])
+    # the profiles come back in order, the extras whole; their episodes are the DP's
+    profiles = demos.profiles()
+    assert [p.name for p in profiles[:3]] == [p.name for p in random_profiles(3, 11)]
+    env = RegenBrakingEnv(**ENV_KWARGS)
+    for e, prof in ((3, events[0]), (4, events[1])):
+        assert profiles[e].to_dict() == prof.to_dict()
+        a, b = demos.episode_starts[e], demos.episode_starts[e + 1]
+        res = DPSolver(env.model).solve(prof)
+        np.testing.assert_array_equal(demos.actions[a:b], res.plan[:b - a])
+        assert demos.dp_kj[e] == pytest.approx(res.predicted_j * 1e-3, rel=1e-5)
+    # a profile the env would refuse is refused before any DP is solved, by name
+    heavy = dataclasses.replace(events[0], load_kg=900.0)  # over vehicle.max_payload_kg
+    with pytest.raises(ValueError, match="'town_0': load_kg=900.0 exceeds"):
+        build_dataset(tmp_path / "bad.npz", 1, seed=11, env=ENV, workers=1,
+                      extra_profiles=[heavy])
+    assert not (tmp_path / "bad.npz").exists()
+
+
 def test_dataset_round_trip_is_what_was_recorded(dataset: Path) -> None:
     demos = load_dataset(dataset)
     assert demos.n_episodes == 24

@@ -135,7 +135,8 @@ def _train(args: argparse.Namespace) -> None:
     from train.pipeline import load_config, run_training
 
     config = load_config(args.config)
-    config = dataclasses.replace(config, env=env_from_args(args, config.env))
+    config = dataclasses.replace(config, env=env_from_args(args, config.env),
+                                 demo_cycles=(*config.demo_cycles, *args.demo_cycle))
     report = run_training(args.out, config, resume=args.resume)
     print(f"done in {report['seconds']:.0f} s; models in {args.out}")
 
@@ -248,6 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")
     p.add_argument("--out", required=True, help="output directory (models, logs)")
     p.add_argument("--config", help="YAML file overriding the default TrainConfig")
+    p.add_argument("--demo-cycle", action="append", default=[], metavar="CYCLE",
+                   help="also learn from this drive cycle's braking events: udds, hwfet or "
+                        "a speed-trace CSV (repeatable; TrainConfig.demo_cycles)")
     env_args(p, "the config's env")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.set_defaults(func=_train)

@@ -37,7 +37,8 @@ from agents.ppo import PPOConfig, finetune
 from agents.selection import SelectionSplit
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.mappings import typed_value
-from regen_env.profiles import FAMILIES
+from regen_env.profiles import FAMILIES, Profile
+from regen_env.profiles.cycles import cycle_profiles, speed_trace
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
@@ -69,6 +70,12 @@ class TrainConfig:
     cost about 10 s per candidate and hold more of the rare ambiguous profiles (docs/agents.md)."""
     validation_seed: int = 2000
     """Seed of the validation profiles."""
+    demo_cycles: tuple[str, ...] = ()
+    """Drive cycles whose braking events (:func:`regen_env.profiles.cycles.cycle_profiles`)
+    join the demonstrations after the ``dataset_episodes`` random ones, DP-labelled and
+    replayed by DAgger like them: ``udds``, ``hwfet`` (the ``cycles`` extra) or speed-trace
+    CSV files, as ``regen evaluate --cycle`` reads them. None by default: the standard
+    cycles are the held-out real driving (docs/generalisation.md)."""
     workers: int = 2
     """Processes that solve the DP for the dataset."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -106,6 +113,8 @@ class TrainConfig:
         for name in ("train_seed", "validation_seed", "ppo_scratch_timesteps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        if len(set(self.demo_cycles)) != len(self.demo_cycles):
+            raise ValueError(f"demo_cycles: each cycle once, got {list(self.demo_cycles)}")
         if not self.bc_seeds or not self.bc_q_temperatures_kj:
             raise ValueError("bc_seeds and bc_q_temperatures_kj: need at least one entry each")
         try:
@@ -119,6 +128,21 @@ class TrainConfig:
         env = self.env if self.ppo_profile is None else self.env.replace(
             profile=self.ppo_profile)
         return env.randomised()
+
+    def demo_profiles(self) -> list[Profile]:
+        """The braking events of :attr:`demo_cycles`, in order.
+
+        Raises:
+            ValueError: naming a cycle that cannot be read (``regen_env.profiles.cycles``)
+                or that has no braking event.
+        """
+        out: list[Profile] = []
+        for source in self.demo_cycles:
+            events = cycle_profiles(speed_trace(source), self.env.model.preset)
+            if not events:
+                raise ValueError(f"demo_cycles: {source}: the drive cycle has no braking event")
+            out.extend(events)
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (``config.json``): every field, the env's as its own JSON form."""
@@ -140,6 +164,19 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
         ValueError: naming an unknown field.
     """
     return _merge(base or TrainConfig(), data, "config")
+
+
+def _check_resumed(demos: Any, ds_path: Path, env: EnvConfig, extra: list[Profile]) -> None:
+    """Refuse a dataset (of a resumed run) made for another env or other cycle events."""
+    hint = "use another --out or drop --resume"
+    if demos.env.diff(env, MODEL_FIELDS):
+        raise ValueError(f"dataset {ds_path}: made for another env "
+                         f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
+                         f"{hint}")
+    if [p.name for p in demos.extra_profiles] != [p.name for p in extra]:
+        raise ValueError(f"dataset {ds_path}: made with other drive-cycle events "
+                         f"({len(demos.extra_profiles)} against the config's {len(extra)}); "
+                         f"{hint}")
 
 
 def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
@@ -234,16 +271,16 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     report: dict[str, Any] = {"env": env.to_dict()}
     t0 = time.perf_counter()
     ds_path = out / "dataset.npz"
+    extra = config.demo_profiles()  # read the cycles before any DP is solved
     if not (resume and ds_path.exists()):
-        with tqdm(total=config.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
+        with tqdm(total=config.dataset_episodes + len(extra), desc="DP demonstrations",
+                  unit="ep") as bar:
             build_dataset(ds_path, config.dataset_episodes, config.train_seed, env,
-                          workers=config.workers, progress=bar.update)
+                          workers=config.workers, progress=bar.update, extra_profiles=extra)
     demos = load_dataset(ds_path)
-    if demos.env.diff(env, MODEL_FIELDS):  # a resumed run with another env
-        raise ValueError(f"dataset {ds_path}: made for another env "
-                         f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
-                         f"use another --out or drop --resume")
-    report["dataset"] = {"episodes": demos.n_episodes, "transitions": int(demos.obs.shape[0]),
+    _check_resumed(demos, ds_path, env, extra)
+    report["dataset"] = {"episodes": demos.n_episodes, "cycle_events": len(extra),
+                         "transitions": int(demos.obs.shape[0]),
                          "dp_kj_mean": float(demos.dp_kj.mean()),
                          "seconds": time.perf_counter() - t0}
     log(f"dataset: {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions")
