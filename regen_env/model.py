@@ -11,6 +11,7 @@ import numbers
 
 import numpy as np
 
+from regen_env import components
 from regen_env import kernel as K
 from regen_env.levels import check_levels, kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
@@ -343,14 +344,20 @@ def _pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.nda
     batch.profile[:m, 1, :] = x_pts[:, -1:]
     batch.profile[:m, 0, :p] = t_pts
     batch.profile[:m, 1, :p] = x_pts
-    batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else float(
-        np.interp(t_pts[0], profile.t_s, profile.steer_rad))
+    batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else _present(
+        profile, profile.steer_rad, float(t_pts[0]))
     if profile.mu_points is not None:
-        mu = float(np.interp(t_pts[0], profile.t_s, profile.mu_points))
+        mu = _present(profile, profile.mu_points, float(t_pts[0]))
         batch.profile[:m, 3, :] = mu
         batch.params[:m, K.P_MU] = batch.params[:m, K.P_MU_MAX] = mu
         batch.params[:m, K.P_MU_VARIES] = 0.0
     batch.params[:m, K.P_NPTS] = p
+
+
+def _present(profile: Profile, values: np.ndarray, t_s: float) -> float:
+    """``values`` (one per breakpoint of ``profile``) at t_s, as the kernel interpolates."""
+    return float(components.profile_at(np.vstack([profile.t_s, values]), profile.t_s.size,
+                                       1, t_s))
 
 
 def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,
