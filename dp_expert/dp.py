@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dp_expert.rollout import n_stages, replay, replay_many, replay_outputs
+from dp_expert.rollout import n_stages, plan_energies, replay, replay_outputs_many
 from regen_env import kernel as K
 from regen_env.jit import njit
 from regen_env.levels import feasible_range, kernel_max_step, reachable_levels
@@ -175,27 +175,36 @@ class DPSolver:
                 else np.asarray(initial_plan, np.int64))
         if plan.shape != (n_stages_,):
             raise ValueError(f"initial_plan: needs {n_stages_} levels, got shape {plan.shape}")
-        result = self._iterate(profile, plan, initial_level, reach)
+        # the rivals and the first plan in one batched replay (the default first plan, the
+        # fastest ramp up, is the top rival itself)
         rivals = self.rival_plans(n_stages_, initial_level)
-        energies = replay_many(self.model, profile, rivals, initial_level)
+        first = next((i for i, r in enumerate(rivals) if np.array_equal(r, plan)), None)
+        plans = rivals if first is not None else np.vstack([rivals, plan[None]])
+        replays = self._trajectories(profile, plans, initial_level)
+        energies = plan_energies(replays[1])[:len(rivals)]
+        result = self._iterate(profile, plan, initial_level, reach,
+                               self._row(replays, len(rivals) if first is None else first))
         best = int(np.argmax(energies))
         if energies[best] <= result.predicted_j * (1.0 + RIVAL_MARGIN):
             return result
-        restarted = self._iterate(profile, rivals[best], initial_level, reach, keep_best=True)
+        restarted = self._iterate(profile, rivals[best], initial_level, reach,
+                                  self._row(replays, best), keep_best=True)
         top = restarted if restarted.predicted_j >= result.predicted_j else result
         dominated = energies[best] > result.predicted_j * (1.0 + DOMINANCE_MARGIN)
         return dataclasses.replace(top, converged=False, dominated=bool(dominated),
                                    iterations=result.iterations + restarted.iterations)
 
     def _iterate(self, profile: Profile, plan: np.ndarray, initial_level: int,
-                 reach: np.ndarray, keep_best: bool = False) -> DPResult:
+                 reach: np.ndarray, first: tuple[np.ndarray, tuple] | None = None,
+                 keep_best: bool = False) -> DPResult:
         """Evaluate-solve-replay from ``plan`` to a fixed point (or a cycle, or the limit).
 
-        A fixed point is returned as the answer; with ``keep_best``, the best plan replayed
+        ``first``: ``plan``'s replay (:meth:`_trajectory`'s form) if already simulated. A
+        fixed point is returned as the answer; with ``keep_best``, the best plan replayed
         on the way if that stored more (a restart from a rival's trajectory must not end
         below the rival).
         """
-        states, trajectory = self._trajectory(profile, plan, initial_level)
+        states, trajectory = first or self._trajectory(profile, plan, initial_level)
         energy = trajectory[1]
         best: DPResult | None = None
         seen: set[bytes] = {plan.tobytes()}
@@ -261,8 +270,20 @@ class DPSolver:
 
         Per stage the level applied, its battery energy [J] and front EM torque peak [N m].
         """
-        states, outputs, applied = replay_outputs(self.model, profile, plan, initial_level)
-        return states, (applied, outputs[:, K.O_BATT].copy(), outputs[:, K.O_EMF_PEAK].copy())
+        return self._row(self._trajectories(profile, plan[None], initial_level), 0)
+
+    def _trajectories(self, profile: Profile, plans: np.ndarray, initial_level: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Several plans replayed together (:func:`dp_expert.rollout.replay_outputs_many`)."""
+        return replay_outputs_many(self.model, profile, plans, initial_level)
+
+    @staticmethod
+    def _row(replays: tuple[np.ndarray, np.ndarray, np.ndarray], i: int
+             ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Plan i of :meth:`_trajectories` in :meth:`_trajectory`'s form."""
+        states, outputs, applied = replays
+        return states[i], (applied[i], outputs[i, :, K.O_BATT].copy(),
+                           outputs[i, :, K.O_EMF_PEAK].copy())
 
     def stage_rewards(self, profile: Profile, states: np.ndarray, reach: np.ndarray,
                       trajectory: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None

@@ -50,16 +50,30 @@ def replay_outputs(model: VehicleModel, profile: Profile, plan: Sequence[int] | 
         (``kernel.O_*`` columns), shape (K, N_OUT); applied levels (the plan's, where the
         rate limit allowed them), shape (K,)).
     """
-    batch = model.new_batch(1, profile.t_s.size)
-    model.load(batch, 0, profile, initial_level)
-    states = np.empty((len(plan), batch.state.shape[1]))
-    outputs = np.zeros((len(plan), batch.out.shape[1]))
-    applied = np.empty(len(plan), np.int64)
-    for k, level in enumerate(plan):
-        states[k] = batch.state[0]
-        batch.command[0] = level
+    states, outputs, applied = replay_outputs_many(model, profile,
+                                                   np.asarray(plan, np.int64)[None],
+                                                   initial_level)
+    return states[0], outputs[0], applied[0]
+
+
+def replay_outputs_many(model: VehicleModel, profile: Profile, plans: np.ndarray,
+                        initial_level: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`replay_outputs` of several plans on one profile, simulated together.
+
+    Each car of a batch is simulated on its own, so every plan's rows are those it has
+    replayed alone, bit for bit. Shapes: (P, K, N_STATE), (P, K, N_OUT), (P, K).
+    """
+    n_plans, n_k = plans.shape
+    batch = model.new_batch(n_plans, profile.t_s.size)
+    model.load_copies(batch, np.arange(n_plans), profile, initial_level)
+    states = np.empty((n_plans, n_k, batch.state.shape[1]))
+    outputs = np.zeros((n_plans, n_k, batch.out.shape[1]))
+    applied = np.empty((n_plans, n_k), np.int64)
+    for k in range(n_k):
+        states[:, k] = batch.state
+        batch.command[:] = plans[:, k]
         model.step(batch)
-        outputs[k], applied[k] = batch.out[0], batch.applied[0]
+        outputs[:, k], applied[:, k] = batch.out, batch.applied
     return states, outputs, applied
 
 
@@ -73,13 +87,17 @@ def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,
         plans: applied levels. Shape: (P, K).
         initial_level: the applied level at reset.
     """
-    batch = model.new_batch(plans.shape[0], profile.t_s.size)
-    model.load_copies(batch, np.arange(plans.shape[0]), profile, initial_level)
-    energy = np.zeros(plans.shape[0])
-    for k in range(plans.shape[1]):
-        batch.command[:] = plans[:, k]
-        model.step(batch)
-        energy += batch.energy_j
+    return plan_energies(replay_outputs_many(model, profile, plans, initial_level)[1])
+
+
+def plan_energies(outputs: np.ndarray) -> np.ndarray:
+    """Each plan's battery energy [J] from its output rows (P, K, N_OUT). Shape: (P,).
+
+    Summed stage by stage in order, as an episode's rewards add up.
+    """
+    energy = np.zeros(outputs.shape[0])
+    for k in range(outputs.shape[1]):
+        energy += outputs[:, k, K.O_BATT]
     return energy
 
 
