@@ -55,13 +55,19 @@ def reachable_levels(n_stages: int, n_levels: int, max_level_step: int | None,
 
     The rule applied stage after stage to the reachable interval's ends. Shape: (K, N).
     """
-    d = kernel_max_step(max_level_step)
     out = np.zeros((n_stages, n_levels), dtype=bool)
-    lo = hi = int(initial_level)
-    for k in range(n_stages):
-        lo, hi = feasible_range(lo, n_levels, d)[0], feasible_range(hi, n_levels, d)[1]
-        out[k, lo:hi + 1] = True
+    _fill_reachable(int(initial_level), n_levels, kernel_max_step(max_level_step), out)
     return out
+
+
+@njit()
+def _fill_reachable(initial_level: int, n_levels: int, max_step: int,
+                    out: np.ndarray) -> None:
+    lo = hi = initial_level
+    for k in range(out.shape[0]):
+        lo, hi = feasible_range(lo, n_levels, max_step)[0], feasible_range(hi, n_levels,
+                                                                           max_step)[1]
+        out[k, lo:hi + 1] = True
 
 
 MAX_LEVELS = 32767

@@ -190,8 +190,11 @@ class VehicleModel:
             return
         first = int(rows[0])
         self.load(batch, first, profile, level)
+        where: np.ndarray | slice = rows
+        if rows[-1] - first == rows.size - 1 and (np.diff(rows) == 1).all():
+            where = slice(first, first + rows.size)  # a slice copies far faster than an index
         for arr in (batch.state, batch.params, batch.profile, batch.out, batch.applied):
-            arr[rows] = arr[first]
+            arr[where] = arr[first]
 
     def fork(self, profile: Profile, states: np.ndarray, applied: np.ndarray,
              pedal: tuple[np.ndarray, np.ndarray]) -> Batch:
