@@ -33,6 +33,7 @@ from dp_expert.baselines import (
     replay,
 )
 from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
+from dp_expert.rollout import replay_many, replay_outputs, replay_outputs_many
 from regen_env import kernel as K
 from regen_env.model import BRANCH_CHUNK, Batch, VehicleModel
 from regen_env.profiles import Profile, paper_profile, random_profiles
@@ -318,6 +319,31 @@ def test_nonzero_initial_level() -> None:
 def test_initial_plan_of_wrong_length() -> None:
     with pytest.raises(ValueError, match="initial_plan"):
         DPSolver(_model(N_PAPER, 3)).solve(paper_profile(1), initial_plan=np.zeros(19, int))
+
+
+def test_plans_replayed_together_are_each_replayed_alone_bit_for_bit() -> None:
+    # The DP replays its first plan with the rivals in one batch; each car's rows must be
+    # those of its own replay, whatever rides beside it (a curve on a road whose mu changes,
+    # and plans that ask for more than the rate limit allows).
+    model = _model(N_PAPER, 3)
+    t = np.linspace(0.0, 6.0, 13)
+    profile = Profile("curve_ice", t, np.clip(t * 8.0, 0.0, 30.0), v0_mps=18.0,
+                      steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
+                      mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    n_k = n_stages(model, profile)
+    rng = np.random.default_rng(5)
+    plans = np.vstack([np.zeros(n_k, np.int64), rng.integers(0, N_PAPER, n_k),
+                       DPSolver(model).rival_plans(n_k, 0)])
+    states, outputs, applied = replay_outputs_many(model, profile, plans)
+    for i, plan in enumerate(plans):
+        alone = replay_outputs(model, profile, plan)
+        np.testing.assert_array_equal(states[i], alone[0])
+        np.testing.assert_array_equal(outputs[i], alone[1])
+        np.testing.assert_array_equal(applied[i], alone[2])
+    assert (np.abs(np.diff(applied[1])) <= 3).all() and not np.array_equal(applied[1], plans[1])
+    energies = replay_many(model, profile, plans)
+    np.testing.assert_allclose(energies, [replay(model, profile, p)[1].sum() for p in plans],
+                               rtol=1e-12)
 
 
 # --- 8. chunked evaluation of the stage rewards -------------------------------------------
