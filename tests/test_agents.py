@@ -115,6 +115,16 @@ def test_train_learns_from_the_drive_cycle_events_it_is_given(tiny_training: Pat
     assert "Traceback" not in proc.stderr
 
 
+def test_dataset_command_takes_drive_cycle_events(tmp_path: Path) -> None:
+    city = write_city_cycle(tmp_path)
+    proc = _run_cli("dataset", "--out", str(tmp_path / "d.npz"), "--episodes", "2",
+                    "--workers", "1", "--demo-cycle", str(city))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    demos = load_dataset(tmp_path / "d.npz")
+    assert demos.n_episodes == 4
+    assert [p.name for p in demos.profiles()[2:]] == ["city_0", "city_1"]
+
+
 def test_train_refuses_a_bad_demo_cycle_by_name(tmp_path: Path) -> None:
     proc = _run_cli("train", "--out", str(tmp_path / "o"), "--config", "configs/tiny.yaml",
                     "--demo-cycle", str(tmp_path / "missing.csv"))

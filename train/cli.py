@@ -63,11 +63,14 @@ def _dataset(args: argparse.Namespace) -> None:
     from agents.dataset import build_dataset, export_minari, load_dataset
     from train.pipeline import TrainConfig
 
-    cfg = dataclasses.replace(TrainConfig(), **given(
+    cfg = dataclasses.replace(TrainConfig(), demo_cycles=tuple(args.demo_cycle), **given(
         dataset_episodes=args.episodes, train_seed=args.seed))
-    with tqdm(total=cfg.dataset_episodes, desc="DP demonstrations", unit="ep") as bar:
-        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed,
-                             env_from_args(args, cfg.env), progress=bar.update,
+    cfg = dataclasses.replace(cfg, env=env_from_args(args, cfg.env))
+    extra = cfg.demo_profiles()
+    with tqdm(total=cfg.dataset_episodes + len(extra), desc="DP demonstrations",
+              unit="ep") as bar:
+        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed, cfg.env,
+                             progress=bar.update, extra_profiles=extra,
                              **backend_from_args(args, cfg.workers))
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
@@ -175,6 +178,13 @@ def _bench(args: argparse.Namespace) -> None:
         write_json_atomic(Path(args.json), res)
 
 
+def demo_cycle_arg(p: argparse.ArgumentParser) -> None:
+    """``--demo-cycle`` (TrainConfig.demo_cycles), for ``dataset`` and ``train``."""
+    p.add_argument("--demo-cycle", action="append", default=[], metavar="CYCLE",
+                   help="also demonstrate on this drive cycle's braking events: udds, hwfet "
+                        "or a speed-trace CSV (repeatable; TrainConfig.demo_cycles)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="regen", description=__doc__)
@@ -200,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of episodes (default: TrainConfig.dataset_episodes)")
     p.add_argument("--seed", type=INDEX,
                    help="profile seed, training split (default: TrainConfig.train_seed)")
+    demo_cycle_arg(p)
     backend_args(p, "TrainConfig.workers")
     p.add_argument("--minari", help="also export a local Minari dataset with this id")
     env_args(p)
@@ -249,9 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="dataset -> BC -> PPO with one config")
     p.add_argument("--out", required=True, help="output directory (models, logs)")
     p.add_argument("--config", help="YAML file overriding the default TrainConfig")
-    p.add_argument("--demo-cycle", action="append", default=[], metavar="CYCLE",
-                   help="also learn from this drive cycle's braking events: udds, hwfet or "
-                        "a speed-trace CSV (repeatable; TrainConfig.demo_cycles)")
+    demo_cycle_arg(p)
     env_args(p, "the config's env")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.set_defaults(func=_train)
