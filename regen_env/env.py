@@ -13,9 +13,9 @@ from gymnasium import spaces
 from regen_env import kernel as K
 from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
-from regen_env.info import empty_interval, info_dict
+from regen_env.info import empty_interval, info_dict, ledger_kj
 from regen_env.levels import feasible_levels
-from regen_env.model import Batch, SubstepTrace, VehicleModel, ledger_kj
+from regen_env.model import Batch, SubstepTrace, VehicleModel
 from regen_env.profiles import (
     MAX_DURATION_S,
     MAX_GRADE_RAD,
@@ -166,7 +166,7 @@ class RegenBrakingEnv(gym.Env):
     kJ as `ledger_*` (`ledger_battery_kj`, `ledger_kinetic_kj`, ..., its detail too; every
     sink in it grows step by step). At reset the step quantities are an empty interval's
     (zeros, `demand_met` 1). `env.unwrapped.ledger()` gives the ledger nested
-    (`regen_env.model.ledger_kj`), `env.unwrapped.profile` the episode's profile.
+    (`regen_env.info.ledger_kj`), `env.unwrapped.profile` the episode's profile.
     `record_substeps()` keeps a trace of every physics substep (`substep_trace()`).
 
     ## Rendering
@@ -352,7 +352,7 @@ class RegenBrakingEnv(gym.Env):
         return info_dict(out, int(b.applied[0]), float(b.state[0, K.S_T]))
 
     def ledger(self) -> dict:
-        """The cumulative energy ledger so far, nested (``regen_env.model.ledger_dict``).
+        """The cumulative energy ledger so far, nested (``regen_env.info.ledger_dict``).
 
         The info carries the same numbers flat (``ledger_*`` keys).
         """

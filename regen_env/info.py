@@ -4,7 +4,8 @@ Libraries that batch infos (Gymnasium's vector envs, Minari's ``DataCollector``,
 need the same keys at reset and at every step, and numbers they can stack. The single env
 and the native vector env both build their infos here, from the kernel's output rows
 (:func:`info_dict`); a reset, or a vector env's autoreset, reports an empty interval
-(:func:`empty_interval`).
+(:func:`empty_interval`). The nested ledger (``env.ledger()``, the SB3 wrapper's episode
+infos) is built here too (:func:`ledger_dict`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ INFO_COLUMNS = (("beta", K.O_BETA), ("front_em_nm", K.O_TEM_F),
 
 LEDGER_INFO_KEYS = tuple(f"ledger_{k}" for k in (*K.LEDGER_KEYS, *K.LEDGER_DETAIL_KEYS))
 """The cumulative ledger in the info, flat: ``ledger_`` + the ledger's keys and its
-detail's (``regen_env.model.ledger_dict``)."""
+detail's (:func:`ledger_dict`)."""
 
 INFO_KEYS = ("applied_level", "battery_kj", "time_s", *(k for k, _ in INFO_COLUMNS),
              *LEDGER_INFO_KEYS)
@@ -62,3 +63,28 @@ def empty_interval(state: np.ndarray, params: np.ndarray) -> np.ndarray:
     out = np.empty((state.shape[0], K.N_OUT))
     K.empty_intervals(state, params, out)
     return out
+
+
+def ledger_kj(state: np.ndarray, params: np.ndarray) -> dict:
+    """The cumulative energy ledger in kJ (docs/contracts.md) of one car, from its state row."""
+    dest = np.empty((1, K.N_LEDGER))
+    K.ledgers(state[None], params[None], dest)
+    return ledger_dict(dest[0])
+
+
+def ledger_dict(values: np.ndarray) -> dict:
+    """Ledger dict from kernel ledger values: floats for shape (N_LEDGER,), arrays for (B, ...).
+
+    Top-level keys ``kernel.LEDGER_KEYS``; the finer breakdown, including
+    ``closure_error_kj`` (energy given up minus the sinks), in the nested ``detail``.
+    """
+    n = len(K.LEDGER_KEYS)
+    if values.ndim == 1:
+        vals = values.tolist()
+        ledger: dict = dict(zip(K.LEDGER_KEYS, vals[:n], strict=True))
+        ledger["detail"] = dict(zip(K.LEDGER_DETAIL_KEYS, vals[n:], strict=True))
+        return ledger
+    cols = values.T.copy()
+    ledger = dict(zip(K.LEDGER_KEYS, cols[:n], strict=True))
+    ledger["detail"] = dict(zip(K.LEDGER_DETAIL_KEYS, cols[n:], strict=True))
+    return ledger

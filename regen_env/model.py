@@ -378,28 +378,3 @@ def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,
     offsets["soc_n"], offsets["soc_off"] = soc.size, pos
     parts += [soc, np.asarray(preset.battery.open_circuit_voltage_v)]
     return np.concatenate(parts).astype(np.float64), offsets
-
-
-def ledger_kj(state: np.ndarray, params: np.ndarray) -> dict:
-    """The cumulative energy ledger in kJ (docs/contracts.md) of one car, from its state row."""
-    dest = np.empty((1, K.N_LEDGER))
-    K.ledgers(state[None], params[None], dest)
-    return ledger_dict(dest[0])
-
-
-def ledger_dict(values: np.ndarray) -> dict:
-    """Ledger dict from kernel ledger values: floats for shape (N_LEDGER,), arrays for (B, ...).
-
-    Top-level keys ``kernel.LEDGER_KEYS``; the finer breakdown, including
-    ``closure_error_kj`` (energy given up minus the sinks), in the nested ``detail``.
-    """
-    n = len(K.LEDGER_KEYS)
-    if values.ndim == 1:
-        vals = values.tolist()
-        ledger: dict = dict(zip(K.LEDGER_KEYS, vals[:n], strict=True))
-        ledger["detail"] = dict(zip(K.LEDGER_DETAIL_KEYS, vals[n:], strict=True))
-        return ledger
-    cols = values.T.copy()
-    ledger = dict(zip(K.LEDGER_KEYS, cols[:n], strict=True))
-    ledger["detail"] = dict(zip(K.LEDGER_DETAIL_KEYS, cols[n:], strict=True))
-    return ledger

@@ -28,7 +28,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from regen_env import kernel as K
-from regen_env.model import ledger_dict
+from regen_env.info import ledger_dict
 from regen_env.vector_env import RegenBrakingVectorEnv
 
 

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from regen_env import kernel as K
-from regen_env.model import SubstepTrace, VehicleModel, ledger_dict
+from regen_env.info import ledger_dict
+from regen_env.model import SubstepTrace, VehicleModel
 from regen_env.overrides import with_overrides
 from regen_env.params import get_preset
 from regen_env.profiles import Profile, paper_profile, random_profile

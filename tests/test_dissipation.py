@@ -18,7 +18,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from regen_env import kernel as K
-from regen_env.model import VehicleModel, ledger_dict, state_view
+from regen_env.info import ledger_dict
+from regen_env.model import VehicleModel, state_view
 from regen_env.overrides import with_overrides
 from regen_env.params import get_preset
 from regen_env.profiles import Profile, paper_profile, random_profiles
