@@ -130,6 +130,7 @@ def test_train_refuses_a_bad_demo_cycle_by_name(tmp_path: Path) -> None:
                     "--demo-cycle", str(tmp_path / "missing.csv"))
     assert proc.returncode != 0 and "missing.csv" in proc.stderr
     assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()  # nothing written before the cycles are read
     flat = tmp_path / "flat.csv"
     flat.write_text("t_s,speed_mps\n0,10\n1,10\n2,10\n")
     proc = _run_cli("train", "--out", str(tmp_path / "o"), "--config", "configs/tiny.yaml",

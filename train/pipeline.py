@@ -264,6 +264,7 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     """Dataset -> BC -> PPO (and PPO from scratch); return the report (also written)."""
     from tqdm import tqdm
 
+    extra = config.demo_profiles()  # read the cycles before anything is written
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
@@ -271,7 +272,6 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     report: dict[str, Any] = {"env": env.to_dict()}
     t0 = time.perf_counter()
     ds_path = out / "dataset.npz"
-    extra = config.demo_profiles()  # read the cycles before any DP is solved
     if not (resume and ds_path.exists()):
         with tqdm(total=config.dataset_episodes + len(extra), desc="DP demonstrations",
                   unit="ep") as bar:
