@@ -11,7 +11,7 @@ from agents.base import make_agent
 from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
-from regen_env.profiles.cycles import cycle_profiles, speed_trace
+from regen_env.profiles.cycles import cycle_events
 from train.scoring import (
     check_out_dir,
     check_unique,
@@ -120,10 +120,7 @@ def _profiles(profiles_file: str | os.PathLike | None, cycle: str | os.PathLike 
         return load_profiles(profiles_file)
     if cycle is None or profiles_file is not None:
         raise ValueError("evaluate: give exactly one of a profile file and a drive cycle")
-    profiles = cycle_profiles(speed_trace(cycle), env.model.preset)
-    if not profiles:
-        raise ValueError(f"{cycle}: the drive cycle has no braking event")
-    return profiles
+    return cycle_events(cycle, env.model.preset)
 
 
 def _check_models(agents: list[Any], env: EnvConfig,

@@ -38,7 +38,7 @@ from agents.selection import SelectionSplit
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.mappings import typed_value
 from regen_env.profiles import FAMILIES, Profile
-from regen_env.profiles.cycles import cycle_profiles, speed_trace
+from regen_env.profiles.cycles import cycle_events
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
@@ -133,16 +133,11 @@ class TrainConfig:
         """The braking events of :attr:`demo_cycles`, in order.
 
         Raises:
-            ValueError: naming a cycle that cannot be read (``regen_env.profiles.cycles``)
-                or that has no braking event.
+            ValueError: naming a cycle that cannot be read or that has no braking event
+                (:func:`regen_env.profiles.cycles.cycle_events`).
         """
-        out: list[Profile] = []
-        for source in self.demo_cycles:
-            events = cycle_profiles(speed_trace(source), self.env.model.preset)
-            if not events:
-                raise ValueError(f"demo_cycles: {source}: the drive cycle has no braking event")
-            out.extend(events)
-        return out
+        preset = self.env.model.preset
+        return [event for source in self.demo_cycles for event in cycle_events(source, preset)]
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (``config.json``): every field, the env's as its own JSON form."""

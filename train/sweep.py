@@ -23,7 +23,7 @@ from agents.base import AGENT_NAMES, CONTROLLERS, PLANNERS, make_agent
 from regen_env.atomic import atomic_write_text
 from regen_env.config import EnvConfig
 from regen_env.profiles import Profile, load_profiles, paper_profile
-from regen_env.profiles.cycles import STANDARD_CYCLES, cycle_profiles, speed_trace
+from regen_env.profiles.cycles import STANDARD_CYCLES, cycle_events
 from train.scoring import (
     check_out_dir,
     check_unique,
@@ -65,11 +65,7 @@ def set_profiles(source: str, env: EnvConfig,
     if source == PAPER_SET:
         return [paper_profile(s) for s in (1, 2, 3)]
     if source in STANDARD_CYCLES or source.startswith("cycle:"):
-        trace = speed_trace(source.removeprefix("cycle:"))
-        profiles = cycle_profiles(trace, env.model.preset)
-        if not profiles:
-            raise ValueError(f"{source}: the drive cycle has no braking event")
-        return profiles
+        return cycle_events(source.removeprefix("cycle:"), env.model.preset)
     if source not in loaded:
         loaded[source] = load_profiles(source)
     return loaded[source]

@@ -193,3 +193,15 @@ def cycle_profiles(trace: SpeedTrace, preset: Preset, load_kg: float = 0.0,
                            mu=mu, grade_rad=0.0, load_kg=load_kg or None,
                            family=trace.name))
     return out
+
+
+def cycle_events(source: str | os.PathLike, preset: Preset) -> list[Profile]:
+    """The braking events of a standard cycle or a speed-trace CSV (:func:`speed_trace`).
+
+    Raises:
+        ValueError: as :func:`speed_trace`, or naming a cycle with no braking event.
+    """
+    events = cycle_profiles(speed_trace(source), preset)
+    if not events:
+        raise ValueError(f"{source}: the drive cycle has no braking event")
+    return events
