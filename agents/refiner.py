@@ -103,13 +103,12 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
         levels, held = interval_energies(model, profile, car, hold_forecast)
-        _, rate = interval_energies(model, profile, car, rate_forecast)
-        energy = np.stack([held, rate])
-        floor = None
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
-            energy = energy[:1]  # in a hold: the held forecast alone
+            energy = held[None]  # in a hold: the held forecast alone, floored at fixed beta
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
-        return refine(levels, energy, wanted, tolerance, floor)
+            return refine(levels, energy, wanted, tolerance, floor)
+        _, rate = interval_energies(model, profile, car, rate_forecast)
+        return refine(levels, np.stack([held, rate]), wanted, tolerance)
 
     return decide
 
