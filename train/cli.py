@@ -58,20 +58,15 @@ def _profiles(args: argparse.Namespace) -> None:
 
 
 def _dataset(args: argparse.Namespace) -> None:
-    from tqdm import tqdm
+    from agents.dataset import export_minari, load_dataset
+    from train.pipeline import TrainConfig, record_demonstrations
 
-    from agents.dataset import build_dataset, export_minari, load_dataset
-    from train.pipeline import TrainConfig
-
-    cfg = dataclasses.replace(TrainConfig(), demo_cycles=tuple(args.demo_cycle), **given(
-        dataset_episodes=args.episodes, train_seed=args.seed))
-    cfg = dataclasses.replace(cfg, env=env_from_args(args, cfg.env))
-    extra = cfg.demo_profiles()
-    with tqdm(total=cfg.dataset_episodes + len(extra), desc="DP demonstrations",
-              unit="ep") as bar:
-        path = build_dataset(args.out, cfg.dataset_episodes, cfg.train_seed, cfg.env,
-                             progress=bar.update, extra_profiles=extra,
-                             **backend_from_args(args, cfg.workers))
+    base = TrainConfig()
+    cfg = dataclasses.replace(base, env=env_from_args(args, base.env),
+                              demo_cycles=tuple(args.demo_cycle), **given(
+                                  dataset_episodes=args.episodes, train_seed=args.seed))
+    path = record_demonstrations(args.out, cfg, cfg.demo_profiles(),
+                                 **backend_from_args(args, cfg.workers))
     demos = load_dataset(path)
     print(f"wrote {demos.n_episodes} episodes, {demos.obs.shape[0]} transitions to {path}")
     if args.minari:

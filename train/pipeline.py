@@ -254,11 +254,25 @@ def load_config(path: str | Path | None) -> TrainConfig:
     return config_from_dict(data)
 
 
+def record_demonstrations(path: str | Path, config: TrainConfig, extra: list[Profile],
+                          **backend: Any) -> Path:
+    """``regen dataset``'s and ``regen train``'s demonstrations, with a progress bar.
+
+    The config's ``dataset_episodes`` random profiles (``train_seed``), then ``extra`` (its
+    :meth:`~TrainConfig.demo_profiles`), on :func:`agents.dataset.build_dataset`'s
+    ``backend``, ``workers`` and ``address``.
+    """
+    from tqdm import tqdm
+
+    with tqdm(total=config.dataset_episodes + len(extra), desc="DP demonstrations",
+              unit="ep") as bar:
+        return build_dataset(path, config.dataset_episodes, config.train_seed, config.env,
+                             progress=bar.update, extra_profiles=extra, **backend)
+
+
 def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
                  log: Callable[[str], None] = print) -> dict[str, Any]:
     """Dataset -> BC -> PPO (and PPO from scratch); return the report (also written)."""
-    from tqdm import tqdm
-
     extra = config.demo_profiles()  # read the cycles before anything is written
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -268,10 +282,7 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     t0 = time.perf_counter()
     ds_path = out / "dataset.npz"
     if not (resume and ds_path.exists()):
-        with tqdm(total=config.dataset_episodes + len(extra), desc="DP demonstrations",
-                  unit="ep") as bar:
-            build_dataset(ds_path, config.dataset_episodes, config.train_seed, env,
-                          workers=config.workers, progress=bar.update, extra_profiles=extra)
+        record_demonstrations(ds_path, config, extra, workers=config.workers)
     demos = load_dataset(ds_path)
     _check_resumed(demos, ds_path, env, extra)
     report["dataset"] = {"episodes": demos.n_episodes, "cycle_events": len(extra),
