@@ -63,8 +63,10 @@ TARGET_LOSSES = ("expected_regret", "cross_entropy")
 class BCConfig:
     """Behaviour-cloning hyperparameters."""
 
-    epochs: int = 30
-    """Passes over the demonstrations."""
+    epochs: int | None = None
+    """Passes over the demonstrations. None (:meth:`resolved`): 30 under a rate limit; 60
+    without one, where each pass sees a fresh eighth of the off-path labels (below), so
+    each label is seen 7.5 times (docs/agents.md)."""
     batch_size: int = 256
     """Transitions per gradient step."""
     learning_rate: float = 1e-3
@@ -89,7 +91,10 @@ class BCConfig:
     off_path_weight: float | None = None
     """Loss weight of each off-path label relative to a transition; 0 ignores them. None
     (:meth:`resolved`): 1 / (labels per stage) without a rate limit (a stage's off-path labels
-    weigh as much as its on-path transition), 0 under one. Without a limit the applied
+    weigh as much as its on-path transition), 0 under one. A weight w < 1 is met by
+    sampling: each epoch draws a random w-share of the labels, each at weight 1 (the same
+    loss in expectation at w times the cost; with all of them at weight 1/8, BC without a
+    limit spent 85 % of its time on these labels). Without a limit the applied
     level changes nothing, but on the DP's paths it predicts the DP's next level, and BC on
     the paths alone leans on it; the off-path labels show every level in the same state.
     Under a limit they teach step-downs that cost on held-out profiles (docs/agents.md)."""
@@ -109,7 +114,7 @@ class BCConfig:
     def __post_init__(self) -> None:
         """Validate the counts, rates and choices; raise ValueError naming the field."""
         for name in ("epochs", "batch_size"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"bc.{name}: must be >= 1, got {getattr(self, name)!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"bc.learning_rate: must be > 0, got {self.learning_rate!r}")
@@ -138,7 +143,8 @@ class BCConfig:
         limited = env.max_level_step is not None
         weight = self.off_path_weight
         rounds = self.dagger_rounds
-        return replace(self,
+        return replace(self, epochs=(30 if limited else 60) if self.epochs is None
+                       else self.epochs,
                        off_path_weight=(0.0 if limited else 1.0 / augment_per_stage)
                        if weight is None else weight,
                        dagger_rounds=(1 if limited else 0) if rounds is None else rounds)
@@ -163,6 +169,7 @@ def train_bc(demos: Demonstrations, config: BCConfig,
                          f"got {config.q_temperature_kj!r}")
     config = config.resolved(demos.env, demos.augment_per_stage)
     assert config.dagger_rounds is not None and config.off_path_weight is not None
+    assert config.epochs is not None
     if config.dagger_rounds < 0:
         raise ValueError(f"bc.dagger_rounds: must be >= 0, got {config.dagger_rounds!r}")
     if config.off_path_weight < 0:
@@ -173,25 +180,30 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     obs = np.concatenate([demos.obs, demos.aug_obs[:n_aug]])
     rows = np.concatenate([np.arange(demos.obs.shape[0]), demos.aug_rows[:n_aug]])
     levels = np.concatenate([demos.actions, demos.aug_actions[:n_aug]])
-    weight = np.concatenate([np.ones(demos.obs.shape[0]), np.full(n_aug, config.off_path_weight)])
+    sampled = 0.0 < config.off_path_weight < 1.0  # a share drawn per epoch, at weight 1
+    weight = np.concatenate([np.ones(demos.obs.shape[0]),
+                             np.full(n_aug, 1.0 if sampled else config.off_path_weight)])
+    drawn = np.concatenate([np.zeros(demos.obs.shape[0], bool), np.full(n_aug, sampled)])
     profiles = demos.profiles() if config.dagger_rounds else []
     def log_round(r: int) -> Any:
         return None if log is None else lambda m: log(m | {"dagger_round": r})
 
-    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight), log_round(0))
+    policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight, drawn),
+                           log_round(0))
     for r in range(1, config.dagger_rounds + 1):
         v_obs, v_rows = visited_states(policy, coding, demos, profiles)
         obs, rows = np.concatenate([obs, v_obs]), np.concatenate([rows, v_rows])
         levels = np.concatenate([levels, dp_best_levels(demos.q_kj, v_rows, v_obs, coding)])
         weight = np.concatenate([weight, np.full(v_rows.size, config.visited_weight)])
-        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight),
+        drawn = np.concatenate([drawn, np.zeros(v_rows.size, bool)])
+        policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight, drawn),
                                log_round(r))
     return policy, metrics | {"off_path_weight": config.off_path_weight,
                               "dagger_rounds": config.dagger_rounds}
 
 
 def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
-         states: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+         states: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
          log: Any) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
     """A fresh policy fitted to labelled states; the first T are the transitions.
 
@@ -200,10 +212,13 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
         config: BC settings.
         coding: the policy's action coding.
         states: per state, its observation (S, N_OBS), the ``q_kj`` row with its action
-            values (S,), its hard label (a level, S) and its loss weight (S,).
+            values (S,), its hard label (a level, S), its loss weight (S,) and whether it
+            is drawn (S,): the sampled off-path labels, of which each epoch takes a fresh
+            ``off_path_weight`` share; the other states are in every epoch.
         log: called with each epoch's metrics, if given.
     """
-    obs_np, rows, levels, weight_np = states
+    obs_np, rows, levels, weight_np, drawn_np = states
+    assert config.epochs is not None and config.off_path_weight is not None  # resolved
     torch.manual_seed(config.seed)
     policy = make_policy(demos.env, config.policy)
     # foreach: the same arithmetic as the per-tensor loop (the same weights), fewer calls
@@ -223,12 +238,14 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
     has_v = torch.arange(obs.shape[0]) < n_traj
     weight = torch.as_tensor(weight_np, dtype=torch.float32)
     gen = torch.Generator().manual_seed(config.seed)
-    n = obs.shape[0]
     metrics: dict[str, float] = {}
     table_kj = regret_table_kj(demos, coding)  # for the metrics
+    always = torch.as_tensor(np.flatnonzero(~drawn_np))
+    drawn = torch.as_tensor(np.flatnonzero(drawn_np))
+    n_drawn = int(round(config.off_path_weight * drawn.numel()))
     for epoch in range(config.epochs):
-        perm = torch.randperm(n, generator=gen)
-        for start in range(0, n, config.batch_size):
+        perm = epoch_order(always, drawn, n_drawn, gen)
+        for start in range(0, perm.numel(), config.batch_size):
             idx = perm[start:start + config.batch_size]
             if log_q is None:
                 values, log_prob, _ = policy.evaluate_actions(obs[idx], acts[idx],
@@ -255,6 +272,20 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
         if log is not None:
             log(metrics)
     return policy, metrics
+
+
+def epoch_order(always: torch.Tensor, drawn: torch.Tensor, n_drawn: int,
+                gen: torch.Generator) -> torch.Tensor:
+    """One epoch's order of states: all of ``always`` and ``n_drawn`` of ``drawn``, shuffled.
+
+    The ``n_drawn`` are drawn afresh each call, without replacement. Without any ``drawn``
+    this is ``always[torch.randperm(...)]``, the order BC used before it sampled.
+    """
+    if not drawn.numel():
+        return always[torch.randperm(always.numel(), generator=gen)]
+    draw = drawn[torch.randperm(drawn.numel(), generator=gen)[:n_drawn]]
+    pool = torch.cat([always, draw])
+    return pool[torch.randperm(pool.numel(), generator=gen)]
 
 
 def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,

@@ -11,7 +11,9 @@ import pytest
 import torch
 from agent_helpers import ENV, ENV_KWARGS
 
+from agents import bc as bc_module
 from agents.base import make_agent, run_episode
+from agents.bc import epoch_order
 from agents.bc_targets import soft_target_loss
 from agents.dataset import (
     Q_UNREACHABLE_KJ,
@@ -134,11 +136,51 @@ def test_visited_states_are_the_policys_own_with_their_stages_labels(dataset: Pa
 def test_bc_labelling_follows_the_rate_limit() -> None:
     limited = BCConfig().resolved(EnvConfig(max_level_step=3))
     free = BCConfig().resolved(EnvConfig(max_level_step=None))
-    assert (limited.dagger_rounds, limited.off_path_weight) == (1, 0.0)
-    assert (free.dagger_rounds, free.off_path_weight) == (0, 1 / 8)
-    mine = BCConfig(dagger_rounds=2, off_path_weight=0.5).resolved(
+    assert (limited.dagger_rounds, limited.off_path_weight, limited.epochs) == (1, 0.0, 30)
+    assert (free.dagger_rounds, free.off_path_weight, free.epochs) == (0, 1 / 8, 60)
+    mine = BCConfig(dagger_rounds=2, off_path_weight=0.5, epochs=7).resolved(
         EnvConfig(max_level_step=None))
-    assert (mine.dagger_rounds, mine.off_path_weight) == (2, 0.5)  # explicit values stay
+    assert (mine.dagger_rounds, mine.off_path_weight, mine.epochs) == (2, 0.5, 7)  # stay
+
+
+def test_epoch_order_takes_every_state_and_a_fresh_share_of_the_drawn() -> None:
+    always, drawn = torch.arange(0, 30), torch.arange(30, 110)
+    gen = torch.Generator().manual_seed(0)
+    draws = []
+    for _ in range(3):
+        order = epoch_order(always, drawn, 10, gen)
+        assert order.numel() == 40 and torch.unique(order).numel() == 40  # no repeats
+        assert set(range(30)) <= set(order.tolist())  # every state of always, once
+        draws.append(set(order[order >= 30].tolist()))
+        assert len(draws[-1]) == 10 and draws[-1] <= set(range(30, 110))
+    assert draws[0] != draws[1] != draws[2]  # drawn afresh each epoch
+    assert order.tolist() != sorted(order.tolist())  # shuffled, not appended
+    # nothing drawn: the plain permutation BC used before it sampled (same seed, same order)
+    np.testing.assert_array_equal(
+        epoch_order(always, drawn[:0], 0, torch.Generator().manual_seed(5)),
+        torch.randperm(30, generator=torch.Generator().manual_seed(5)))
+
+
+@pytest.mark.parametrize(("weight", "drawn_per_epoch"), [(0.125, "eighth"), (2.0, "all")])
+def test_off_path_labels_are_sampled_below_weight_one(dataset: Path, weight: float,
+                                                      drawn_per_epoch: str,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    demos = load_dataset(dataset)
+    seen: list[tuple[int, int]] = []  # per epoch: (transitions, off-path labels) in it
+    order = bc_module.epoch_order
+
+    def spy(always: torch.Tensor, drawn: torch.Tensor, n_drawn: int,
+            gen: torch.Generator) -> torch.Tensor:
+        out = order(always, drawn, n_drawn, gen)
+        seen.append((int((out < demos.obs.shape[0]).sum()),
+                     int((out >= demos.obs.shape[0]).sum())))
+        return out
+
+    monkeypatch.setattr(bc_module, "epoch_order", spy)
+    train_bc(demos, BCConfig(epochs=3, off_path_weight=weight, dagger_rounds=0))
+    n_aug = demos.aug_obs.shape[0]
+    expect = round(n_aug / 8) if drawn_per_epoch == "eighth" else n_aug
+    assert n_aug > 0 and seen == [(demos.obs.shape[0], expect)] * 3
 
 
 def test_dagger_round_refits_and_needs_the_profiles(dataset: Path) -> None:

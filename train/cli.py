@@ -213,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bc", help="behaviour cloning on a dataset")
     p.add_argument("--dataset", required=True, help="NPZ written by regen dataset")
     p.add_argument("--out", required=True, help="policy directory to write")
-    p.add_argument("--epochs", type=COUNT, help="passes over the data (default: BCConfig.epochs)")
+    p.add_argument("--epochs", type=COUNT,
+                   help="passes over the data (default: 30 under a rate limit, 60 without one)")
     p.add_argument("--seed", type=INDEX, help="torch seed (default: BCConfig.seed)")
     p.add_argument("--off-path-weight", type=number(0.0),
                    help="loss weight of the DP's off-path labels, 0: none "
