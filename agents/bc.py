@@ -49,10 +49,12 @@ from agents.network import (
     ActionCoding,
     PolicyConfig,
     coding_for,
+    greedy_rollout,
     make_policy,
     masked_log_probs,
 )
 from regen_env.config import EnvConfig
+from regen_env.model import Batch
 from regen_env.profiles import Profile
 
 TARGET_LOSSES = ("expected_regret", "cross_entropy")
@@ -303,22 +305,16 @@ def visited_states(policy: MaskableActorCriticPolicy, coding: ActionCoding,
     Returns:
         (observations, shape (S, N_OBS); their ``q_kj`` rows, shape (S,)).
     """
-    model = demos.env.model
-    batch = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
-    for b, prof in enumerate(profiles):
-        model.load(batch, b, prof, 0)
-    model.observe(batch)
     starts = demos.episode_starts
     lengths = np.diff(starts)
-    obs, rows = [], []
-    for k in range(int(lengths.max())):
+    obs: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
+
+    def record(k: int, now: np.ndarray, batch: Batch) -> None:
         active = (lengths > k) & ~batch.stopped
-        now = batch.obs.copy()
         obs.append(now[active])
         rows.append(starts[:-1][active] + k)
-        with torch.no_grad():
-            action, _ = policy.predict(now, deterministic=True, action_masks=coding.masks(now))
-        batch.command[:] = coding.to_level(action, now)
-        model.step(batch)
+
+    greedy_rollout(policy, coding, demos.env.model, profiles, record)
     return np.concatenate(obs), np.concatenate(rows)
 

@@ -8,6 +8,7 @@ observations. Under a rate limit the policy acts on level changes (:class:`Actio
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,8 @@ from regen_env import kernel as K
 from regen_env.config import EnvConfig
 from regen_env.env import observation_bounds
 from regen_env.levels import feasible_levels
+from regen_env.model import Batch, VehicleModel
+from regen_env.profiles import Profile
 
 REWARD_SCALE = 0.01
 """Rewards (kJ) times this are what the value head and PPO see: returns of order 1-5."""
@@ -158,3 +161,54 @@ def masked_log_probs(policy: MaskableActorCriticPolicy, obs: torch.Tensor,
     logits = raw - raw.logsumexp(dim=-1, keepdim=True)
     logits = torch.where(masks, logits, torch.tensor(_HUGE_NEG, dtype=logits.dtype))
     return logits - logits.logsumexp(dim=-1, keepdim=True)
+
+
+def greedy_rollout(policy: MaskableActorCriticPolicy, coding: ActionCoding, model: VehicleModel,
+                   profiles: list[Profile] | tuple[Profile, ...],
+                   before_step: Callable[[int, np.ndarray, Batch], None] | None = None
+                   ) -> np.ndarray:
+    """Drive every profile with the policy's greedy action, one batched kernel call a stage.
+
+    Each car starts as ``env.reset`` puts it (level 0) and its episode ends where the env's
+    would: stopped (``terminated``) or at its profile's end (``truncated``). The decisions
+    are one batched forward pass a stage; a single env's are one pass per observation, and
+    float32 rounding can differ between the two: on 256 profiles each, the same decisions
+    for two D = 3 policies and one no-limit policy, one near-tie decided the other way for
+    another no-limit policy (0.03 kJ on one profile; docs/agents.md).
+
+    Args:
+        policy: the policy.
+        coding: its action coding.
+        model: the car (``EnvConfig.model``).
+        profiles: one car per profile.
+        before_step: called with the stage, the observations (B, N_OBS) and the batch
+            before each stage's decision; every car is stepped until all have ended.
+
+    Returns:
+        Each car's battery energy at its episode's end [kJ] (the ledger's ``battery_kj``,
+        what :func:`agents.base.run_episode` reports). Shape: (len(profiles),).
+    """
+    batch = model.new_batch(len(profiles), max(p.t_s.size for p in profiles))
+    for b, prof in enumerate(profiles):
+        model.load(batch, b, prof, 0)
+    model.observe(batch)
+    battery = np.full(len(profiles), np.nan)
+    ledger = np.empty((len(profiles), K.N_LEDGER))
+    stage = 0
+    while np.isnan(battery).any():
+        now = batch.obs.copy()
+        if before_step is not None:
+            before_step(stage, now, batch)
+        with torch.no_grad():
+            action, _ = policy.predict(now, deterministic=True, action_masks=coding.masks(now))
+        batch.command[:] = coding.to_level(action, now)
+        model.step(batch)
+        ended = np.isnan(battery) & ((batch.out[:, K.O_STOPPED] > 0.0)
+                                     | (batch.out[:, K.O_TRUNC] > 0.0))
+        K.ledgers(batch.state, batch.params, ledger)  # read as each episode ends
+        battery[ended] = ledger[ended, _BATTERY]
+        stage += 1
+    return battery
+
+
+_BATTERY = K.LEDGER_KEYS.index("battery_kj")

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.base import Agent, PolicyAgent, make_agent, run_episode
-from agents.policy import ActionCoding
+from agents.base import Agent, make_agent, run_episode
+from agents.network import ActionCoding, greedy_rollout
 from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import Profile, profile_family, random_profiles
@@ -117,13 +117,20 @@ class SelectionSplit:
 
     def score_agent(self, agent: Agent) -> SelectionScore:
         """Run ``agent`` on every profile; its per-family and overall score."""
-        kj = np.array([run_episode(self.env, p, agent)[0]["battery_kj"]
-                       for p in self.profiles])
+        return self._score(np.array([run_episode(self.env, p, agent)[0]["battery_kj"]
+                                     for p in self.profiles]))
+
+    def _score(self, kj: np.ndarray) -> SelectionScore:
+        """The score of battery energies on the split's profiles [kJ]."""
         pct = 100.0 * kj / self.dp_kj
         fams = np.array(self.families)
         return SelectionScore({str(f): float(pct[fams == f].mean()) for f in sorted(set(fams))},
                               float(pct.mean()), float(kj.mean()))
 
     def score(self, policy: Any, coding: ActionCoding) -> SelectionScore:
-        """The deterministic policy's score (its greedy action on every observation)."""
-        return self.score_agent(PolicyAgent("candidate", policy, coding))
+        """The deterministic policy's score (its greedy action on every observation).
+
+        All profiles at once (:func:`agents.network.greedy_rollout`): what
+        :meth:`score_agent` gives a ``PolicyAgent``, 20-40 times faster.
+        """
+        return self._score(greedy_rollout(policy, coding, self.env.model, self.profiles))

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
-from agents.base import make_agent, run_episode
+from agents.base import PolicyAgent, make_agent, run_episode
+from agents.network import PolicyConfig, coding_for, greedy_rollout, make_policy
 from agents.selection import SelectionScore, SelectionSplit
 from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
@@ -39,6 +41,28 @@ def test_per_family_scores_are_the_profiles_aggregated_by_hand(split: SelectionS
     # the DP scores itself at 100 % in every family (the stored dp_kj are its energies)
     assert all(v == pytest.approx(100.0, abs=1e-9)
                for v in split.score_agent(dp).family_pct.values())
+
+
+@pytest.mark.parametrize("max_step", [3, None])
+def test_a_policys_batched_score_is_its_episodes_one_by_one(split: SelectionSplit, bc,
+                                                            max_step: int | None) -> None:
+    if max_step is None:  # untrained weights, no limit: decisions all over the levels
+        env = EnvConfig(max_level_step=None, n_levels=41)
+        split = SelectionSplit.build(RegenBrakingEnv(**env.to_dict()), list(split.profiles))
+        torch.manual_seed(3)
+        policy, coding = make_policy(env, PolicyConfig()), coding_for(env, PolicyConfig())
+    else:
+        policy, coding = bc[0], coding_for(ENV, PolicyConfig())
+    agent = PolicyAgent("candidate", policy, coding)
+    runs = [run_episode(split.env, p, agent) for p in split.profiles]
+    kj = np.array([entry["battery_kj"] for entry, _ in runs])
+    stopped = np.array([trace["speed_mps"][-1] <= 0.3 for _, trace in runs])
+    assert stopped.any() and not stopped.all()  # episodes that stop and that run out
+    batched = greedy_rollout(policy, coding, split.env.model, split.profiles)
+    np.testing.assert_allclose(batched, kj, rtol=1e-12)
+    assert split.score(policy, coding) == split.score_agent(agent)
+    # and the episodes differ between the profiles (a copy of one car would not)
+    assert np.unique(np.round(kj, 6)).size == kj.size
 
 
 def test_the_worst_family_ranks_before_the_mean() -> None:
