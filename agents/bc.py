@@ -106,6 +106,11 @@ class BCConfig:
     records its profile seed. None (:meth:`resolved`): 1 under a rate limit, where the
     visited states replace the off-path labels, 0 without one (on top of the off-path
     labels it added nothing there)."""
+    dagger_epochs: int = 10
+    """Epochs of each DAgger refit, which goes on from the fit before it (its weights, a
+    fresh Adam). On the D = 3 selection split, seeds 0, 1, 2: worst family 98.38, 98.38,
+    98.36 % of the DP and mean 99.71 % with 10 such epochs, against 98.34, 98.33, 98.37 %
+    and 99.69-99.71 % with 30 from fresh weights, in 40 % of the time (docs/agents.md)."""
     visited_weight: float = 1.0
     """Loss weight of each visited state relative to a transition."""
     seed: int = 0
@@ -115,7 +120,7 @@ class BCConfig:
 
     def __post_init__(self) -> None:
         """Validate the counts, rates and choices; raise ValueError naming the field."""
-        for name in ("epochs", "batch_size"):
+        for name in ("epochs", "batch_size", "dagger_epochs"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"bc.{name}: must be >= 1, got {getattr(self, name)!r}")
         if not self.learning_rate > 0:
@@ -158,7 +163,8 @@ def train_bc(demos: Demonstrations, config: BCConfig,
 
     With ``config.dagger_rounds`` > 0, each round replays the fitted policy on the dataset's
     own profiles, labels the states it visits with the DP's action values of the same
-    stage (:func:`visited_states`), and refits from scratch on everything so far.
+    stage (:func:`visited_states`), and refits on everything so far for
+    ``config.dagger_epochs``, from the weights it has.
 
     Returns:
         (policy, metrics with the final training accuracy, mean regret and losses).
@@ -171,7 +177,6 @@ def train_bc(demos: Demonstrations, config: BCConfig,
                          f"got {config.q_temperature_kj!r}")
     config = config.resolved(demos.env, demos.augment_per_stage)
     assert config.dagger_rounds is not None and config.off_path_weight is not None
-    assert config.epochs is not None
     if config.dagger_rounds < 0:
         raise ValueError(f"bc.dagger_rounds: must be >= 0, got {config.dagger_rounds!r}")
     if config.off_path_weight < 0:
@@ -190,8 +195,9 @@ def train_bc(demos: Demonstrations, config: BCConfig,
     def log_round(r: int) -> Any:
         return None if log is None else lambda m: log(m | {"dagger_round": r})
 
+    assert config.epochs is not None  # resolved
     policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight, drawn),
-                           log_round(0))
+                           config.epochs, None, log_round(0))
     for r in range(1, config.dagger_rounds + 1):
         v_obs, v_rows = visited_states(policy, coding, demos, profiles)
         obs, rows = np.concatenate([obs, v_obs]), np.concatenate([rows, v_rows])
@@ -199,15 +205,16 @@ def train_bc(demos: Demonstrations, config: BCConfig,
         weight = np.concatenate([weight, np.full(v_rows.size, config.visited_weight)])
         drawn = np.concatenate([drawn, np.zeros(v_rows.size, bool)])
         policy, metrics = _fit(demos, config, coding, (obs, rows, levels, weight, drawn),
-                               log_round(r))
+                               config.dagger_epochs, policy, log_round(r))
     return policy, metrics | {"off_path_weight": config.off_path_weight,
                               "dagger_rounds": config.dagger_rounds}
 
 
 def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
          states: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+         epochs: int, warm: MaskableActorCriticPolicy | None,
          log: Any) -> tuple[MaskableActorCriticPolicy, dict[str, float]]:
-    """A fresh policy fitted to labelled states; the first T are the transitions.
+    """A policy fitted to labelled states; the first T are the transitions.
 
     Args:
         demos: the dataset (action values, returns, the metrics' transitions).
@@ -217,12 +224,17 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             values (S,), its hard label (a level, S), its loss weight (S,) and whether it
             is drawn (S,): the sampled off-path labels, of which each epoch takes a fresh
             ``off_path_weight`` share; the other states are in every epoch.
+        epochs: passes over them.
+        warm: the policy whose weights the fit starts from (a new one is returned; the
+            optimizer starts afresh); None: fresh weights (``config.seed``).
         log: called with each epoch's metrics, if given.
     """
     obs_np, rows, levels, weight_np, drawn_np = states
-    assert config.epochs is not None and config.off_path_weight is not None  # resolved
+    assert config.off_path_weight is not None  # resolved
     torch.manual_seed(config.seed)
     policy = make_policy(demos.env, config.policy)
+    if warm is not None:
+        policy.load_state_dict(warm.state_dict())
     # foreach: the same arithmetic as the per-tensor loop (the same weights), fewer calls
     opt = torch.optim.Adam(policy.parameters(), lr=config.learning_rate, foreach=True)
     obs = torch.as_tensor(obs_np)
@@ -245,7 +257,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
     always = torch.as_tensor(np.flatnonzero(~drawn_np))
     drawn = torch.as_tensor(np.flatnonzero(drawn_np))
     n_drawn = int(round(config.off_path_weight * drawn.numel()))
-    for epoch in range(config.epochs):
+    for epoch in range(epochs):
         perm = epoch_order(always, drawn, n_drawn, gen)
         for start in range(0, perm.numel(), config.batch_size):
             idx = perm[start:start + config.batch_size]
@@ -266,7 +278,7 @@ def _fit(demos: Demonstrations, config: BCConfig, coding: ActionCoding,
             opt.zero_grad()
             loss.backward()
             opt.step()
-        if log is None and epoch + 1 < config.epochs:
+        if log is None and epoch + 1 < epochs:
             continue  # the scores (a prediction pass) are returned for the last epoch only
         metrics = {"epoch": epoch + 1, "loss_pi": float(loss_pi.detach()),
                    "loss_v": float(loss_v.detach()),

@@ -183,6 +183,38 @@ def test_off_path_labels_are_sampled_below_weight_one(dataset: Path, weight: flo
     assert n_aug > 0 and seen == [(demos.obs.shape[0], expect)] * 3
 
 
+def test_dagger_refit_goes_on_from_the_fit_before(dataset: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    demos = load_dataset(dataset)
+    calls: list[tuple[int, object, object, int]] = []  # (epochs, warm, returned, states)
+    fit = bc_module._fit
+
+    def spy(demos, config, coding, states, epochs, warm, log):  # noqa: ANN001, ANN202
+        policy, metrics = fit(demos, config, coding, states, epochs, warm, log)
+        calls.append((epochs, warm, policy, states[0].shape[0]))
+        return policy, metrics
+
+    monkeypatch.setattr(bc_module, "_fit", spy)
+    policy, _ = train_bc(demos, BCConfig(epochs=2, dagger_rounds=2, dagger_epochs=1))
+    assert [c[0] for c in calls] == [2, 1, 1]
+    assert calls[0][1] is None  # fresh weights first
+    assert calls[1][1] is calls[0][2] and calls[2][1] is calls[1][2]  # then the last fit's
+    assert calls[0][3] < calls[1][3] < calls[2][3]  # on every state so far
+    assert policy is calls[2][2]
+    # a fit of no epochs returns its start: the predecessor's weights, else fresh ones
+    config = BCConfig().resolved(demos.env)
+    coding = coding_for(demos.env, config.policy)
+    n = demos.obs.shape[0]
+    states = (demos.obs, np.arange(n), demos.actions, np.ones(n), np.zeros(n, bool))
+    first = calls[0][2].state_dict()
+    kept, _ = fit(demos, config, coding, states, 0, calls[0][2], None)
+    fresh, _ = fit(demos, config, coding, states, 0, None, None)
+    assert all(torch.equal(v, first[k]) for k, v in kept.state_dict().items())
+    assert not all(torch.equal(v, first[k]) for k, v in fresh.state_dict().items())
+    with pytest.raises(ValueError, match="dagger_epochs"):
+        BCConfig(dagger_epochs=0)
+
+
 def test_dagger_round_refits_and_needs_the_profiles(dataset: Path) -> None:
     demos = load_dataset(dataset)
     _, metrics = train_bc(demos, BCConfig(epochs=3, dagger_rounds=1))
