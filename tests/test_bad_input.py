@@ -66,6 +66,8 @@ CLI_ROWS = [
     ("bench --steps -1", "argument --steps: must be >= 1, got -1"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs 0", "argument --epochs: must be >= 1"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs -1", "argument --epochs: must be >= 1"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --dagger-epochs 0",
+     "argument --dagger-epochs: must be >= 1"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --temperature-kj 0",
      "argument --temperature-kj: must be > 0"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --off-path-weight nan",

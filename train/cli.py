@@ -81,7 +81,7 @@ def _bc(args: argparse.Namespace) -> None:
     demos = load_dataset(args.dataset)
     config = dataclasses.replace(BCConfig(), **given(
         epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
-        dagger_rounds=args.dagger_rounds,
+        dagger_rounds=args.dagger_rounds, dagger_epochs=args.dagger_epochs,
         q_temperature_kj=args.temperature_kj, target_loss=args.target_loss))
     if args.hard_labels:
         config = dataclasses.replace(config, q_temperature_kj=None)
@@ -223,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rounds of DAgger: label the states the policy visits on the "
                         "dataset's profiles with the DP's action values and refit "
                         "(default: 1 under a rate limit, 0 without one)")
+    p.add_argument("--dagger-epochs", type=COUNT,
+                   help="epochs of each DAgger refit, from the weights of the fit before it "
+                        "(default: BCConfig.dagger_epochs)")
     p.add_argument("--temperature-kj", type=number(0.0, strict=True),
                    help="temperature of the cost-sensitive targets softmax(-regret/tau), kJ "
                         "(default: BCConfig.q_temperature_kj)")
