@@ -55,7 +55,8 @@ from regen_env.model import Batch, VehicleModel
 from regen_env.profiles import MAX_STROKE_MM, Profile
 
 BatchController = Callable[[np.ndarray], np.ndarray]
-"""Observations (B, N_OBS) -> commanded levels (B,); causal by construction."""
+"""Observations (B, N_OBS) -> commanded levels (B,); causal by construction (a learned
+policy's: :func:`agents.network.policy_controller`)."""
 
 HORIZON_INTERVALS = 6
 """Look-ahead of the rollouts [control intervals]: 3 s at the paper's 0.5 s, the length of
@@ -99,17 +100,6 @@ def scenario_strokes(obs: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     released = x * np.clip(1.0 - tau / RELEASE_S, 0.0, 1.0)
     pressed = x + PRESS_MM * np.clip(tau / PRESS_S, 0.0, 1.0)
     return np.clip(np.stack([held, extrapolated, released, pressed]), 0.0, MAX_STROKE_MM)
-
-
-def policy_controller(policy: object, coding: object) -> BatchController:
-    """A learned policy's greedy feasible level for a batch of observations."""
-
-    def control(obs: np.ndarray) -> np.ndarray:
-        action, _ = policy.predict(obs, deterministic=True,  # type: ignore[attr-defined]
-                                   action_masks=coding.masks(obs))  # type: ignore[attr-defined]
-        return np.asarray(coding.to_level(action, obs), np.int64)  # type: ignore[attr-defined]
-
-    return control
 
 
 def all_front(model: VehicleModel) -> BatchController:

@@ -168,7 +168,8 @@ class GuardedAgent:
 
     def decider(self, env: RegenBrakingEnv, profile: Profile) -> Decider:
         """The arbiter's (or refiner's) decisions over the inner learned policy."""
-        from agents.arbiter import arbiter_decider, policy_controller
+        from agents.arbiter import arbiter_decider
+        from agents.network import policy_controller
         from agents.refiner import refined_decider
 
         inner: Any = self.inner

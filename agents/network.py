@@ -163,6 +163,17 @@ def masked_log_probs(policy: MaskableActorCriticPolicy, obs: torch.Tensor,
     return logits - logits.logsumexp(dim=-1, keepdim=True)
 
 
+def policy_controller(policy: MaskableActorCriticPolicy, coding: ActionCoding
+                      ) -> Callable[[np.ndarray], np.ndarray]:
+    """A learned policy's greedy feasible level for a batch of observations (B, N_OBS)."""
+
+    def control(obs: np.ndarray) -> np.ndarray:
+        action, _ = policy.predict(obs, deterministic=True, action_masks=coding.masks(obs))
+        return np.asarray(coding.to_level(action, obs), np.int64)
+
+    return control
+
+
 def greedy_rollout(policy: MaskableActorCriticPolicy, coding: ActionCoding, model: VehicleModel,
                    profiles: list[Profile] | tuple[Profile, ...],
                    before_step: Callable[[int, np.ndarray, Batch], None] | None = None
@@ -192,6 +203,7 @@ def greedy_rollout(policy: MaskableActorCriticPolicy, coding: ActionCoding, mode
     for b, prof in enumerate(profiles):
         model.load(batch, b, prof, 0)
     model.observe(batch)
+    control = policy_controller(policy, coding)
     battery = np.full(len(profiles), np.nan)
     ledger = np.empty((len(profiles), K.N_LEDGER))
     stage = 0
@@ -199,9 +211,7 @@ def greedy_rollout(policy: MaskableActorCriticPolicy, coding: ActionCoding, mode
         now = batch.obs.copy()
         if before_step is not None:
             before_step(stage, now, batch)
-        with torch.no_grad():
-            action, _ = policy.predict(now, deterministic=True, action_masks=coding.masks(now))
-        batch.command[:] = coding.to_level(action, now)
+        batch.command[:] = control(now)  # SB3's predict runs without gradients
         model.step(batch)
         ended = np.isnan(battery) & ((batch.out[:, K.O_STOPPED] > 0.0)
                                      | (batch.out[:, K.O_TRUNC] > 0.0))
