@@ -35,6 +35,7 @@ def files(tmp_path: Path) -> dict[str, Path]:
     out = {"random_bytes": tmp_path / "noise.json", "utf16": tmp_path / "wide.csv",
            "directory": tmp_path / "set.json", "a_file": tmp_path / "results.txt",
            "yaml_lots": tmp_path / "lots.yaml", "yaml_zero_epochs": tmp_path / "zero.yaml",
+           "yaml_no_seeds": tmp_path / "seeds.yaml",
            "ok_profiles": tmp_path / "ok.json"}
     out["random_bytes"].write_bytes(bytes(rng.integers(128, 256, 64, dtype=np.uint8)))
     out["utf16"].write_text("t_s,pedal_mm\n0,0\n1,10\n", encoding="utf-16")
@@ -42,6 +43,7 @@ def files(tmp_path: Path) -> dict[str, Path]:
     out["a_file"].write_text("not a directory")
     out["yaml_lots"].write_text("dataset_episodes: lots\n")
     out["yaml_zero_epochs"].write_text("bc:\n  epochs: 0\n")
+    out["yaml_no_seeds"].write_text("bc_seeds: []\n")
     out["ok_profiles"].write_text('{"name": "p", "t_s": [0, 1], "pedal_mm": [0, 10]}')
     return out
 
@@ -60,6 +62,7 @@ CLI_ROWS = [
     ("train --out {tmp}/t --config {yaml_lots}",
      "config.dataset_episodes: expected an integer, got 'lots'"),
     ("train --out {tmp}/t --config {yaml_zero_epochs}", "bc.epochs: must be >= 1, got 0"),
+    ("train --out {tmp}/t --config {yaml_no_seeds}", "bc_seeds: need at least one entry"),
     ("dataset --out {tmp}/d.npz --episodes 0", "argument --episodes: must be >= 1, got 0"),
     ("dataset --out {tmp}/d.npz --episodes many", "argument --episodes: expected an integer"),
     ("dataset --out {tmp}/d.npz --workers 0", "argument --workers: must be >= 1"),

@@ -183,3 +183,16 @@ def test_ppo_can_train_on_a_broader_mixture_than_the_demonstrations() -> None:
     assert not broad.ppo_env.diff(broad.env, MODEL_FIELDS)  # the same car and levels
     with pytest.raises(ValueError, match=r"ppo_profile: .*families .*got \('glacier',\)"):
         config_from_dict({"ppo_profile": {"random": {"families": ["glacier"]}}})
+
+
+def test_bc_seeds_default_to_three_under_a_rate_limit_and_one_without() -> None:
+    from train.pipeline import config_from_dict
+
+    assert config_from_dict({}).env.max_level_step == 3 and config_from_dict({}).seeds == (
+        0, 1, 2)
+    free = config_from_dict({"env": {"max_level_step": None}})
+    assert free.bc_seeds is None and free.seeds == (0,)
+    assert config_from_dict({"env": {"max_level_step": None}, "bc_seeds": [4, 5]}
+                            ).seeds == (4, 5)
+    with pytest.raises(ValueError, match=r"bc_seeds: need at least one entry"):
+        config_from_dict({"bc_seeds": []})

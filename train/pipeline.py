@@ -92,10 +92,12 @@ class TrainConfig:
     """Budget of the PPO-from-scratch baseline (0: skip it)."""
     scratch_learning_rate: float = 3e-4
     """Adam step size of PPO from scratch (SB3's default; with clip 0.2 and no target KL)."""
-    bc_seeds: tuple[int, ...] = (0, 1, 2)
-    """BC is also trained once per seed (``BCConfig.seed``) and the best on the selection
-    split kept: the held-out worst profile moved by up to 6 points between seeds (docs/agents.md),
-    and a bad draw shows on the selection split too."""
+    bc_seeds: tuple[int, ...] | None = None
+    """Seeds BC is trained with (``BCConfig.seed``), once each; the best on the selection
+    split is kept. None (:attr:`seeds`): 0, 1, 2 under a rate limit, where the held-out
+    worst profile once moved by up to 6 points between seeds and a bad draw shows on the
+    selection split; seed 0 alone without one, where the seeds' selection scores stayed
+    within 0.05 point in every run and a seed costs 80 s (docs/agents.md)."""
     bc_level_actions_too: bool = False
     """Under a rate limit BC acts on level changes (``ActionCoding``: "ramp" is one
     action); True also trains it on absolute levels and lets the selection split choose.
@@ -115,12 +117,21 @@ class TrainConfig:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         if len(set(self.demo_cycles)) != len(self.demo_cycles):
             raise ValueError(f"demo_cycles: each cycle once, got {list(self.demo_cycles)}")
-        if not self.bc_seeds or not self.bc_q_temperatures_kj:
-            raise ValueError("bc_seeds and bc_q_temperatures_kj: need at least one entry each")
+        if self.bc_seeds is not None and not self.bc_seeds:
+            raise ValueError("bc_seeds: need at least one entry (null: the default)")
+        if not self.bc_q_temperatures_kj:
+            raise ValueError("bc_q_temperatures_kj: need at least one entry")
         try:
             self.ppo_env  # noqa: B018
         except ValueError as exc:
             raise ValueError(f"ppo_profile: {exc}") from exc
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        """The BC seeds: :attr:`bc_seeds`, or its default for ``env``'s rate limit."""
+        if self.bc_seeds is not None:
+            return self.bc_seeds
+        return (0, 1, 2) if self.env.max_level_step is not None else (0,)
 
     @property
     def ppo_env(self) -> EnvConfig:
@@ -191,7 +202,7 @@ def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
     scores = {}
     for delta in codings:
         pconf = dataclasses.replace(config.policy, delta_actions=delta)
-        for tau, seed in itertools.product(config.bc_q_temperatures_kj, config.bc_seeds):
+        for tau, seed in itertools.product(config.bc_q_temperatures_kj, config.seeds):
             bc_cfg = dataclasses.replace(config.bc, policy=pconf, q_temperature_kj=tau,
                                          seed=seed)
             policy, metrics = train_bc(demos, bc_cfg)
