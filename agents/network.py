@@ -8,7 +8,8 @@ observations. Under a rate limit the policy acts on level changes (:class:`Actio
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch.distributions import Distribution
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
@@ -161,6 +163,24 @@ def masked_log_probs(policy: MaskableActorCriticPolicy, obs: torch.Tensor,
     logits = raw - raw.logsumexp(dim=-1, keepdim=True)
     logits = torch.where(masks, logits, torch.tensor(_HUGE_NEG, dtype=logits.dtype))
     return logits - logits.logsumexp(dim=-1, keepdim=True)
+
+
+@contextlib.contextmanager
+def distribution_checks_off() -> Iterator[None]:
+    """Torch's argument checks of every distribution object off, restored on exit.
+
+    SB3 builds a masked categorical distribution at every rollout step and minibatch, and
+    torch checks its arguments each time ("validation may be expensive, so you may want to
+    disable it once a model is working": ``Distribution.set_default_validate_args``). The
+    checks change no number; without them ``regen ppo`` ran 4-21 % faster, with the same
+    weights (docs/speed.md, "PPO without distribution checks").
+    """
+    before = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(before)
 
 
 def policy_controller(policy: MaskableActorCriticPolicy, coding: ActionCoding

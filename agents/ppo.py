@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
-from agents.network import masked_log_probs
+from agents.network import distribution_checks_off, masked_log_probs
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
 from agents.ppo_checkpoints import AtomicCheckpoint, load_newest, save_checkpoint
 from agents.selection import SelectionScore, SelectionSplit
@@ -318,7 +318,16 @@ def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfi
     """
     if not config.anchor_coef >= 0:
         raise ValueError(f"ppo.anchor_coef: must be >= 0, got {config.anchor_coef!r}")
-    out = Path(out_dir)
+    with distribution_checks_off():
+        return _finetune(init_state, env, policy_config, config, validation, Path(out_dir),
+                         resume, log, progress_bar)
+
+
+def _finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfig,
+              config: PPOConfig, validation: SelectionSplit, out: Path, resume: bool,
+              log: Callable[[str], None] | None,
+              progress_bar: bool) -> tuple[dict, dict[str, Any]]:
+    """:func:`finetune`'s run (its arguments, the output directory as a Path)."""
     coding = coding_for(env, policy_config)
     # VecMonitor inside the scaling: TensorBoard's rollout/ep_rew_mean is in kJ
     venv = CodedActions(ScaleReward(VecMonitor(RegenBrakingSB3VecEnv(

@@ -222,6 +222,45 @@ def test_anchor_term_keeps_ppo_near_bc(dataset: Path, bc, tmp_path: Path) -> Non
     assert model.anchor_kl(obs, torch.as_tensor(masks[:64])).item() == pytest.approx(0, abs=1e-6)
 
 
+def test_ppo_trains_without_distribution_checks_to_the_same_weights(
+        bc, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import contextlib
+
+    from torch.distributions import Distribution
+
+    import agents.ppo
+
+    policy, _, _ = bc
+    pconf = BCConfig().policy
+    cfg = PPOConfig(total_timesteps=1024, n_envs=8, n_steps=64, batch_size=128, n_epochs=2,
+                    learning_rate=3e-3, value_warmup_steps=0, eval_every=512,
+                    checkpoint_every=10**9, min_gain=-1.0)  # -1: return the final policy
+    checks_seen: list[bool] = []
+    train = AnchoredPPO.train
+
+    def spy(self: AnchoredPPO) -> None:
+        checks_seen.append(Distribution._validate_args)
+        train(self)
+
+    monkeypatch.setattr(AnchoredPPO, "train", spy)
+    split = SelectionSplit.draw(ENV, 1, 7)
+    runs = []
+    for name in ("off", "on"):
+        if name == "on":  # torch's checks left on: they must change no number
+            monkeypatch.setattr(agents.ppo, "distribution_checks_off", contextlib.nullcontext)
+        Distribution.set_default_validate_args(True)
+        checks_seen.clear()
+        state, report = finetune(policy.state_dict(), ENV, pconf, cfg, split,
+                                 tmp_path / name, progress_bar=False)
+        assert checks_seen and set(checks_seen) == {name == "on"}
+        assert Distribution._validate_args  # restored after the run
+        runs.append((state, report["history"]))
+    (off, history_off), (on, history_on) = runs
+    assert history_off == history_on and len(history_off) >= 2
+    assert all(torch.equal(off[k], on[k]) for k in on)
+    assert not all(torch.equal(off[k], policy.state_dict()[k]) for k in off)  # it learnt
+
+
 def test_ppo_resume_continues_from_the_checkpoint(tiny_training: Path, tmp_path: Path) -> None:
     out = tmp_path / "ppo"
     first = _run_cli("ppo", "--init", str(tiny_training / "bc"), "--out", str(out),
