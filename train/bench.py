@@ -84,12 +84,14 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
     ``regen_env`` runs MaskablePPO on the batched SB3 adapter (:class:`PPOConfig`'s
     ``n_envs`` cars, random profiles), as ``regen ppo`` does; CartPole runs SB3's PPO with
     the same rollout, minibatch, epochs and layers (without our observation-bounds scaling)
-    on a DummyVecEnv of as many copies.
+    on a DummyVecEnv of as many copies. Both without torch's distribution checks, as
+    ``regen ppo`` runs (:func:`agents.network.distribution_checks_off`).
     """
     from sb3_contrib import MaskablePPO
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
+    from agents.network import distribution_checks_off
     from agents.policy import PolicyConfig, policy_kwargs
     from agents.ppo import PPOConfig
     from regen_env.sb3 import RegenBrakingSB3VecEnv
@@ -110,10 +112,11 @@ def ppo_steps_per_s(env_id: str, n_steps: int = 8192) -> float:
     from stable_baselines3.common.logger import Logger
 
     model.set_logger(Logger(None, []))  # no log output: SB3's default makes a /tmp folder
-    model.learn(cfg.n_envs * cfg.n_steps)  # warm-up: JIT, torch
-    t0 = time.perf_counter()
-    model.learn(n_steps, reset_num_timesteps=False)
-    return n_steps / (time.perf_counter() - t0)
+    with distribution_checks_off():
+        model.learn(cfg.n_envs * cfg.n_steps)  # warm-up: JIT, torch
+        t0 = time.perf_counter()
+        model.learn(n_steps, reset_num_timesteps=False)
+        return n_steps / (time.perf_counter() - t0)
 
 
 def _chunk_rate(venv: Any, actions: np.ndarray, n_steps: int) -> float:
