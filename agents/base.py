@@ -123,10 +123,10 @@ class PolicyAgent:
         """Nothing to prepare: the policy is causal."""
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
-        """The policy's most likely feasible level."""
-        action, _ = self.policy.predict(obs, deterministic=True,
-                                        action_masks=self.coding.masks(obs))
-        return int(self.coding.to_level(action, obs))
+        """The policy's most likely feasible level (its controller on this one row)."""
+        from agents.network import policy_controller  # torch only where a policy acts
+
+        return int(policy_controller(self.policy, self.coding)(obs[None])[0])
 
 
 @dataclass
