@@ -6,7 +6,8 @@ a change meant to move the numbers (new physics, a new default), and say so in i
 
 What it holds: the paper scenarios' DP and baseline energies and plans (D = 3 and the D
 sweep's DP), a DP demonstration dataset's arrays (24 episodes, seed 11) and a fixed-seed
-BC policy's action probabilities on that dataset's first observations.
+BC policy's action probabilities on that dataset's first 40 observations (each projected on
+one fixed random vector, and the first one's first 12).
 """
 
 from __future__ import annotations
@@ -21,6 +22,11 @@ from typing import Any
 import numpy as np
 
 GOLDEN_PATH = Path(__file__).parent / "golden" / "snapshot.json"
+LEARNING_RTOL = 1e-4
+"""Relative tolerance on the BC probabilities. torch's float32 kernels follow the CPU (AVX2
+or AVX-512 sums in another order): the same code and seed gave probabilities up to 1.5e-6 apart
+(relative) on an AMD EPYC with AVX2 and on the machine that wrote the snapshot. The physics,
+the DP and the dataset (float64, numba) are compared bit for bit."""
 ENV_KWARGS = {"max_level_step": 3, "n_levels": 225}
 
 
@@ -72,9 +78,11 @@ def learning() -> dict[str, Any]:
         dist = policy.get_distribution(policy.obs_to_tensor(obs)[0],
                                        action_masks=coding.masks(obs))
         probs = dist.distribution.probs.numpy().astype(np.float64)
+    weights = np.random.default_rng(0).random(probs.shape[1])
     return {"dataset_sha256": _digest(demos.obs, demos.actions, demos.rewards, demos.q_kj),
             "transitions": int(demos.obs.shape[0]),
-            "bc_probs_sha256": _digest(probs),
+            # float32 training: compared to LEARNING_RTOL, not bit for bit (tests/test_golden.py)
+            "bc_probs_projected": (probs @ weights).tolist(),
             "bc_probs_first": probs[0].tolist()[:12]}
 
 
