@@ -235,17 +235,23 @@ class DPSolver:
         return dataclasses.replace(best, iterations=it)
 
     def rival_plans(self, n_k: int, initial_level: int) -> np.ndarray:
-        """The plans the DP's answer is checked against. Shape: (3, K).
+        """The plans the DP's answer is checked against, each once. Shape: (R, K), R <= 3.
 
         The constant levels 0, N/2 and N - 1, ramped from the initial level as fast as the
-        rate limit allows.
+        rate limit allows. A ramp that cannot reach N/2 within the K stages is the ramp to
+        N - 1 too (the paper's 20 stages under D = 3 reach level 60), and is replayed once.
         """
         top, d = self.model.n_levels - 1, self.model.max_level_step
         targets = np.array([0, top // 2, top])[:, None]
         if d is None:
-            return np.repeat(targets, n_k, axis=1).astype(np.int64)
-        reach = d * np.arange(1, n_k + 1)[None, :]
-        return np.clip(targets, initial_level - reach, initial_level + reach).astype(np.int64)
+            plans = np.repeat(targets, n_k, axis=1).astype(np.int64)
+        else:
+            reach = d * np.arange(1, n_k + 1)[None, :]
+            plans = np.clip(targets, initial_level - reach,
+                            initial_level + reach).astype(np.int64)
+        keep = [i for i in range(len(plans))
+                if not any(np.array_equal(plans[i], plans[j]) for j in range(i))]
+        return plans[keep]
 
     def initial_guess(self, n_k: int, initial_level: int) -> np.ndarray:
         """First plan, whose trajectory the first round evaluates: the fastest ramp up.

@@ -63,18 +63,10 @@ def replay_outputs_many(model: VehicleModel, profile: Profile, plans: np.ndarray
     Each car of a batch is simulated on its own, so every plan's rows are those it has
     replayed alone, bit for bit. Shapes: (P, K, N_STATE), (P, K, N_OUT), (P, K).
     """
-    n_plans, n_k = plans.shape
+    n_plans = plans.shape[0]
     batch = model.new_batch(n_plans, profile.t_s.size)
     model.load_copies(batch, np.arange(n_plans), profile, initial_level)
-    states = np.empty((n_plans, n_k, batch.state.shape[1]))
-    outputs = np.zeros((n_plans, n_k, batch.out.shape[1]))
-    applied = np.empty((n_plans, n_k), np.int64)
-    for k in range(n_k):
-        states[:, k] = batch.state
-        batch.command[:] = plans[:, k]
-        model.step(batch)
-        outputs[:, k], applied[:, k] = batch.out, batch.applied
-    return states, outputs, applied
+    return model.step_plans(batch, plans)
 
 
 def replay_many(model: VehicleModel, profile: Profile, plans: np.ndarray,

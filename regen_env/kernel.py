@@ -338,3 +338,61 @@ def simulate(state: np.ndarray, applied: np.ndarray, command: np.ndarray, params
     else:
         _simulate_serial(state, applied, command, params, profile, tables, out, obs, trace,
                          trace_len)
+
+
+@njit()
+def _replay_serial(state, applied, plans, params, profile, tables, out, obs,  # noqa: ANN001
+                   states_out, outputs_out, applied_out):  # noqa: ANN001
+    scratch = np.zeros(N_STATE + N_OUT + N_TRACE)
+    command = np.zeros(state.shape[0], np.int64)
+    for b in range(state.shape[0]):
+        _replay_row(state, applied, command, b, plans, params, profile, tables, out, obs,
+                    states_out, outputs_out, applied_out, scratch)
+
+
+@njit(borrowed=True, parallel=True)
+def _replay_parallel(state, applied, command, plans, params, profile, tables,  # noqa: ANN001
+                     out, obs, states_out, outputs_out, applied_out, scratch):  # noqa: ANN001
+    for b in prange(state.shape[0]):  # each car's whole episode on one thread
+        _replay_row(state, applied, command, b, plans, params, profile, tables, out, obs,
+                    states_out, outputs_out, applied_out, scratch[b])
+
+
+@njit(borrowed=True)
+def _replay_row(state, applied, command, b, plans, params, profile, tables,  # noqa: ANN001
+                out, obs, states_out, outputs_out, applied_out, scratch):  # noqa: ANN001
+    """Car b's intervals of :func:`replay`, each :func:`simulate_row` as a step runs it."""
+    for k in range(plans.shape[1]):
+        copy_into(states_out[b, k], state[b])
+        command[b] = plans[b, k]
+        simulate_row(state[b], applied, command, b, params[b], profile[b], tables, out[b],
+                     obs[b], None, None, scratch)
+        copy_into(outputs_out[b, k], out[b])
+        applied_out[b, k] = applied[b]
+
+
+def replay(state: np.ndarray, applied: np.ndarray, plans: np.ndarray, params: np.ndarray,
+           profile: np.ndarray, tables: np.ndarray, out: np.ndarray, obs: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step every car of the batch through its row of ``plans`` (B, K) in one call.
+
+    Car b's interval k is what :func:`simulate` would do with ``command[b] = plans[b, k]``,
+    bit for bit (the same row function; a car's intervals in order), without a return to
+    Python between intervals. The batch arrays end as after the K-th step.
+
+    Returns:
+        (state rows at the start of each interval (B, K, N_STATE); output rows
+        (B, K, N_OUT); applied levels (B, K)).
+    """
+    n, n_k = plans.shape
+    states_out, outputs_out = np.empty((n, n_k, N_STATE)), np.empty((n, n_k, N_OUT))
+    applied_out = np.empty((n, n_k), np.int64)
+    plans = np.ascontiguousarray(plans, np.int64)
+    if n >= PARALLEL_MIN_BATCH:
+        _replay_parallel(state, applied, np.zeros(n, np.int64), plans, params, profile, tables,
+                         out, obs, states_out, outputs_out, applied_out,
+                         np.zeros((n, N_STATE + N_OUT + N_TRACE)))
+    else:
+        _replay_serial(state, applied, plans, params, profile, tables, out, obs, states_out,
+                       outputs_out, applied_out)
+    return states_out, outputs_out, applied_out

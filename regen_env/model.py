@@ -244,6 +244,17 @@ class VehicleModel:
         K.simulate(batch.state, batch.applied, batch.command, batch.params, batch.profile,
                    self.tables, batch.out, batch.obs, trace.rows, trace.length)
 
+    def step_plans(self, batch: Batch, plans: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """K steps in one compiled call, car b commanded ``plans[b, k]`` at step k.
+
+        Bit for bit K calls of :meth:`step` (:func:`regen_env.kernel.replay`). Returns the
+        state rows before each step (B, K, N_STATE), the output rows (B, K, N_OUT) and the
+        applied levels (B, K).
+        """
+        return K.replay(batch.state, batch.applied, plans, batch.params, batch.profile,
+                        self.tables, batch.out, batch.obs)
+
     @staticmethod
     def new_trace(size: int, capacity: int) -> SubstepTrace:
         """An empty substep trace for ``size`` cars of up to ``capacity`` substeps each."""

@@ -36,7 +36,7 @@ from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
 from dp_expert.rollout import replay_many, replay_outputs, replay_outputs_many
 from regen_env import kernel as K
 from regen_env.model import BRANCH_CHUNK, Batch, VehicleModel
-from regen_env.profiles import Profile, paper_profile, random_profiles
+from regen_env.profiles import Profile, paper_profile, random_profile, random_profiles
 
 # --- 1. the recursion on hand-made tables ------------------------------------------------
 
@@ -344,6 +344,39 @@ def test_plans_replayed_together_are_each_replayed_alone_bit_for_bit() -> None:
     energies = replay_many(model, profile, plans)
     np.testing.assert_allclose(energies, [replay(model, profile, p)[1].sum() for p in plans],
                                rtol=1e-12)
+
+
+@pytest.mark.parametrize("n_cars", [5, K.PARALLEL_MIN_BATCH + 3])
+def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> None:
+    # VehicleModel.step_plans runs a replay's intervals without returning to Python, serially
+    # or one car per thread; every row must be what model.step gives interval by interval
+    # (cars that stop mid-episode, curves, a road whose mu changes, plans the rate limit cuts).
+    model = _model(N_PAPER, 3)
+    rng = np.random.default_rng(8)
+    t = np.linspace(0.0, 6.0, 13)
+    curve = Profile("curve_ice", t, np.clip(t * 8.0, 0.0, 30.0), v0_mps=18.0,
+                    steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
+                    mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    stops = [random_profile(np.random.default_rng([9, i]), family="emergency") for i in (0, 1)]
+    profiles = [curve, paper_profile(1), *stops, *random_profiles(n_cars - 4, seed=8)]
+    n_k = max(n_stages(model, p) for p in profiles)
+    plans = rng.integers(0, N_PAPER, (n_cars, n_k))
+    n_pts = max(p.t_s.size for p in profiles)
+    batches = [model.new_batch(n_cars, n_pts) for _ in range(2)]
+    for batch in batches:
+        for i, p in enumerate(profiles):
+            model.load(batch, i, p)
+    states, outputs, applied = model.step_plans(batches[0], plans)
+    for k in range(n_k):
+        np.testing.assert_array_equal(states[:, k], batches[1].state)
+        batches[1].command[:] = plans[:, k]
+        model.step(batches[1])
+        np.testing.assert_array_equal(outputs[:, k], batches[1].out)
+        np.testing.assert_array_equal(applied[:, k], batches[1].applied)
+    for name in ("state", "applied", "out", "obs"):
+        np.testing.assert_array_equal(getattr(batches[0], name), getattr(batches[1], name))
+    assert outputs[:, :, K.O_STOPPED].any()  # the stop event inside an interval is hit
+    assert (applied != plans).any()  # the rate limit cut some commands
 
 
 # --- 8. chunked evaluation of the stage rewards -------------------------------------------
