@@ -100,8 +100,12 @@ def emergency() -> None:
                   f"{rows[:, K.T_ABS].mean():10.2f}  {np.mean(met):10.3f}")
 
 
+HALVINGS = ((0.1, 0.05), (0.0625, 0.03125), (0.05, 0.025), (0.025, 0.0125))
+"""(substep, half) pairs [s]: the default 50 ms, and the coarser substeps it was chosen over."""
+
+
 def halving() -> None:
-    """Battery energy change when the substep halves (50 -> 25 -> 12.5 ms)."""
+    """Battery energy change when the substep halves, from 100, 62.5, 50 and 25 ms."""
     rng = np.random.default_rng(2)
     sets = {
         "near the limit (0.5 mu < z < mu)": [p for p in (random_profile(
@@ -110,24 +114,28 @@ def halving() -> None:
         "emergency": [random_profile(np.random.default_rng([9, i]), family="emergency")
                       for i in range(8)],
     }
+    substeps = sorted({s for pair in HALVINGS for s in pair}, reverse=True)
     for name, profs in sets.items():
         for d in (3, None):
             cmd = rng.integers(0, 225, (40, len(profs)))
-            energy = {}
-            for sub in (0.05, 0.025, 0.0125):
-                model = VehicleModel(with_overrides(get_preset("paper"),
-                                                    {"sim.substep_s": sub}), 225, d)
-                b = model.new_batch(len(profs), max(p.t_s.size for p in profs))
-                for i, p in enumerate(profs):
-                    model.load(b, i, p)
-                for k in range(40):
-                    b.command[:] = cmd[k]
-                    model.step(b)
-                energy[sub] = b.out[:, K.O_LEDGER + 2].copy()
-            r1 = np.max(np.abs(energy[0.05] / energy[0.025] - 1))
-            r2 = np.max(np.abs(energy[0.025] / energy[0.0125] - 1))
-            print(f"{name}, D = {d}: {len(profs)} profiles, worst change 50->25 ms "
-                  f"{100 * r1:.3f} %, 25->12.5 ms {100 * r2:.3f} %")
+            energy = {sub: _battery_after(profs, d, sub, cmd) for sub in substeps}
+            worst = {(a, b): np.max(np.abs(energy[a] / energy[b] - 1)) for a, b in HALVINGS}
+            changes = ", ".join(f"{1e3 * a:g}->{1e3 * b:g} ms {100 * w:.3f} %"
+                                for (a, b), w in worst.items())
+            print(f"{name}, D = {d}: {len(profs)} profiles, worst change {changes}")
+
+
+def _battery_after(profs: list[Profile], d: int | None, sub: float,
+                   cmd: np.ndarray) -> np.ndarray:
+    """Battery energy [J] of each profile after the 40 commanded steps, at substep ``sub``."""
+    model = VehicleModel(with_overrides(get_preset("paper"), {"sim.substep_s": sub}), 225, d)
+    b = model.new_batch(len(profs), max(p.t_s.size for p in profs))
+    for i, p in enumerate(profs):
+        model.load(b, i, p)
+    for k in range(cmd.shape[0]):
+        b.command[:] = cmd[k]
+        model.step(b)
+    return b.out[:, K.O_LEDGER + 2].copy()
 
 
 def dp_curves(n: int = 24) -> None:

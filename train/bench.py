@@ -204,18 +204,22 @@ def fine_grid(n_levels: int, n_stages: int) -> tuple[float, float, int]:
     return seconds, peak, iterations
 
 
-def run_dp_bench(repeats: int = 5) -> dict[str, float]:
-    """DP solve time against one env episode on the paper grid, and fine-grid scaling."""
+def run_dp_bench(repeats: int = 5, pairs: int = 25) -> dict[str, float]:
+    """DP solve time against one env episode on the paper grid, and fine-grid scaling.
+
+    The paper-grid ratio is the median over ``pairs`` alternating (solve, episode) pairs,
+    the episode the median of 4: timed apart, a few slow milliseconds of the machine on
+    either side moved the ratio by 2x between two runs of the same code (docs/speed.md).
+    """
     ours = gym.make(regen_env.ENV_ID, profile=1)
     episode_s(ours)
     res: dict[str, float] = {}
-    res["episode_s"] = float(np.median([episode_s(ours) for _ in range(repeats * 4)]))
     n, d = EnvConfig.n_levels, EnvConfig.max_level_step  # the paper's grid, the defaults
-    dp_solve_s(n, d)
-    solves = [dp_solve_s(n, d) for _ in range(repeats)]
-    res["dp_paper_s"] = float(np.median([s[0] for s in solves]))
-    res["dp_paper_iterations"] = float(solves[0][2])
-    res["dp_paper_ratio"] = res["dp_paper_s"] / res["episode_s"]
+    res["dp_paper_iterations"] = float(dp_solve_s(n, d)[2])
+    timed = _alternating(lambda: dp_solve_s(n, d)[0],
+                         lambda: float(np.median([episode_s(ours) for _ in range(4)])), pairs)
+    res["dp_paper_s"], res["episode_s"] = (float(x) for x in np.median(timed, axis=0))
+    res["dp_paper_ratio"] = float(np.median(timed[:, 0] / timed[:, 1]))
     dp_solve_s(n, None)  # no rate limit: N levels each stage, most cells skipped (docs/dp.md)
     res["dp_free_s"] = float(np.median([dp_solve_s(n, None)[0] for _ in range(repeats)]))
     res["dp_free_ratio"] = res["dp_free_s"] / res["episode_s"]
