@@ -11,7 +11,7 @@ import numbers
 
 import numpy as np
 
-from regen_env import components
+from regen_env import batched
 from regen_env import kernel as K
 from regen_env.levels import check_levels, kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
@@ -216,7 +216,7 @@ class VehicleModel:
         n, n_pts = states.shape[0], pedal[0].size
         batch = self.new_batch(n, max(profile.t_s.size, n_pts))
         self.load_copies(batch, np.arange(n), profile)
-        _pedal_into(batch, profile, pedal[0], np.broadcast_to(pedal[1], (n, n_pts)), n)
+        batched.pedal_into(batch, profile, pedal[0], np.broadcast_to(pedal[1], (n, n_pts)), n)
         batch.state[:] = states
         batch.applied[:] = batch.command[:] = np.asarray(applied, np.int64)
         self.observe(batch)
@@ -248,12 +248,12 @@ class VehicleModel:
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """K steps in one compiled call, car b commanded ``plans[b, k]`` at step k.
 
-        Bit for bit K calls of :meth:`step` (:func:`regen_env.kernel.replay`). Returns the
+        Bit for bit K calls of :meth:`step` (:func:`regen_env.batched.replay`). Returns the
         state rows before each step (B, K, N_STATE), the output rows (B, K, N_OUT) and the
         applied levels (B, K).
         """
-        return K.replay(batch.state, batch.applied, plans, batch.params, batch.profile,
-                        self.tables, batch.out, batch.obs)
+        return batched.replay(batch.state, batch.applied, plans, batch.params, batch.profile,
+                              self.tables, batch.out, batch.obs)
 
     @staticmethod
     def new_trace(size: int, capacity: int) -> SubstepTrace:
@@ -266,10 +266,12 @@ class VehicleModel:
         """One control interval from each of many states, each with its own applied level.
 
         The DP's stage rewards, the greedy candidates and the guard's scenarios are all such
-        branches: every row is simulated in one batched kernel call (in chunks of
-        ``BRANCH_CHUNK``), from a state of ``profile`` (a row of :meth:`replay`'s states or
-        of a batch's ``state``) with the level applied as it is (the caller's transitions
-        respect the rate limit).
+        branches: every row is simulated in one compiled call (in chunks of
+        ``BRANCH_CHUNK``; :func:`regen_env.batched.branch`, which shares the car's parameter
+        row and profile among the rows; on a hypothetical ``pedal``, a batch of copies of the
+        car), from a state of ``profile`` (a row of :meth:`replay`'s states or of a batch's
+        ``state``) with the level applied as it is (the caller's transitions respect the
+        rate limit).
 
         Args:
             profile: the profile the states come from (its conditions and pedal).
@@ -308,20 +310,41 @@ class VehicleModel:
     def _branch(self, profile: Profile, states: np.ndarray, index: np.ndarray | None,
                 levels: np.ndarray, pedal: tuple[np.ndarray, np.ndarray] | None,
                 keep: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-        levels = np.asarray(levels, np.int64)
+        levels = np.ascontiguousarray(levels, np.int64)
+        if pedal is not None:
+            return self._branch_on_pedal(profile, states, levels, pedal, keep)
+        n_rows = levels.size
+        index = np.arange(n_rows) if index is None else np.ascontiguousarray(index, np.int64)
+        states = np.ascontiguousarray(states, np.float64)
+        car = self.new_batch(1, max(profile.t_s.size, 2))  # one car: the rows all branches share
+        self.load(car, 0, profile)
+        energy, peak = np.empty(n_rows), np.empty(n_rows)
+        after = np.empty((n_rows, K.N_STATE)) if keep else None
+        for start in range(0, n_rows, BRANCH_CHUNK):
+            rows = slice(start, min(start + BRANCH_CHUNK, n_rows))
+            energy[rows], peak[rows], chunk_after = batched.branch(
+                states, index[rows], levels[rows], car.params[0], car.profile[0], self.tables,
+                keep)
+            if after is not None:
+                after[rows] = chunk_after
+        return energy, after, peak
+
+    def _branch_on_pedal(self, profile: Profile, states: np.ndarray, levels: np.ndarray,
+                         pedal: tuple[np.ndarray, np.ndarray], keep: bool
+                         ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """:meth:`_branch` on hypothetical pedals: a batch of cars, each its own pedal."""
         n_rows = levels.size
         energy, peak = np.empty(n_rows), np.empty(n_rows)
         after = np.empty((n_rows, K.N_STATE)) if keep else None
-        n_pts = max(profile.t_s.size, 2 if pedal is None else pedal[0].size)
-        batch = self.new_batch(min(max(n_rows, 1), BRANCH_CHUNK), n_pts)
+        batch = self.new_batch(min(max(n_rows, 1), BRANCH_CHUNK),
+                               max(profile.t_s.size, pedal[0].size))
         self.load_copies(batch, np.arange(batch.size), profile)
         for start in range(0, n_rows, BRANCH_CHUNK):
             rows = slice(start, min(start + BRANCH_CHUNK, n_rows))
             m = rows.stop - rows.start
-            if pedal is not None:
-                strokes = np.broadcast_to(pedal[1], (n_rows, pedal[0].size))[rows]
-                _pedal_into(batch, profile, pedal[0], strokes, m)
-            batch.state[:m] = states[rows] if index is None else states[index[rows]]
+            strokes = np.broadcast_to(pedal[1], (n_rows, pedal[0].size))[rows]
+            batched.pedal_into(batch, profile, pedal[0], strokes, m)
+            batch.state[:m] = states[rows]
             batch.state[m:, K.S_DONE] = 1.0  # unused rows of the last chunk stay as they are
             batch.applied[:m] = levels[rows]
             batch.command[:m] = levels[rows]
@@ -344,34 +367,6 @@ _EMPTY = np.empty(0)
 BRANCH_CHUNK = 8192
 """Rows of :meth:`VehicleModel.branch` simulated per kernel call (about 2 MB of state), which
 bounds memory on fine DP grids."""
-
-
-def _pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndarray,
-                m: int) -> None:
-    """Give the first ``m`` rows a hypothetical pedal: breakpoints t_pts (P,), x_pts (m, P).
-
-    The steering and the road's mu are held at the true profile's at t_pts[0] (the
-    present): a forecast knows the road it is on, not the road ahead.
-    """
-    p = t_pts.size
-    batch.profile[:m, 0, :] = t_pts[-1]  # the padding repeats the last point, as load does
-    batch.profile[:m, 1, :] = x_pts[:, -1:]
-    batch.profile[:m, 0, :p] = t_pts
-    batch.profile[:m, 1, :p] = x_pts
-    batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else _present(
-        profile, profile.steer_rad, float(t_pts[0]))
-    if profile.mu_points is not None:
-        mu = _present(profile, profile.mu_points, float(t_pts[0]))
-        batch.profile[:m, 3, :] = mu
-        batch.params[:m, K.P_MU] = batch.params[:m, K.P_MU_MAX] = mu
-        batch.params[:m, K.P_MU_VARIES] = 0.0
-    batch.params[:m, K.P_NPTS] = p
-
-
-def _present(profile: Profile, values: np.ndarray, t_s: float) -> float:
-    """``values`` (one per breakpoint of ``profile``) at t_s, as the kernel interpolates."""
-    return float(components.profile_at(np.vstack([profile.t_s, values]), profile.t_s.size,
-                                       1, t_s))
 
 
 def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,

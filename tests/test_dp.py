@@ -379,6 +379,37 @@ def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> Non
     assert (applied != plans).any()  # the rate limit cut some commands
 
 
+@pytest.mark.parametrize("n_rows", [7, K.PARALLEL_MIN_BATCH + 5])
+def test_branches_equal_copies_of_the_car_stepped_bit_for_bit(n_rows) -> None:
+    # VehicleModel.branch runs every branch from one shared parameter row and profile
+    # (regen_env.batched.branch), serially or one branch per thread; each must be what a
+    # batch holding a copy of the car per branch gives with model.step (states from a
+    # replay of a curve on ice that stops, levels the rate limit would not allow from them).
+    model = _model(N_PAPER, 3)
+    t = np.linspace(0.0, 6.0, 13)
+    profile = Profile("curve_ice", t, np.clip(t * 14.0, 0.0, 60.0), v0_mps=12.0,
+                      steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
+                      mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    rng = np.random.default_rng(3)
+    plan = rng.integers(0, N_PAPER, n_stages(model, profile))
+    states = replay(model, profile, plan)[0]
+    rows = rng.integers(0, states.shape[0], n_rows)
+    levels = rng.integers(0, N_PAPER, n_rows)
+    energy, after = model.branch(profile, states[rows], levels)
+    energy2, peak = model.branch_outputs(profile, states, rows, levels)
+    batch = model.new_batch(n_rows, profile.t_s.size)
+    model.load_copies(batch, np.arange(n_rows), profile)
+    batch.state[:] = states[rows]
+    batch.applied[:] = batch.command[:] = levels
+    model.step(batch)
+    np.testing.assert_array_equal(energy, batch.out[:, K.O_BATT])
+    np.testing.assert_array_equal(energy2, energy)
+    np.testing.assert_array_equal(peak, batch.out[:, K.O_EMF_PEAK])
+    np.testing.assert_array_equal(after, batch.state)
+    assert states[:, K.S_DONE].any() or batch.out[:, K.O_STOPPED].any()  # a stop is hit
+    assert len(set(energy.tolist())) > n_rows // 2  # the branches differ
+
+
 # --- 8. chunked evaluation of the stage rewards -------------------------------------------
 
 
