@@ -338,4 +338,3 @@ def simulate(state: np.ndarray, applied: np.ndarray, command: np.ndarray, params
     else:
         _simulate_serial(state, applied, command, params, profile, tables, out, obs, trace,
                          trace_len)
-

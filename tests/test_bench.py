@@ -1,11 +1,11 @@
-"""regen bench's tables (train.bench): the Markdown one of docs/speed.md from a run's figures.
+"""regen bench's tables (train.bench_tables): docs/speed.md's Markdown from a run's figures.
 
 The benchmark itself is not run here (speed lives in ``regen bench``, never in a test).
 """
 
 from __future__ import annotations
 
-from train.bench import format_bench, format_markdown
+from train.bench_tables import format_bench, format_markdown
 
 FIGURES = {
     "regen_step_us": 11.0, "cartpole_step_us": 5.5, "single_step_ratio": 2.0,

@@ -321,15 +321,21 @@ def test_initial_plan_of_wrong_length() -> None:
         DPSolver(_model(N_PAPER, 3)).solve(paper_profile(1), initial_plan=np.zeros(19, int))
 
 
+def _curve_on_ice(pedal_rate_mm_s: float = 8.0, pedal_max_mm: float = 30.0,
+                  v0_mps: float = 18.0) -> Profile:
+    """A 6 s press in a curve whose road is ice (mu 0.2) from 2 to 4 s, else mu 0.9."""
+    t = np.linspace(0.0, 6.0, 13)
+    return Profile("curve_ice", t, np.clip(t * pedal_rate_mm_s, 0.0, pedal_max_mm),
+                   v0_mps=v0_mps, steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
+                   mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+
+
 def test_plans_replayed_together_are_each_replayed_alone_bit_for_bit() -> None:
     # The DP replays its first plan with the rivals in one batch; each car's rows must be
     # those of its own replay, whatever rides beside it (a curve on a road whose mu changes,
     # and plans that ask for more than the rate limit allows).
     model = _model(N_PAPER, 3)
-    t = np.linspace(0.0, 6.0, 13)
-    profile = Profile("curve_ice", t, np.clip(t * 8.0, 0.0, 30.0), v0_mps=18.0,
-                      steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
-                      mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    profile = _curve_on_ice()
     n_k = n_stages(model, profile)
     rng = np.random.default_rng(5)
     plans = np.vstack([np.zeros(n_k, np.int64), rng.integers(0, N_PAPER, n_k),
@@ -353,10 +359,7 @@ def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> Non
     # (cars that stop mid-episode, curves, a road whose mu changes, plans the rate limit cuts).
     model = _model(N_PAPER, 3)
     rng = np.random.default_rng(8)
-    t = np.linspace(0.0, 6.0, 13)
-    curve = Profile("curve_ice", t, np.clip(t * 8.0, 0.0, 30.0), v0_mps=18.0,
-                    steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
-                    mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    curve = _curve_on_ice()
     stops = [random_profile(np.random.default_rng([9, i]), family="emergency") for i in (0, 1)]
     profiles = [curve, paper_profile(1), *stops, *random_profiles(n_cars - 4, seed=8)]
     n_k = max(n_stages(model, p) for p in profiles)
@@ -386,10 +389,7 @@ def test_branches_equal_copies_of_the_car_stepped_bit_for_bit(n_rows) -> None:
     # batch holding a copy of the car per branch gives with model.step (states from a
     # replay of a curve on ice that stops, levels the rate limit would not allow from them).
     model = _model(N_PAPER, 3)
-    t = np.linspace(0.0, 6.0, 13)
-    profile = Profile("curve_ice", t, np.clip(t * 14.0, 0.0, 60.0), v0_mps=12.0,
-                      steer_rad=0.04 * np.clip(t / 2.0, 0.0, 1.0),
-                      mu_points=np.where((t > 2.0) & (t < 4.0), 0.2, 0.9))
+    profile = _curve_on_ice(pedal_rate_mm_s=14.0, pedal_max_mm=60.0, v0_mps=12.0)
     rng = np.random.default_rng(3)
     plan = rng.integers(0, N_PAPER, n_stages(model, profile))
     states = replay(model, profile, plan)[0]

@@ -164,7 +164,7 @@ def _bench(args: argparse.Namespace) -> None:
         res = run_bench(n_steps=args.steps, n_vec_steps=args.vec_steps,
                         num_envs=args.num_envs)
         if args.markdown:
-            from train.bench import format_markdown
+            from train.bench_tables import format_markdown
 
             print(format_markdown(res, args.num_envs))
     if args.json:
