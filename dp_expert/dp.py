@@ -35,6 +35,7 @@ raises ``ValueError``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,8 +107,10 @@ def backward(rewards: np.ndarray, max_step: int) -> tuple[np.ndarray, np.ndarray
     n_k, n = rewards.shape
     value = np.zeros((n_k + 1, n))
     decision = np.zeros((n_k, n), dtype=np.int16)
+    w = np.empty(n)
     for k in range(n_k - 1, -1, -1):
-        w = rewards[k] + value[k + 1]
+        for j in range(n):
+            w[j] = rewards[k, j] + value[k + 1, j]
         if max_step < 0:
             best = int(np.argmax(w))
             value[k, :] = w[best]
@@ -115,11 +118,11 @@ def backward(rewards: np.ndarray, max_step: int) -> tuple[np.ndarray, np.ndarray
             continue
         for i in range(n):
             lo, hi = feasible_range(i, n, max_step)
-            best = lo
+            best, w_best = lo, w[lo]  # the first of equal maxima: the lowest level
             for j in range(lo + 1, hi + 1):
-                if w[j] > w[best]:
-                    best = j
-            value[k, i] = w[best]
+                if w[j] > w_best:
+                    best, w_best = j, w[j]
+            value[k, i] = w_best
             decision[k, i] = best
     return value, decision
 
@@ -154,6 +157,7 @@ class DPSolver:
             raise ValueError(f"max_iterations: must be >= 1, got {max_iterations!r}")
         self.model = model
         self.max_iterations = max_iterations
+        self._plans: dict[tuple[str, int, int], np.ndarray] = {}  # rival_plans, initial_guess
         row = model.base_row  # each level's command torque, as the kernel computes it
         self._command_nm = np.array([command_torque(j, row[K.P_TLEV], int(row[K.P_NLEV]))
                                      for j in range(model.n_levels)])
@@ -171,8 +175,8 @@ class DPSolver:
             raise ValueError(f"initial_level: must be in [0, {n - 1}], got {initial_level!r}")
         n_stages_ = n_stages(self.model, profile)
         reach = reachable(n_stages_, n, self.model.max_level_step, initial_level)
-        plan = (self.initial_guess(n_stages_, initial_level) if initial_plan is None
-                else np.asarray(initial_plan, np.int64))
+        plan = np.array(self.initial_guess(n_stages_, initial_level) if initial_plan is None
+                        else initial_plan, np.int64)  # a copy: the result owns its plan
         if plan.shape != (n_stages_,):
             raise ValueError(f"initial_plan: needs {n_stages_} levels, got shape {plan.shape}")
         # the rivals and the first plan in one batched replay (the default first plan, the
@@ -187,7 +191,7 @@ class DPSolver:
         best = int(np.argmax(energies))
         if energies[best] <= result.predicted_j * (1.0 + RIVAL_MARGIN):
             return result
-        restarted = self._iterate(profile, rivals[best], initial_level, reach,
+        restarted = self._iterate(profile, rivals[best].copy(), initial_level, reach,
                                   self._row(replays, best), keep_best=True)
         top = restarted if restarted.predicted_j >= result.predicted_j else result
         dominated = energies[best] > result.predicted_j * (1.0 + DOMINANCE_MARGIN)
@@ -234,13 +238,27 @@ class DPSolver:
         assert best is not None
         return dataclasses.replace(best, iterations=it)
 
+    def _cached(self, name: str, n_k: int, initial_level: int,
+                make: Callable[[int, int], np.ndarray]) -> np.ndarray:
+        """``make(n_k, initial_level)``, built once per solver (read-only: solves share it)."""
+        key = (name, n_k, initial_level)
+        if key not in self._plans:
+            plans = make(n_k, initial_level)
+            plans.setflags(write=False)
+            self._plans[key] = plans
+        return self._plans[key]
+
     def rival_plans(self, n_k: int, initial_level: int) -> np.ndarray:
         """The plans the DP's answer is checked against, each once. Shape: (R, K), R <= 3.
 
         The constant levels 0, N/2 and N - 1, ramped from the initial level as fast as the
         rate limit allows. A ramp that cannot reach N/2 within the K stages is the ramp to
         N - 1 too (the paper's 20 stages under D = 3 reach level 60), and is replayed once.
+        Read-only, built once per (K, initial level).
         """
+        return self._cached("rivals", n_k, initial_level, self._rival_plans)
+
+    def _rival_plans(self, n_k: int, initial_level: int) -> np.ndarray:
         top, d = self.model.n_levels - 1, self.model.max_level_step
         targets = np.array([0, top // 2, top])[:, None]
         if d is None:
@@ -258,7 +276,11 @@ class DPSolver:
 
         Any plan converges; this one is often the answer already under a tight rate limit
         (the front level is then worth raising as fast as allowed), which saves a round.
+        Read-only, built once per (K, initial level).
         """
+        return self._cached("guess", n_k, initial_level, self._initial_guess)
+
+    def _initial_guess(self, n_k: int, initial_level: int) -> np.ndarray:
         d = self.model.max_level_step
         top = self.model.n_levels - 1
         if d is None:

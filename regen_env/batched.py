@@ -13,11 +13,15 @@ bit for bit what the steps would give (``tests/test_dp.py``):
   holding one copy per branch; on hypothetical pedals (a forecast's), each row has its own
   profile, which :func:`pedal_into` writes into a batch.
 
-Under ``kernel.PARALLEL_MIN_BATCH`` rows both run serially, else one row per thread.
+A replay runs one car per thread from ``REPLAY_PARALLEL_MIN`` cars on (each is a whole
+episode, far more work than starting a thread); branches, of one interval each, run
+serially under ``kernel.PARALLEL_MIN_BATCH`` rows, else spread over the threads in
+interleaved blocks.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import prange
 
@@ -40,9 +44,17 @@ from regen_env.layout import (
 from regen_env.profiles import Profile
 from regen_env.state import Batch
 
+REPLAY_PARALLEL_MIN = 2
+"""Cars from which a replay runs in parallel: the DP's first plan and its rival (two cars of
+20 intervals, 0.37 ms serial) already gain from both cores."""
+
 WORK = N_STATE + N_PARAM + N_OUT + N_STATE + N_OUT + N_TRACE
-"""Work space of one branch: its state, parameter and output rows, then simulate_row's
-scratch."""
+"""Work space of one block of branches: a branch's state, parameter and output rows, then
+simulate_row's scratch."""
+
+BLOCKS_PER_THREAD = 4
+"""Blocks of branches per thread in a parallel call; each block has one work space, reused
+by its branches (a work row per branch was 0.9 MB to zero for the DP's 630 cells)."""
 
 
 # --- replays ------------------------------------------------------------------------------
@@ -94,7 +106,7 @@ def replay(state: np.ndarray, applied: np.ndarray, plans: np.ndarray, params: np
     states_out, outputs_out = np.empty((n, n_k, N_STATE)), np.empty((n, n_k, N_OUT))
     applied_out = np.empty((n, n_k), np.int64)
     plans = np.ascontiguousarray(plans, np.int64)
-    if n >= PARALLEL_MIN_BATCH:
+    if n >= REPLAY_PARALLEL_MIN:
         _replay_parallel(state, applied, np.zeros(n, np.int64), plans, params, profile, tables,
                          out, obs, states_out, outputs_out, applied_out,
                          np.zeros((n, N_STATE + N_OUT + N_TRACE)))
@@ -108,13 +120,17 @@ def replay(state: np.ndarray, applied: np.ndarray, plans: np.ndarray, params: np
 @njit(borrowed=True)
 def _branch_row(i, states, index, levels, params, profile, tables, energy, peak,  # noqa: ANN001
                 after, applied, obs, work):  # noqa: ANN001
-    """Branch i: level ``levels[i]`` for one interval from ``states[index[i]]``."""
+    """Branch i: level ``levels[i]`` for one interval from ``states[index[i]]``.
+
+    ``obs`` and ``work``: the thread's observation row and work space (each branch starts
+    by copying its state and the parameter row into ``work``).
+    """
     st, prm = work[:N_STATE], work[N_STATE:N_STATE + N_PARAM]
     out = work[N_STATE + N_PARAM:N_STATE + N_PARAM + N_OUT]
     copy_into(st, states[index[i]])
     copy_into(prm, params)  # the kernel writes the present mu into its row
     applied[i] = levels[i]
-    simulate_row(st, applied, levels, i, prm, profile, tables, out, obs[i], None, None,
+    simulate_row(st, applied, levels, i, prm, profile, tables, out, obs, None, None,
                  work[N_STATE + N_PARAM + N_OUT:])
     energy[i], peak[i] = out[O_BATT], out[O_EMF_PEAK]
     if after.shape[0]:
@@ -124,7 +140,7 @@ def _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
 @njit()
 def _branch_serial(states, index, levels, params, profile, tables, energy, peak,  # noqa: ANN001
                    after):  # noqa: ANN001
-    work, obs = np.zeros(WORK), np.zeros((levels.size, N_OBS), np.float32)
+    work, obs = np.zeros(WORK), np.zeros(N_OBS, np.float32)
     applied = np.zeros(levels.size, np.int64)
     for i in range(levels.size):
         _branch_row(i, states, index, levels, params, profile, tables, energy, peak, after,
@@ -134,9 +150,11 @@ def _branch_serial(states, index, levels, params, profile, tables, energy, peak,
 @njit(borrowed=True, parallel=True)
 def _branch_parallel(states, index, levels, params, profile, tables, energy,  # noqa: ANN001
                      peak, after, applied, obs, work):  # noqa: ANN001
-    for i in prange(levels.size):
-        _branch_row(i, states, index, levels, params, profile, tables, energy, peak, after,
-                    applied, obs, work[i])
+    blocks = work.shape[0]
+    for blk in prange(blocks):  # interleaved rows: every thread gets early and late stages
+        for i in range(blk, levels.size, blocks):
+            _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
+                        after, applied, obs[blk], work[blk])
 
 
 def branch(states: np.ndarray, index: np.ndarray, levels: np.ndarray, params: np.ndarray,
@@ -161,9 +179,10 @@ def branch(states: np.ndarray, index: np.ndarray, levels: np.ndarray, params: np
     energy, peak = np.empty(n), np.empty(n)
     after = np.empty((n if keep else 0, N_STATE))
     if n >= PARALLEL_MIN_BATCH:
+        blocks = min(n, BLOCKS_PER_THREAD * numba.get_num_threads())
         _branch_parallel(states, index, levels, params, profile, tables, energy, peak, after,
-                         np.zeros(n, np.int64), np.zeros((n, N_OBS), np.float32),
-                         np.zeros((n, WORK)))
+                         np.zeros(n, np.int64), np.zeros((blocks, N_OBS), np.float32),
+                         np.zeros((blocks, WORK)))
     elif n:
         _branch_serial(states, index, levels, params, profile, tables, energy, peak, after)
     return energy, peak, after

@@ -17,6 +17,7 @@ FIGURES = {
     "regen_ppo_steps_per_s": 9.4e3, "cartpole_ppo_steps_per_s": 2.1e4, "ppo_ratio": 0.45,
     "dp_paper_s": 2.1e-3, "dp_paper_iterations": 1.0, "episode_s": 2.3e-4,
     "dp_paper_ratio": 9.13, "dp_free_s": 4.2e-2, "dp_free_ratio": 182.6,
+    "dp_cells_s": 1.3e-3, "dp_cells_ratio": 5.65,
     "fine_500x250_s": 0.35, "fine_500x250_peak_mb": 19.0, "fine_500x250_ns_per_cell": 44.0,
     "fine_2000x1000_s": 3.08, "fine_2000x1000_peak_mb": 129.0,
     "fine_2000x1000_ns_per_cell": 37.0, "guard_decision_s": 0.0147,
@@ -30,7 +31,7 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
     table = format_markdown(FIGURES, 256).splitlines()
     assert table[0] == "| figure | regen | reference | ratio | goal |"
     rows = [line.split(" | ") for line in table[2:]]
-    assert len(rows) == 14 and all(len(row) == 5 for row in rows)
+    assert len(rows) == 15 and all(len(row) == 5 for row in rows)
     by_figure = {row[0].removeprefix("| "): row[1:] for row in rows}
     single = by_figure["single env step, `gymnasium.make`, paper profile 1 (median)"]
     assert single == ["11.0 µs", "CartPole 5.5 µs", "2.00×", "≤ 2.0× |"]
@@ -38,6 +39,8 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
     assert random_vec[2:] == ["0.027×", "≥ 0.10× |"]
     dp = by_figure["DP solve, 225 levels × 20 intervals, D = 3"]
     assert dp == ["2.1 ms (1 rounds)", "one env episode 0.23 ms", "9.1 episodes", "≤ 5 |"]
+    cells = by_figure["— of which its cells alone (every reachable cell, one kernel call)"]
+    assert cells[:3] == ["1.3 ms", "one env episode 0.23 ms", "5.7 episodes"]
     guard = by_figure["baseline guard, one decision (D = 3; `max_front` guarded on paper "
                       "profile 1)"]
     assert guard[:3] == ["6.1 ms", "one env step", "555 steps"]
@@ -47,3 +50,4 @@ def test_text_table_reads_the_same_figures() -> None:
     text = format_bench(FIGURES, 256)
     assert "2.00x CartPole (goal <= 2.0x)" in text
     assert "D = 3: 6.1 ms = 555 steps" in text
+    assert "its cells alone (every reachable one, one kernel call) 1.3 ms = 5.7 episodes" in text

@@ -91,6 +91,21 @@ def test_backward_without_limit_is_per_stage_argmax() -> None:
     np.testing.assert_array_equal(decision_d, decision)
 
 
+def test_backward_equals_the_recursion_written_out_with_ties() -> None:
+    # Integer rewards tie often: the decision must be the lowest of the levels that tie.
+    rewards = np.random.default_rng(5).integers(0, 3, (9, 12)).astype(float)
+    for max_step in (0, 1, 3, 20):
+        value, decision = backward(rewards, max_step)
+        v_ref = np.zeros((10, 12))
+        for k in range(8, -1, -1):
+            for i in range(12):
+                lo, hi = max(i - max_step, 0), min(i + max_step, 11)
+                w = [rewards[k, j] + v_ref[k + 1, j] for j in range(lo, hi + 1)]
+                v_ref[k, i] = max(w)
+                assert decision[k, i] == lo + w.index(max(w)), (max_step, k, i)
+        np.testing.assert_array_equal(value, v_ref)
+
+
 def _check_infeasible_handling(rewards: np.ndarray, max_step: int) -> None:
     """Decisions avoid infeasible cells whenever a feasible continuation exists; no NaN."""
     value, decision = backward(rewards, max_step)
@@ -316,6 +331,19 @@ def test_nonzero_initial_level() -> None:
     assert again.predicted_j == pytest.approx(result.predicted_j, rel=1e-12)
 
 
+def test_results_own_their_plans_and_the_cached_plans_are_read_only() -> None:
+    # The first plan and the rivals are built once per solver and shared by its solves.
+    solver = DPSolver(_model(N_PAPER, 3))
+    first, second = (solver.solve(paper_profile(1)) for _ in range(2))
+    first.plan[:] = 0
+    assert second.plan.any() and second.plan.flags.writeable
+    assert not solver.rival_plans(20, 0).flags.writeable
+    assert not solver.initial_guess(20, 0).flags.writeable
+    given = second.plan.copy()
+    third = solver.solve(paper_profile(1), initial_plan=given)
+    assert third.plan is not given
+
+
 def test_initial_plan_of_wrong_length() -> None:
     with pytest.raises(ValueError, match="initial_plan"):
         DPSolver(_model(N_PAPER, 3)).solve(paper_profile(1), initial_plan=np.zeros(19, int))
@@ -352,7 +380,7 @@ def test_plans_replayed_together_are_each_replayed_alone_bit_for_bit() -> None:
                                rtol=1e-12)
 
 
-@pytest.mark.parametrize("n_cars", [5, K.PARALLEL_MIN_BATCH + 3])
+@pytest.mark.parametrize("n_cars", [1, 5, K.PARALLEL_MIN_BATCH + 3])  # serial, parallel
 def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> None:
     # VehicleModel.step_plans runs a replay's intervals without returning to Python, serially
     # or one car per thread; every row must be what model.step gives interval by interval
@@ -361,7 +389,8 @@ def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> Non
     rng = np.random.default_rng(8)
     curve = _curve_on_ice()
     stops = [random_profile(np.random.default_rng([9, i]), family="emergency") for i in (0, 1)]
-    profiles = [curve, paper_profile(1), *stops, *random_profiles(n_cars - 4, seed=8)]
+    profiles = [curve, paper_profile(1), *stops,
+                *random_profiles(max(n_cars - 4, 0), seed=8)][:n_cars]
     n_k = max(n_stages(model, p) for p in profiles)
     plans = rng.integers(0, N_PAPER, (n_cars, n_k))
     n_pts = max(p.t_s.size for p in profiles)
@@ -378,8 +407,9 @@ def test_plans_stepped_in_one_call_equal_step_by_step_bit_for_bit(n_cars) -> Non
         np.testing.assert_array_equal(applied[:, k], batches[1].applied)
     for name in ("state", "applied", "out", "obs"):
         np.testing.assert_array_equal(getattr(batches[0], name), getattr(batches[1], name))
-    assert outputs[:, :, K.O_STOPPED].any()  # the stop event inside an interval is hit
-    assert (applied != plans).any()  # the rate limit cut some commands
+    if n_cars > 1:
+        assert outputs[:, :, K.O_STOPPED].any()  # the stop event inside an interval is hit
+        assert (applied != plans).any()  # the rate limit cut some commands
 
 
 @pytest.mark.parametrize("n_rows", [7, K.PARALLEL_MIN_BATCH + 5])

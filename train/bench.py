@@ -190,6 +190,32 @@ def dp_solve_s(n_levels: int, max_level_step: int | None, params: dict | None = 
     return time.perf_counter() - t0, res.plan.size, res.iterations
 
 
+def dp_cells_timer(n_levels: int, max_level_step: int | None) -> Callable[[], float]:
+    """A timer of the DP's cells alone on paper profile 1: one call, seconds each time.
+
+    Every reachable (stage, level) cell simulated from the first round's trajectory in one
+    kernel call (:meth:`regen_env.model.VehicleModel.branch_energy`), the work a solve
+    cannot skip; the rest of a solve is its replays, the recursion and Python.
+    """
+    from dp_expert.dp import DPSolver, reachable
+    from dp_expert.rollout import n_stages, replay_outputs_many
+    from regen_env.profiles import resolve_profile
+
+    model = EnvConfig(n_levels=n_levels, max_level_step=max_level_step).model
+    prof = resolve_profile(1)
+    n_k = n_stages(model, prof)
+    first = DPSolver(model).initial_guess(n_k, 0)
+    states = replay_outputs_many(model, prof, first[None])[0][0]
+    ks, js = np.nonzero(reachable(n_k, n_levels, max_level_step, 0))
+
+    def timed() -> float:
+        t0 = time.perf_counter()
+        model.branch_energy(prof, states, ks, js)
+        return time.perf_counter() - t0
+    timed()
+    return timed
+
+
 def fine_grid(n_levels: int, n_stages: int) -> tuple[float, float, int]:
     """(seconds, peak traced MB, iterations) of a DP on n_stages intervals of 10 ms."""
     import tracemalloc
@@ -220,6 +246,10 @@ def run_dp_bench(repeats: int = 5, pairs: int = 25) -> dict[str, float]:
                          lambda: float(np.median([episode_s(ours) for _ in range(4)])), pairs)
     res["dp_paper_s"], res["episode_s"] = (float(x) for x in np.median(timed, axis=0))
     res["dp_paper_ratio"] = float(np.median(timed[:, 0] / timed[:, 1]))
+    cells = _alternating(dp_cells_timer(n, d),
+                         lambda: float(np.median([episode_s(ours) for _ in range(4)])), pairs)
+    res["dp_cells_s"] = float(np.median(cells[:, 0]))
+    res["dp_cells_ratio"] = float(np.median(cells[:, 0] / cells[:, 1]))
     dp_solve_s(n, None)  # no rate limit: N levels each stage, most cells skipped (docs/dp.md)
     res["dp_free_s"] = float(np.median([dp_solve_s(n, None)[0] for _ in range(repeats)]))
     res["dp_free_ratio"] = res["dp_free_s"] / res["episode_s"]

@@ -34,7 +34,9 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"DP, paper grid    : {EnvConfig.n_levels} levels x 20 intervals, D = "
         f"{EnvConfig.max_level_step}: {res['dp_paper_s'] * 1e3:.1f} ms"
         f" ({res['dp_paper_iterations']:.0f} rounds) = {res['dp_paper_ratio']:.1f} episodes of "
-        f"{res['episode_s'] * 1e3:.2f} ms (goal <= 5)",
+        f"{res['episode_s'] * 1e3:.2f} ms (goal <= 5); its cells alone (every reachable "
+        f"one, one kernel call) {res['dp_cells_s'] * 1e3:.1f} ms = "
+        f"{res['dp_cells_ratio']:.1f} episodes",
         f"DP, no rate limit : {EnvConfig.n_levels} levels x 20 intervals: "
         f"{res['dp_free_s'] * 1e3:.1f} ms = {res['dp_free_ratio']:.1f} episodes",
         f"DP, fine grids    : 500 x 250: {res['fine_500x250_s']:.2f} s, "
@@ -81,6 +83,9 @@ def format_markdown(res: dict[str, float], num_envs: int) -> str:
         (f"DP solve, {EnvConfig.n_levels} levels × 20 intervals, D = {EnvConfig.max_level_step}",
          f"{r['dp_paper_s'] * 1e3:.1f} ms ({r['dp_paper_iterations']:.0f} rounds)",
          f"one env episode {ep_ms:.2f} ms", f"{r['dp_paper_ratio']:.1f} episodes", "≤ 5"),
+        ("— of which its cells alone (every reachable cell, one kernel call)",
+         f"{r['dp_cells_s'] * 1e3:.1f} ms", f"one env episode {ep_ms:.2f} ms",
+         f"{r['dp_cells_ratio']:.1f} episodes", "the floor of the row above"),
         ("DP solve, the same without a rate limit", f"{r['dp_free_s'] * 1e3:.1f} ms",
          f"one env episode {ep_ms:.2f} ms", f"{r['dp_free_ratio']:.0f} episodes", "—"),
         *((f"DP, {k} levels × {n} intervals of 10 ms",
