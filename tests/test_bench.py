@@ -5,7 +5,9 @@ The benchmark itself is not run here (speed lives in ``regen bench``, never in a
 
 from __future__ import annotations
 
-from train.bench_tables import format_bench, format_markdown
+import pytest
+
+from train.bench_tables import format_bench, format_markdown, goal, goal_met
 
 FIGURES = {
     "regen_step_us": 11.0, "cartpole_step_us": 5.5, "single_step_ratio": 2.0,
@@ -34,11 +36,12 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
     assert len(rows) == 15 and all(len(row) == 5 for row in rows)
     by_figure = {row[0].removeprefix("| "): row[1:] for row in rows}
     single = by_figure["single env step, `gymnasium.make`, paper profile 1 (median)"]
-    assert single == ["11.0 µs", "CartPole 5.5 µs", "2.00×", "≤ 2.0× |"]
+    assert single == ["11.0 µs", "CartPole 5.5 µs", "2.00×", "≤ 2.0×: met |"]
     random_vec = by_figure["native vector env, 256 envs, `profile=\"random\"`"]
-    assert random_vec[2:] == ["0.027×", "≥ 0.10× |"]
+    assert random_vec[2:] == ["0.027×", "≥ 0.10×: **not met** |"]
     dp = by_figure["DP solve, 225 levels × 20 intervals, D = 3"]
-    assert dp == ["2.1 ms (1 rounds)", "one env episode 0.23 ms", "9.1 episodes", "≤ 5 |"]
+    assert dp == ["2.1 ms (1 rounds)", "one env episode 0.23 ms", "9.1 episodes",
+                  "≤ 5 episodes: **not met** |"]
     cells = by_figure["— of which its cells alone (every reachable cell, one kernel call)"]
     assert cells[:3] == ["1.3 ms", "one env episode 0.23 ms", "5.7 episodes"]
     guard = by_figure["baseline guard, one decision (D = 3; `max_front` guarded on paper "
@@ -48,6 +51,19 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
 
 def test_text_table_reads_the_same_figures() -> None:
     text = format_bench(FIGURES, 256)
-    assert "2.00x CartPole (goal <= 2.0x)" in text
+    assert "2.00x CartPole (goal <= 2.0x: met)" in text
+    assert "(0.027x; goal >= 0.10x: NOT met)" in text
+    assert "129 MB peak, 37.00 ns (not growing; goal < 200 MB: met)" in text
     assert "D = 3: 6.1 ms = 555 steps" in text
     assert "its cells alone (every reachable one, one kernel call) 1.3 ms = 5.7 episodes" in text
+
+
+@pytest.mark.parametrize(("key", "value", "met"), [
+    ("single_step_ratio", 2.0, True), ("single_step_ratio", 2.01, False),
+    ("vec_paper1_ratio", 0.15, True), ("vec_paper1_ratio", 0.149, False),
+    ("dp_paper_ratio", 5.0, True), ("dp_paper_ratio", 5.1, False),
+    ("fine_2000x1000_peak_mb", 199.9, True), ("fine_2000x1000_peak_mb", 200.0, False),
+])
+def test_goal_verdicts_at_the_bounds(key: str, value: float, met: bool) -> None:
+    assert goal_met({**FIGURES, key: value}, key) is met
+    assert goal({**FIGURES, key: value}, key).endswith(": met" if met else ": NOT met")
