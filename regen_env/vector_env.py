@@ -32,8 +32,12 @@ from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
 from regen_env.profiles.draw import generator_pointers
 from regen_env.vector_info import masked, merge
 
-MAX_PROFILE_POINTS = 512
-"""Initial width of the batch's profile buffer [breakpoints]; a longer profile widens it."""
+MIN_PROFILE_POINTS = 2
+"""Initial width of the batch's profile buffer under random draws [breakpoints]: the first
+draws widen it to what they need (``_fit``). A fixed profile's buffer is as wide as the
+profile. Each car's rows are only as wide as its profiles, so the cars' profiles stay in
+cache (a buffer of 512 points made a step on paper profile 1, 2 points, 10 % slower, and
+its reset bursts copied 4 MB)."""
 
 
 class RowProfiles(Sequence[Profile | None]):
@@ -119,8 +123,8 @@ class RegenBrakingVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._source = self.config.source
         self.model.check_source(self._source)
-        width = MAX_PROFILE_POINTS if not isinstance(self._source, Profile) else max(
-            MAX_PROFILE_POINTS, self._source.t_s.size)
+        width = self._source.t_s.size if isinstance(self._source, Profile) else \
+            MIN_PROFILE_POINTS
         self._batch = self.model.new_batch(num_envs, width)
         self._seed_rows([np.random.default_rng() for _ in range(num_envs)])
         self._autoreset = np.zeros(num_envs, dtype=bool)

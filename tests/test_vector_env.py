@@ -75,9 +75,12 @@ def test_vector_env_matches_single_envs_fixed_profile_across_autoreset():
     assert n_term + n_trunc >= 3
 
 
-def test_vector_env_matches_single_envs_random_profiles_across_autoreset():
-    venv = RegenBrakingVectorEnv(num_envs=3, profile="random")
-    obs, _ = venv.reset(seed=10)
+@pytest.mark.parametrize("built_on", ["random", 1])
+def test_vector_env_matches_single_envs_random_profiles_across_autoreset(built_on):
+    # Built on paper profile 1, the batch holds 2 breakpoints per car until the reset
+    # switches it to random draws, which widen it.
+    venv = RegenBrakingVectorEnv(num_envs=3, profile=built_on)
+    obs, _ = venv.reset(seed=10, options=None if built_on == "random" else {"profile": "random"})
     singles = [RegenBrakingEnv(profile="random") for _ in range(3)]
     for i, env in enumerate(singles):
         np.testing.assert_array_equal(obs[i], env.reset(seed=10 + i)[0])
