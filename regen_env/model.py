@@ -266,12 +266,12 @@ class VehicleModel:
         """One control interval from each of many states, each with its own applied level.
 
         The DP's stage rewards, the greedy candidates and the guard's scenarios are all such
-        branches: every row is simulated in one compiled call (in chunks of
-        ``BRANCH_CHUNK``; :func:`regen_env.batched.branch`, which shares the car's parameter
-        row and profile among the rows; on a hypothetical ``pedal``, a batch of copies of the
-        car), from a state of ``profile`` (a row of :meth:`replay`'s states or of a batch's
-        ``state``) with the level applied as it is (the caller's transitions respect the
-        rate limit).
+        branches: every row is simulated in one compiled call
+        (:func:`regen_env.batched.branch`, which shares the car's parameter row and profile
+        among the rows; on a hypothetical ``pedal``, a batch of copies of the car, in chunks
+        of ``BRANCH_CHUNK``), from a state of ``profile`` (a row of :meth:`replay`'s states
+        or of a batch's ``state``) with the level applied as it is (the caller's
+        transitions respect the rate limit).
 
         Args:
             profile: the profile the states come from (its conditions and pedal).
@@ -292,8 +292,9 @@ class VehicleModel:
                       levels: np.ndarray) -> np.ndarray:
         """:meth:`branch`'s energies for ``levels[i]`` applied from ``states[rows[i]]`` [J].
 
-        The DP's cells: their state rows are gathered one chunk at a time and the states
-        after them are not kept, so memory stays bounded on fine grids. Shape: (B,).
+        The DP's cells: each thread copies a cell's state row into its work space and the
+        states after the cells are not kept, so memory stays at the outputs' on fine grids.
+        Shape: (B,).
         """
         return self.branch_outputs(profile, states, rows, levels)[0]
 
@@ -318,16 +319,9 @@ class VehicleModel:
         states = np.ascontiguousarray(states, np.float64)
         car = self.new_batch(1, max(profile.t_s.size, 2))  # one car: the rows all branches share
         self.load(car, 0, profile)
-        energy, peak = np.empty(n_rows), np.empty(n_rows)
-        after = np.empty((n_rows, K.N_STATE)) if keep else None
-        for start in range(0, n_rows, BRANCH_CHUNK):
-            rows = slice(start, min(start + BRANCH_CHUNK, n_rows))
-            energy[rows], peak[rows], chunk_after = batched.branch(
-                states, index[rows], levels[rows], car.params[0], car.profile[0], self.tables,
-                keep)
-            if after is not None:
-                after[rows] = chunk_after
-        return energy, after, peak
+        energy, peak, after = batched.branch(states, index, levels, car.params[0],
+                                             car.profile[0], self.tables, keep)
+        return energy, after if keep else None, peak
 
     def _branch_on_pedal(self, profile: Profile, states: np.ndarray, levels: np.ndarray,
                          pedal: tuple[np.ndarray, np.ndarray], keep: bool
@@ -365,8 +359,9 @@ _EMPTY = np.empty(0)
 """``steer_rad`` (``mu_points``) of a profile without steering (with a constant mu), for
 :func:`regen_env.kernel.start_row`."""
 BRANCH_CHUNK = 8192
-"""Rows of :meth:`VehicleModel.branch` simulated per kernel call (about 2 MB of state), which
-bounds memory on fine DP grids."""
+"""Rows of :meth:`VehicleModel.branch` on a hypothetical pedal simulated per kernel call (a
+batch of that many copies of the car, about 2 MB of state): bounds the memory of long
+forecasts."""
 
 
 def _pack_tables(front: EfficiencyMap, rear: EfficiencyMap,

@@ -10,6 +10,8 @@ sequence from level 0 on tiny grids (N = 6 levels, K = 5 stages).
 
 from __future__ import annotations
 
+import tracemalloc
+
 import numpy as np
 import pytest
 from dp_helpers import (
@@ -35,7 +37,7 @@ from dp_expert.baselines import (
 from dp_expert.dp import INFEASIBLE_J, DPSolver, backward, forward, reachable
 from dp_expert.rollout import replay_many, replay_outputs, replay_outputs_many
 from regen_env import kernel as K
-from regen_env.model import BRANCH_CHUNK, Batch, VehicleModel
+from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile, random_profile, random_profiles
 
 # --- 1. the recursion on hand-made tables ------------------------------------------------
@@ -443,32 +445,30 @@ def test_branches_equal_copies_of_the_car_stepped_bit_for_bit(n_rows) -> None:
 # --- 8. chunked evaluation of the stage rewards -------------------------------------------
 
 
-def test_stage_rewards_in_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_stage_rewards_on_a_fine_grid_memory_and_cells() -> None:
     n, n_k = 2000, 5
-    assert n * n_k > BRANCH_CHUNK  # at least two kernel calls
     model = VehicleModel(PAPER, n, None)
     solver = DPSolver(model)
     plan = np.array([0, 700, 1400, 300, 1999])
     states, _ = replay(model, PRESS_RELEASE, plan)
+    reach = reachable(n_k, n, None, 0)
+    solver.stage_rewards(PRESS_RELEASE, states, reach)  # compiled before the trace
 
-    sizes: list[int] = []
-    new_batch = model.new_batch
-
-    def recording_new_batch(size: int, max_points: int) -> Batch:
-        sizes.append(size)
-        return new_batch(size, max_points)
-
-    monkeypatch.setattr(model, "new_batch", recording_new_batch)
-    rewards = solver.stage_rewards(PRESS_RELEASE, states, reachable(n_k, n, None, 0))
-    monkeypatch.undo()
-    assert sizes and max(sizes) <= BRANCH_CHUNK  # memory bounded by the chunk
+    tracemalloc.start()
+    rewards = solver.stage_rewards(PRESS_RELEASE, states, reach)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # The outputs and the cells' indices: (K, N) rewards, a few (K N,) index and mask
+    # arrays; a batch of the cells (a state, parameter and output row each, 850 bytes)
+    # would be 8.5 MB.
+    assert peak < 80 * n * n_k, peak
     assert rewards.shape == (n_k, n) and np.all(np.isfinite(rewards))
     assert np.all(rewards > FEASIBLE)
     assert np.ptp(rewards[2]) > 1e3  # the level matters
 
-    # Cells around the chunk boundary and at the corners, each as the last stage of a
-    # single-car replay that follows the plan up to that stage.
-    k_edge, j_edge = divmod(BRANCH_CHUNK, n)
+    # Cells at the corners and inside, each as the last stage of a single-car replay that
+    # follows the plan up to that stage.
+    k_edge, j_edge = divmod(8192, n)
     cells = [(0, 0), (1, n - 1), (2, 1000), (3, 7), (k_edge, j_edge - 1), (k_edge, j_edge),
              (n_k - 1, n - 1)]
     for k, j in cells:
