@@ -40,7 +40,7 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
     random_vec = by_figure["native vector env, 256 envs, `profile=\"random\"`"]
     assert random_vec[2:] == ["0.027×", "≥ 0.10×: **not met** |"]
     dp = by_figure["DP solve, 225 levels × 20 intervals, D = 3"]
-    assert dp == ["2.1 ms (1 rounds)", "one env episode 0.23 ms", "9.1 episodes",
+    assert dp == ["2.1 ms (1 round)", "one env episode 0.23 ms", "9.1 episodes",
                   "≤ 5 episodes: **not met** |"]
     cells = by_figure["— of which its cells alone (every reachable cell, one kernel call)"]
     assert cells[:3] == ["1.3 ms", "one env episode 0.23 ms", "5.7 episodes"]

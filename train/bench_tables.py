@@ -39,6 +39,11 @@ def goal(res: dict[str, float], key: str, markdown: bool = False) -> str:
     return f"goal {op} {shown}: {'met' if met else 'NOT met'}"
 
 
+def _rounds(res: dict[str, float]) -> str:
+    n = round(res["dp_paper_iterations"])
+    return f"{n} round" if n == 1 else f"{n} rounds"
+
+
 def format_bench(res: dict[str, float], num_envs: int) -> str:
     """The benchmark table as text."""
     return "\n".join([
@@ -64,7 +69,7 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"{res['jit_first_step_cached_s']:.1f} s from the cache (both include imports)",
         f"DP, paper grid    : {EnvConfig.n_levels} levels x 20 intervals, D = "
         f"{EnvConfig.max_level_step}: {res['dp_paper_s'] * 1e3:.1f} ms"
-        f" ({res['dp_paper_iterations']:.0f} rounds) = {res['dp_paper_ratio']:.1f} episodes of "
+        f" ({_rounds(res)}) = {res['dp_paper_ratio']:.1f} episodes of "
         f"{res['episode_s'] * 1e3:.2f} ms ({goal(res, 'dp_paper_ratio')}); its cells alone "
         f"(every reachable one, one kernel call) {res['dp_cells_s'] * 1e3:.1f} ms = "
         f"{res['dp_cells_ratio']:.1f} episodes",
@@ -111,7 +116,7 @@ def format_markdown(res: dict[str, float], num_envs: int) -> str:
          f"SB3 PPO on 32 CartPoles {r['cartpole_ppo_steps_per_s']:.2g}", f"{r['ppo_ratio']:.2f}×",
          "—"),
         (f"DP solve, {EnvConfig.n_levels} levels × 20 intervals, D = {EnvConfig.max_level_step}",
-         f"{r['dp_paper_s'] * 1e3:.1f} ms ({r['dp_paper_iterations']:.0f} rounds)",
+         f"{r['dp_paper_s'] * 1e3:.1f} ms ({_rounds(r)})",
          f"one env episode {ep_ms:.2f} ms", f"{r['dp_paper_ratio']:.1f} episodes",
          goal(r, "dp_paper_ratio", True)),
         ("— of which its cells alone (every reachable cell, one kernel call)",
