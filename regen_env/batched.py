@@ -122,7 +122,7 @@ def _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
                 after, applied, obs, work):  # noqa: ANN001
     """Branch i: level ``levels[i]`` for one interval from ``states[index[i]]``.
 
-    ``obs`` and ``work``: the thread's observation row and work space (each branch starts
+    ``obs`` and ``work``: its block's observation row and work space (each branch starts
     by copying its state and the parameter row into ``work``).
     """
     st, prm = work[:N_STATE], work[N_STATE:N_STATE + N_PARAM]
