@@ -442,7 +442,7 @@ def test_branches_equal_copies_of_the_car_stepped_bit_for_bit(n_rows) -> None:
     assert len(set(energy.tolist())) > n_rows // 2  # the branches differ
 
 
-# --- 8. chunked evaluation of the stage rewards -------------------------------------------
+# --- 8. the stage rewards on a fine grid --------------------------------------------------
 
 
 def test_stage_rewards_on_a_fine_grid_memory_and_cells() -> None:
@@ -466,11 +466,10 @@ def test_stage_rewards_on_a_fine_grid_memory_and_cells() -> None:
     assert np.all(rewards > FEASIBLE)
     assert np.ptp(rewards[2]) > 1e3  # the level matters
 
-    # Cells at the corners and inside, each as the last stage of a single-car replay that
-    # follows the plan up to that stage.
-    k_edge, j_edge = divmod(8192, n)
-    cells = [(0, 0), (1, n - 1), (2, 1000), (3, 7), (k_edge, j_edge - 1), (k_edge, j_edge),
-             (n_k - 1, n - 1)]
+    # Cells at the corners and inside (4, 191 | 192: where the cells were once split in
+    # chunks of 8192), each as the last stage of a single-car replay that follows the plan
+    # up to that stage.
+    cells = [(0, 0), (1, n - 1), (2, 1000), (3, 7), (4, 191), (4, 192), (n_k - 1, n - 1)]
     for k, j in cells:
         energy = replay(model, PRESS_RELEASE, np.append(plan[:k], j))[1]
         assert rewards[k, j] == pytest.approx(energy[k], rel=1e-12), (k, j)

@@ -242,12 +242,12 @@ def run_dp_bench(repeats: int = 5, pairs: int = 25) -> dict[str, float]:
     res: dict[str, float] = {}
     n, d = EnvConfig.n_levels, EnvConfig.max_level_step  # the paper's grid, the defaults
     res["dp_paper_iterations"] = float(dp_solve_s(n, d)[2])
-    timed = _alternating(lambda: dp_solve_s(n, d)[0],
-                         lambda: float(np.median([episode_s(ours) for _ in range(4)])), pairs)
+    def episode() -> float:
+        return float(np.median([episode_s(ours) for _ in range(4)]))
+    timed = _alternating(lambda: dp_solve_s(n, d)[0], episode, pairs)
     res["dp_paper_s"], res["episode_s"] = (float(x) for x in np.median(timed, axis=0))
     res["dp_paper_ratio"] = float(np.median(timed[:, 0] / timed[:, 1]))
-    cells = _alternating(dp_cells_timer(n, d),
-                         lambda: float(np.median([episode_s(ours) for _ in range(4)])), pairs)
+    cells = _alternating(dp_cells_timer(n, d), episode, pairs)
     res["dp_cells_s"] = float(np.median(cells[:, 0]))
     res["dp_cells_ratio"] = float(np.median(cells[:, 0] / cells[:, 1]))
     dp_solve_s(n, None)  # no rate limit: N levels each stage, most cells skipped (docs/dp.md)
