@@ -15,13 +15,12 @@ bit for bit what the steps would give (``tests/test_dp.py``):
 
 A replay runs one car per thread from ``REPLAY_PARALLEL_MIN`` cars on (each is a whole
 episode, far more work than starting a thread); branches, of one interval each, run
-serially under ``kernel.PARALLEL_MIN_BATCH`` rows, else spread over the threads in
-interleaved blocks.
+serially under ``kernel.PARALLEL_MIN_BATCH`` rows, else over all threads, which claim
+chunks of rows as they go (:mod:`regen_env.schedule`).
 """
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import prange
 
@@ -42,6 +41,7 @@ from regen_env.layout import (
     P_NPTS,
 )
 from regen_env.profiles import Profile
+from regen_env.schedule import CHUNK_ROWS, claim, padded_row, workers
 from regen_env.state import Batch
 
 REPLAY_PARALLEL_MIN = 2
@@ -49,12 +49,16 @@ REPLAY_PARALLEL_MIN = 2
 20 intervals, 0.37 ms serial) already gain from both cores."""
 
 WORK = N_STATE + N_PARAM + N_OUT + N_STATE + N_OUT + N_TRACE
-"""Work space of one block of branches: a branch's state, parameter and output rows, then
+"""Work space of one thread's branches, reused by each (a work row per branch was 0.9 MB to
+zero for the DP's 630 cells): a branch's state, parameter and output rows, then
 simulate_row's scratch."""
 
-BLOCKS_PER_THREAD = 4
-"""Blocks of branches per thread in a parallel call; each block has one work space, reused
-by its branches (a work row per branch was 0.9 MB to zero for the DP's 630 cells)."""
+WORK_ROW = padded_row(WORK, 8)
+"""A thread's row of work space: WORK and at least one cache line of gap before the next
+thread's, so the two never write the same line (docs/speed.md)."""
+OBS_ROW = padded_row(N_OBS, 4)
+"""The same for a thread's observation row (float32)."""
+
 
 
 # --- replays ------------------------------------------------------------------------------
@@ -70,10 +74,15 @@ def _replay_serial(state, applied, plans, params, profile, tables, out, obs,  # 
 
 @njit(borrowed=True, parallel=True)
 def _replay_parallel(state, applied, command, plans, params, profile, tables,  # noqa: ANN001
-                     out, obs, states_out, outputs_out, applied_out, scratch):  # noqa: ANN001
-    for b in prange(state.shape[0]):  # each car's whole episode on one thread
-        _replay_row(state, applied, command, b, plans, params, profile, tables, out, obs,
-                    states_out, outputs_out, applied_out, scratch[b])
+                     out, obs, states_out, outputs_out, applied_out, scratch,  # noqa: ANN001
+                     threads, counter):  # noqa: ANN001
+    n = state.shape[0]
+    for _ in prange(threads):  # each car's whole episode on one thread, claimed one by one
+        b = claim(counter, 1, n)[0]
+        while b < n:
+            _replay_row(state, applied, command, b, plans, params, profile, tables, out, obs,
+                        states_out, outputs_out, applied_out, scratch[b])
+            b = claim(counter, 1, n)[0]
 
 
 @njit(borrowed=True)
@@ -109,7 +118,7 @@ def replay(state: np.ndarray, applied: np.ndarray, plans: np.ndarray, params: np
     if n >= REPLAY_PARALLEL_MIN:
         _replay_parallel(state, applied, np.zeros(n, np.int64), plans, params, profile, tables,
                          out, obs, states_out, outputs_out, applied_out,
-                         np.zeros((n, N_STATE + N_OUT + N_TRACE)))
+                         np.zeros((n, N_STATE + N_OUT + N_TRACE)), *workers())
     else:
         _replay_serial(state, applied, plans, params, profile, tables, out, obs, states_out,
                        outputs_out, applied_out)
@@ -149,12 +158,15 @@ def _branch_serial(states, index, levels, params, profile, tables, energy, peak,
 
 @njit(borrowed=True, parallel=True)
 def _branch_parallel(states, index, levels, params, profile, tables, energy,  # noqa: ANN001
-                     peak, after, applied, obs, work):  # noqa: ANN001
-    blocks = work.shape[0]
-    for blk in prange(blocks):  # interleaved rows: every thread gets early and late stages
-        for i in range(blk, levels.size, blocks):
-            _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
-                        after, applied, obs[blk], work[blk])
+                     peak, after, applied, obs, work, counter):  # noqa: ANN001
+    n = levels.size
+    for w in prange(work.shape[0]):  # one worker per thread, its own work space
+        first, last = claim(counter, CHUNK_ROWS, n)
+        while first < n:
+            for i in range(first, last):
+                _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
+                            after, applied, obs[w, :N_OBS], work[w, :WORK])
+            first, last = claim(counter, CHUNK_ROWS, n)
 
 
 def branch(states: np.ndarray, index: np.ndarray, levels: np.ndarray, params: np.ndarray,
@@ -179,10 +191,10 @@ def branch(states: np.ndarray, index: np.ndarray, levels: np.ndarray, params: np
     energy, peak = np.empty(n), np.empty(n)
     after = np.empty((n if keep else 0, N_STATE))
     if n >= PARALLEL_MIN_BATCH:
-        blocks = min(n, BLOCKS_PER_THREAD * numba.get_num_threads())
+        threads, counter = workers()
         _branch_parallel(states, index, levels, params, profile, tables, energy, peak, after,
-                         np.zeros(n, np.int64), np.zeros((blocks, N_OBS), np.float32),
-                         np.zeros((blocks, WORK)))
+                         np.zeros(n, np.int64), np.zeros((threads, OBS_ROW), np.float32),
+                         np.zeros((threads, WORK_ROW)), counter)
     elif n:
         _branch_serial(states, index, levels, params, profile, tables, energy, peak, after)
     return energy, peak, after

@@ -24,7 +24,7 @@ PHYSICS_MODULES = ("regen_env/layout.py", "regen_env/components.py",
                    "regen_env/powertrain.py", "regen_env/wheel.py", "regen_env/body.py",
                    "regen_env/integrator.py", "regen_env/levels.py", "regen_env/readout.py",
                    "regen_env/kernel.py", "regen_env/start.py", "regen_env/jit.py",
-                   "regen_env/batched.py",
+                   "regen_env/batched.py", "regen_env/schedule.py",
                    "dp_expert/dp.py",
                    "regen_env/profiles/families.py", "regen_env/profiles/draw.py")
 """The modules (relative to the packages' parent) whose compiled functions call each other,

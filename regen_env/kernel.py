@@ -103,6 +103,7 @@ from regen_env.powertrain import (  # noqa: F401  (re-exported)
     wheel_torque_limits,
 )
 from regen_env.readout import kinetic_energies, ledger_row, ledgers, observe, observe_row  # noqa: F401
+from regen_env.schedule import CHUNK_ROWS, claim, workers
 from regen_env.start import start_row, start_rows  # noqa: F401  (re-exported)
 from regen_env.wheel import (  # noqa: F401  (re-exported)
     _spin_residual,
@@ -313,12 +314,17 @@ def _simulate_serial(state, applied, command, params, profile, tables, out, obs,
 
 @njit(borrowed=True, parallel=True)
 def _simulate_parallel(state, applied, command, params, profile, tables, out, obs,  # noqa: ANN001
-                       trace, trace_len, scratch):  # noqa: ANN001
+                       trace, trace_len, scratch, threads, counter):  # noqa: ANN001
     # Borrowed (no reference counts): each car's row views would otherwise count references
     # on the batch arrays' shared counters from both threads at once.
-    for b in prange(state.shape[0]):  # the same row function: one physics, two schedules
-        simulate_row(state[b], applied, command, b, params[b], profile[b], tables, out[b],
-                     obs[b], trace, trace_len, scratch[b])
+    n = state.shape[0]
+    for _ in prange(threads):  # one worker per thread, claiming chunks of cars
+        first, last = claim(counter, CHUNK_ROWS, n)
+        while first < n:
+            for b in range(first, last):  # the same row function: one physics, two schedules
+                simulate_row(state[b], applied, command, b, params[b], profile[b], tables,
+                             out[b], obs[b], trace, trace_len, scratch[b])
+            first, last = claim(counter, CHUNK_ROWS, n)
 
 
 PARALLEL_MIN_BATCH = 64
@@ -334,7 +340,7 @@ def simulate(state: np.ndarray, applied: np.ndarray, command: np.ndarray, params
     if state.shape[0] >= PARALLEL_MIN_BATCH:
         scratch = np.zeros((state.shape[0], N_STATE + N_OUT + N_TRACE))
         _simulate_parallel(state, applied, command, params, profile, tables, out, obs, trace,
-                           trace_len, scratch)
+                           trace_len, scratch, *workers())
     else:
         _simulate_serial(state, applied, command, params, profile, tables, out, obs, trace,
                          trace_len)
