@@ -16,6 +16,7 @@ FIGURES = {
     "regen_vec_paper1_steps_per_s": 5.1e5, "vec_paper1_ratio": 0.0911,
     "regen_vec_random_steps_per_s": 1.5e5, "vec_random_ratio": 0.0268,
     "regen_vec_mixture_steps_per_s": 1.4e5, "vec_mixture_ratio": 0.025,
+    "threads": 2.0, "vec_thread_speedup": 1.456,
     "regen_ppo_steps_per_s": 9.4e3, "cartpole_ppo_steps_per_s": 2.1e4, "ppo_ratio": 0.45,
     "dp_paper_s": 2.1e-3, "dp_paper_iterations": 1.0, "episode_s": 2.3e-4,
     "dp_paper_ratio": 9.13, "dp_free_s": 4.2e-2, "dp_free_ratio": 182.6,
@@ -33,12 +34,14 @@ def test_markdown_table_has_every_figure_with_its_goal() -> None:
     table = format_markdown(FIGURES, 256).splitlines()
     assert table[0] == "| figure | regen | reference | ratio | goal |"
     rows = [line.split(" | ") for line in table[2:]]
-    assert len(rows) == 15 and all(len(row) == 5 for row in rows)
+    assert len(rows) == 16 and all(len(row) == 5 for row in rows)
     by_figure = {row[0].removeprefix("| "): row[1:] for row in rows}
     single = by_figure["single env step, `gymnasium.make`, paper profile 1 (median)"]
     assert single == ["11.0 µs", "CartPole 5.5 µs", "2.00×", "≤ 2.0×: met |"]
     random_vec = by_figure["native vector env, 256 envs, `profile=\"random\"`"]
     assert random_vec[2:] == ["0.027×", "≥ 0.10×: **not met** |"]
+    threads = by_figure["— the vector env on paper profile 1, 2 threads ÷ one thread"]
+    assert threads[:3] == ["1.46×", "", ""]
     dp = by_figure["DP solve, 225 levels × 20 intervals, D = 3"]
     assert dp == ["2.1 ms (1 round)", "one env episode 0.23 ms", "9.1 episodes",
                   "≤ 5 episodes: **not met** |"]
@@ -55,6 +58,7 @@ def test_text_table_reads_the_same_figures() -> None:
     assert "(0.027x; goal >= 0.10x: NOT met)" in text
     assert "129 MB peak, 37.00 ns (not growing; goal < 200 MB: met)" in text
     assert "D = 3: 6.1 ms = 555 steps" in text
+    assert "2 threads 1.46x the steps per second of one" in text
     assert "its cells alone (every reachable one, one kernel call) 1.3 ms = 5.7 episodes" in text
 
 

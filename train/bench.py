@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 import regen_env
@@ -148,6 +149,25 @@ def paired_vector_rates(venv: Any, actions: np.ndarray, n_steps: int, ref: Any,
                          lambda: _chunk_rate(ref, ref_actions, ref_steps), pairs)
     return (float(np.median(rates[:, 0])), float(np.median(rates[:, 1])),
             float(np.median(rates[:, 0] / rates[:, 1])))
+
+
+def thread_speedup(venv: Any, actions: np.ndarray, n_steps: int, pairs: int = 7) -> float:
+    """Steps per second of ``venv`` on all of numba's threads over one thread.
+
+    The median of alternating pairs: what the cores add to the vector env's kernel in this
+    run. CartPole's vector env, the reference of the ratios, is NumPy on one core; on this
+    project's 2-core VM the second core added 1.4-1.5x on some days (docs/speed.md).
+    """
+    threads = numba.get_num_threads()
+
+    def rate(n: int) -> float:
+        numba.set_num_threads(n)
+        try:
+            return _chunk_rate(venv, actions, n_steps)
+        finally:
+            numba.set_num_threads(threads)
+    rates = _alternating(lambda: rate(threads), lambda: rate(1), pairs)
+    return float(np.median(rates[:, 0] / rates[:, 1]))
 
 
 def first_step_s(cold: bool) -> float:
@@ -327,6 +347,10 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
         res[f"regen_vec_{name}_steps_per_s"] = rate
         res[f"vec_{name}_ratio"] = ratio
         cart_rates.append(cart_rate)
+        if name == "paper1":
+            res["threads"] = float(numba.get_num_threads())
+            res["vec_thread_speedup"] = thread_speedup(venv, np.full(num_envs, 60, np.int64),
+                                                       n_vec_steps // 2)
     res["cartpole_vec_steps_per_s"] = float(np.median(cart_rates))
     res |= run_dp_bench()
     res["cartpole_ppo_steps_per_s"] = ppo_steps_per_s("CartPole-v1")

@@ -55,6 +55,8 @@ def format_bench(res: dict[str, float], num_envs: int) -> str:
         f"({res['vec_paper1_ratio']:.3f}x; {goal(res, 'vec_paper1_ratio')}), random profiles "
         f"{res['regen_vec_random_steps_per_s']:.3g} steps/s ({res['vec_random_ratio']:.3f}x; "
         f"{goal(res, 'vec_random_ratio')})",
+        f"vector, threads   : {res['threads']:.0f} threads {res['vec_thread_speedup']:.2f}x "
+        f"the steps per second of one (paper profile; CartPole's vector env uses one core)",
         f"single env, random: {res['regen_random_step_reset_us']:.1f} us per step, resets "
         f"included, CartPole {res['cartpole_step_reset_us']:.1f} us -> "
         f"{res['single_random_ratio']:.2f}x CartPole ({goal(res, 'single_random_ratio')})",
@@ -111,6 +113,9 @@ def format_markdown(res: dict[str, float], num_envs: int) -> str:
            f"{r[f'vec_{key}_ratio']:.3f}×", goal(r, f"vec_{key}_ratio", True))
           for key, what in (("paper1", "paper profile 1"), ("random", "`profile=\"random\"`"),
                             ("mixture", f"all {len(ALL_FAMILIES)} families mixed"))),
+        (f"— the vector env on paper profile 1, {r['threads']:.0f} threads ÷ one thread",
+         f"{r['vec_thread_speedup']:.2f}×", "", "",
+         "what the cores add; CartPole's vector env runs on one"),
         ("PPO `learn` (MaskablePPO, 32 cars, random profiles; `regen ppo`'s settings)",
          f"{r['regen_ppo_steps_per_s']:.2g} env steps/s",
          f"SB3 PPO on 32 CartPoles {r['cartpole_ppo_steps_per_s']:.2g}", f"{r['ppo_ratio']:.2f}×",
