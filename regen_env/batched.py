@@ -60,7 +60,6 @@ OBS_ROW = padded_row(N_OBS, 4)
 """The same for a thread's observation row (float32)."""
 
 
-
 # --- replays ------------------------------------------------------------------------------
 @njit()
 def _replay_serial(state, applied, plans, params, profile, tables, out, obs,  # noqa: ANN001
@@ -131,7 +130,7 @@ def _branch_row(i, states, index, levels, params, profile, tables, energy, peak,
                 after, applied, obs, work):  # noqa: ANN001
     """Branch i: level ``levels[i]`` for one interval from ``states[index[i]]``.
 
-    ``obs`` and ``work``: its block's observation row and work space (each branch starts
+    ``obs`` and ``work``: its thread's observation row and work space (each branch starts
     by copying its state and the parameter row into ``work``).
     """
     st, prm = work[:N_STATE], work[N_STATE:N_STATE + N_PARAM]
