@@ -23,9 +23,9 @@ from regen_env.jit import njit
 
 CHUNK_ROWS = 8
 """Rows a worker claims at a time, for rows of one interval (vector steps, DP cells).
-Measured on 256 cars (docs/speed.md): 8 and 16 balance the threads; one row at a time is
-slower than the static split (neighbouring rows written from both threads share cache
-lines), 32 leaves too few chunks to balance."""
+Measured on 256 cars (docs/speed.md): 8 and 16 balanced the threads alike; one row at a
+time was slower than the static split in one run (neighbouring rows, written from both
+threads, share cache lines); 32 gained nothing in a run where 8 and 16 gained 20 %."""
 
 
 @intrinsic
