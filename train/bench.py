@@ -156,7 +156,7 @@ def thread_speedup(venv: Any, actions: np.ndarray, n_steps: int, pairs: int = 7)
 
     The median of alternating pairs: what the cores add to the vector env's kernel in this
     run. CartPole's vector env, the reference of the ratios, is NumPy on one core; on this
-    project's 2-core VM the second core added 1.4-1.5x on some days (docs/speed.md).
+    project's 2-core VM the second core added 1.3-1.7x (docs/speed.md).
     """
     threads = numba.get_num_threads()
 
@@ -337,20 +337,20 @@ def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
     cart_vec = gym.make_vec("CartPole-v1", num_envs=num_envs,
                             vectorization_mode="vector_entry_point")
     mixture = {"random": {"families": list(ALL_FAMILIES)}}
+    level_60 = np.full(num_envs, 60, np.int64)
     cart_rates = []
     for name, profile in (("paper1", 1), ("random", "random"), ("mixture", mixture)):
         venv = gym.make_vec(regen_env.ENV_ID, num_envs=num_envs,
                             vectorization_mode="vector_entry_point", profile=profile)
         rate, cart_rate, ratio = paired_vector_rates(
-            venv, np.full(num_envs, 60, np.int64), n_vec_steps // 2, cart_vec,
+            venv, level_60, n_vec_steps // 2, cart_vec,
             np.zeros(num_envs, np.int64), n_vec_steps * 2)
         res[f"regen_vec_{name}_steps_per_s"] = rate
         res[f"vec_{name}_ratio"] = ratio
         cart_rates.append(cart_rate)
         if name == "paper1":
             res["threads"] = float(numba.get_num_threads())
-            res["vec_thread_speedup"] = thread_speedup(venv, np.full(num_envs, 60, np.int64),
-                                                       n_vec_steps // 2)
+            res["vec_thread_speedup"] = thread_speedup(venv, level_60, n_vec_steps // 2)
     res["cartpole_vec_steps_per_s"] = float(np.median(cart_rates))
     res |= run_dp_bench()
     res["cartpole_ppo_steps_per_s"] = ppo_steps_per_s("CartPole-v1")

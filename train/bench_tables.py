@@ -35,7 +35,8 @@ def goal(res: dict[str, float], key: str, markdown: bool = False) -> str:
     met = goal_met(res, key)
     if markdown:
         op = {"<=": "≤", ">=": "≥"}.get(op, op)
-        return f"{op} {shown.replace('x', '×')}: {'met' if met else '**not met**'}"
+        shown = shown.removesuffix("x") + "×" if shown.endswith("x") else shown  # the ratios
+        return f"{op} {shown}: {'met' if met else '**not met**'}"
     return f"goal {op} {shown}: {'met' if met else 'NOT met'}"
 
 
