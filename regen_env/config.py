@@ -9,7 +9,7 @@ dotted parameter path::
 
     cfg = EnvConfig(max_level_step=None, params={"vehicle.mass_kg": 1800})
     env = gymnasium.make("regen_env/RegenBraking-v0", **cfg.to_dict())
-    assert EnvConfig.from_dict(env.spec.kwargs) == cfg
+    assert EnvConfig.from_dict(env.spec.kwargs) == cfg  # (without a render_mode passed)
 """
 
 from __future__ import annotations

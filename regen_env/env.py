@@ -83,6 +83,20 @@ def check_options(options: dict[str, Any] | None, known: tuple[str, ...]) -> dic
     return options
 
 
+def initial_level(model: VehicleModel, options: dict[str, Any]) -> int:
+    """The level a reset starts at: ``options["initial_level"]``, else 0.
+
+    Raises:
+        ValueError: for a non-integer level or one outside ``[0, n_levels - 1]``.
+    """
+    if "initial_level" not in options:
+        return 0
+    try:
+        return model.check_level(options["initial_level"])
+    except ValueError as exc:
+        raise ValueError(f"options: initial_level {str(exc)[len('level: '):]}") from None
+
+
 def box_to_level(value: float, n_levels: int) -> int:
     """Level of a Box action in [-1, 1]: linear, rounded; values outside are clipped.
 
@@ -237,6 +251,7 @@ class RegenBrakingEnv(gym.Env):
         """Start an episode (options: ``profile``, ``initial_level``)."""
         super().reset(seed=seed)
         options = check_options(options, RESET_OPTIONS)
+        level = initial_level(self.model, options)
         if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)
@@ -245,12 +260,7 @@ class RegenBrakingEnv(gym.Env):
         n = self.profile.t_s.size
         if self._batch is None or self._batch.profile.shape[2] < n:
             self._batch = self.model.new_batch(1, max(n, 16))
-        try:
-            self.model.load(self._batch, 0, self.profile, options.get("initial_level", 0))
-        except ValueError as exc:
-            if "initial_level" in options and str(exc).startswith("level:"):
-                raise ValueError(f"options: initial_level {str(exc)[len('level: '):]}") from None
-            raise
+        self.model.load(self._batch, 0, self.profile, level)
         self.model.observe(self._batch)
         if self._trace is not None:
             self._trace.length[:] = 0

@@ -154,7 +154,7 @@ class VehicleModel:
         K.start_row(batch.state[b], batch.params[b], self.base_row, batch.profile[b],
                     profile.t_s, profile.pedal_mm, steer, mu_pts, conditions[0])
         batch.out[b] = 0.0
-        batch.applied[b] = self._check_level(level)
+        batch.applied[b] = self.check_level(level)
 
     def load_drawn(self, batch: Batch, rows: np.ndarray, drawn: DrawnRows) -> None:
         """Put car ``rows[j]`` at the start of ``drawn``'s row j, at level 0 (one compiled call).
@@ -222,7 +222,13 @@ class VehicleModel:
         self.observe(batch)
         return batch
 
-    def _check_level(self, level: int) -> int:
+    def check_level(self, level: int) -> int:
+        """``level`` as an int, if it is one of this model's levels.
+
+        Raises:
+            ValueError: ("level: ...") for a non-integer, a bool, or a level outside
+                ``[0, n_levels - 1]``.
+        """
         if type(level) is int and 0 <= level < self.n_levels:  # the usual case, at every load
             return level
         if isinstance(level, bool | np.bool_) or not isinstance(level, numbers.Integral):

@@ -31,16 +31,24 @@ MASKED_ENV_NAME = "regen_env_masked"
 """The name :func:`register_masked_env` registers with Ray's env registry."""
 
 
-class MaskedObservation(gym.ObservationWrapper):
+class MaskedObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """The observation as ``{"observations": obs, "action_mask": mask}`` (mask 0/1 float).
 
     The mask is the env's ``action_masks()`` after the step (the levels the next step can
     reach), the layout RLlib's ``ActionMaskingTorchRLModule`` expects.
+
+    Raises:
+        ValueError: for an env whose actions are not discrete levels (``action_type="box"``
+            has no levels to mask).
     """
 
     def __init__(self, env: gym.Env):
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise ValueError(f"MaskedObservation: masks need discrete levels "
+                             f"(action_type='discrete'), got {env.action_space}")
+        gym.utils.RecordConstructorArgs.__init__(self)
         super().__init__(env)
-        n = int(env.action_space.n)  # type: ignore[attr-defined]
+        n = int(env.action_space.n)
         self.observation_space = gym.spaces.Dict({
             "action_mask": gym.spaces.Box(0.0, 1.0, (n,), np.float32),
             "observations": env.observation_space})

@@ -54,11 +54,24 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._t_start = time.time()
 
     def reset(self) -> np.ndarray:
-        """Reset every car; seeds from ``seed()`` (or the constructor) are used once."""
+        """Reset every car, with the seeds and options SB3 set, each used once.
+
+        Seeds come from ``seed()`` (or the constructor), options from ``set_options()``,
+        as SB3's ``DummyVecEnv`` uses them.
+
+        Raises:
+            ValueError: for options that differ between cars (the batched env resets all
+                cars with one options dict), or that the env refuses.
+        """
         seed = self._seeds[0] if any(s is not None for s in self._seeds) else self._seed
-        obs, _ = self.venv.reset(seed=seed)
+        options = [dict(o) for o in self._options]
+        if any(o != options[0] for o in options):
+            raise ValueError("set_options: the batched env takes one options dict for every "
+                             "car; got different ones")
+        obs, _ = self.venv.reset(seed=seed, options=options[0] or None)
         self._seed = None
         self._reset_seeds()
+        self._reset_options()
         self._returns[:] = 0.0
         self._battery_kj[:] = 0.0
         self._lengths[:] = 0

@@ -7,9 +7,13 @@ reward 0, no flags) or ``SAME_STEP`` (the ended sub-env is reset within the step
 observation and info are in ``infos["final_obs"]`` and ``infos["final_info"]``); reset and
 step infos in Gymnasium's layout (one array per key with a ``_key`` mask,
 :mod:`regen_env.vector_info`), equal to ``SyncVectorEnv``'s over the single env; a seed
-list must have ``num_envs`` entries; ``step()`` before ``reset()`` raises. Gymnasium's
+sequence must have ``num_envs`` entries; ``step()`` before ``reset()`` raises. Gymnasium's
 ``make_vec`` refuses ``vector_kwargs`` for a vector entry point: pass ``autoreset_mode`` as
-a keyword argument. For stable-baselines3 use :class:`regen_env.sb3.RegenBrakingSB3VecEnv`.
+a keyword argument. ``max_episode_steps`` truncates each sub-env as Gymnasium's
+``TimeLimit`` truncates the single env. The native env does not render: a ``render_mode``
+is refused, naming ``vectorization_mode="sync"``, which renders every sub-env. Copies and
+pickles keep each sub-env's generator. For stable-baselines3 use
+:class:`regen_env.sb3.RegenBrakingSB3VecEnv`.
 """
 
 from __future__ import annotations
@@ -25,7 +29,13 @@ from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
-from regen_env.env import box_to_level, check_options, observation_bounds
+from regen_env.env import (
+    RESET_OPTIONS,
+    box_to_level,
+    check_options,
+    initial_level,
+    observation_bounds,
+)
 from regen_env.info import empty_interval, info_dict
 from regen_env.levels import feasible_levels
 from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
@@ -38,6 +48,21 @@ draws widen it to what they need (``_fit``). A fixed profile's buffer is as wide
 profile. Each car's rows are only as wide as its profiles, so the cars' profiles stay in
 cache (a buffer of 512 points made a step on paper profile 1, 2 points, 10 % slower, and
 its reset bursts copied 4 MB)."""
+
+
+def _is_seed(seed: Any) -> bool:
+    """An integer >= 0 (not a bool): what ``np.random.default_rng`` takes as a seed."""
+    return (isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+            and int(seed) >= 0)
+
+
+def _check_max_steps(value: int | None) -> int | None:
+    """``max_episode_steps``: None or an integer >= 1."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"max_episode_steps: must be None or an integer >= 1, got {value!r}")
+    return int(value)
 
 
 class RowProfiles(Sequence[Profile | None]):
@@ -96,10 +121,21 @@ class RegenBrakingVectorEnv(VectorEnv):
                  params: dict | None = None,
                  action_type: str = EnvConfig.action_type,
                  reward_scale: float = EnvConfig.reward_scale,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP) -> None:
-        """Build the model, spaces and batch; see ``RegenBrakingEnv`` for the arguments."""
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 max_episode_steps: int | None = None, render_mode: str | None = None) -> None:
+        """Build the model, spaces and batch; see ``RegenBrakingEnv`` for the arguments.
+
+        ``max_episode_steps`` and ``render_mode`` are the ones ``gymnasium.make_vec`` passes
+        on (module doc).
+        """
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode: the native vector env does not render, got "
+                             f"{render_mode!r}; gymnasium.make_vec(..., vectorization_mode="
+                             f"'sync') renders every sub-env")
+        self.render_mode = None
+        self.max_episode_steps = _check_max_steps(max_episode_steps)
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
         by_name = {m.name.lower(): m for m in modes} | {m.value: m for m in modes}
         mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else by_name.get(
@@ -128,6 +164,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         self._batch = self.model.new_batch(num_envs, width)
         self._seed_rows([np.random.default_rng() for _ in range(num_envs)])
         self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)  # steps since each car's reset
         self._started = False
         self.profiles = RowProfiles(num_envs)
         """Each sub-env's current profile (None before the first reset)."""
@@ -136,6 +173,17 @@ class RegenBrakingVectorEnv(VectorEnv):
         """Give each sub-env its generator (and the compiled draw their addresses)."""
         self._rngs = rngs
         self._pointers = np.stack([generator_pointers(rng) for rng in rngs])
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The env without its generators' addresses (``copy``, ``pickle``)."""
+        state = self.__dict__.copy()
+        del state["_pointers"]  # a copy's draws must advance its own generators
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """The env again, its generators' addresses read from the copied generators."""
+        self.__dict__.update(state)
+        self._seed_rows(self._rngs)
 
     def _fit(self, n_points: int) -> None:
         """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
@@ -152,6 +200,7 @@ class RegenBrakingVectorEnv(VectorEnv):
     # --- shared with the SB3 adapter ------------------------------------------------------
     def load_rows(self, rows: np.ndarray | range) -> None:
         """Start a new episode in the given sub-envs (new random profile if random)."""
+        self._elapsed[rows] = 0
         source = self._source
         if isinstance(source, Profile):
             self._fit(source.t_s.size)
@@ -207,6 +256,9 @@ class RegenBrakingVectorEnv(VectorEnv):
         terminated = out[:, K.O_STOPPED] > 0.0
         truncated = (out[:, K.O_TRUNC] > 0.0) & ~terminated
         rewards = out[:, K.O_BATT] * self.config.reward_per_j
+        if self.max_episode_steps is not None:
+            self._elapsed += 1 if frozen is None else ~frozen  # a frozen row was just reset
+            truncated |= self._elapsed >= self.max_episode_steps  # as TimeLimit: both can hold
         if frozen is not None:
             terminated &= ~frozen
             truncated &= ~frozen
@@ -233,28 +285,45 @@ class RegenBrakingVectorEnv(VectorEnv):
     # --- Gymnasium VectorEnv API ---------------------------------------------------------------
     def reset(self, *, seed: int | list[int] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Reset every sub-env (``options["profile"]`` switches the profile of all).
+        """Reset every sub-env; ``options`` as the single env's, applied to every sub-env.
+
+        ``options["profile"]`` switches the profile of all; ``options["initial_level"]``
+        starts all at that level (autoresets start at 0, as ``SyncVectorEnv``'s do).
 
         Raises:
-            ValueError: for a seed list whose length is not ``num_envs``, or an unknown
-                option.
+            ValueError: for a seed that is not None, an integer >= 0 or a sequence of
+                ``num_envs`` of them (or None), or an unknown or invalid option.
         """
-        options = check_options(options, ("profile",))
+        options = check_options(options, RESET_OPTIONS)
+        level = initial_level(self.model, options)
         if seed is not None:
-            seeds = seed if isinstance(seed, list) else [seed + i for i in range(self.num_envs)]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed: a list of {self.num_envs} seeds (one per sub-env), "
-                                 f"got {len(seeds)}")
-            self._seed_rows([np.random.default_rng(s) for s in seeds])
+            self._seed_rows([np.random.default_rng(s) for s in self._seeds(seed)])
         if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)
         self.load_rows(range(self.num_envs))
+        self._batch.applied[:] = level
         self._autoreset[:] = False
         self._started = True
         self.model.observe(self._batch)
         every = np.ones(self.num_envs, dtype=bool)
         return self.observations, masked(self.batch_info(every), every)
+
+    def _seeds(self, seed: Any) -> list[int | None]:
+        """One seed per sub-env: ``seed + i`` for an integer, else the sequence's entries."""
+        if _is_seed(seed):
+            return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
+            raise ValueError(f"seed: must be None, an integer >= 0 or a sequence of "
+                             f"{self.num_envs} of them, got {seed!r}")
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed: a sequence of {self.num_envs} seeds (one per sub-env), "
+                             f"got {len(seeds)}")
+        bad = [s for s in seeds if s is not None and not _is_seed(s)]
+        if bad:
+            raise ValueError(f"seed: each entry must be None or an integer >= 0, got {bad[0]!r}")
+        return [None if s is None else int(s) for s in seeds]
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance all sub-envs one control interval (``autoreset_mode``, module doc).

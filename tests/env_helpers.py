@@ -60,3 +60,17 @@ def _random_episode(env: RegenBrakingEnv, rng: np.random.Generator, max_steps: i
 def _band(center: int, d: int, n: int = N_LEVELS) -> np.ndarray:
     """The levels within d of center: the mask a rate limit D = d gives."""
     return np.abs(np.arange(n) - center) <= d
+
+
+def same_vector_infos(ours: dict, theirs: dict, where: str) -> None:
+    """Exact equality of two vector infos: keys, `_key` masks, values and dtypes."""
+    assert set(ours) == set(theirs), f"{where}: keys {sorted(set(ours) ^ set(theirs))}"
+    for key, value in theirs.items():
+        if isinstance(value, dict):
+            same_vector_infos(ours[key], value, f"{where}.{key}")
+        elif key == "final_obs":
+            for a, b in zip(ours[key], value, strict=True):
+                assert (a is None and b is None) or np.array_equal(a, b), where
+        else:
+            np.testing.assert_array_equal(ours[key], value, err_msg=f"{where}.{key}")
+            assert np.asarray(ours[key]).dtype == np.asarray(value).dtype, f"{where}.{key}"

@@ -125,10 +125,11 @@ def test_vector_reset_checks_its_options_and_seeds() -> None:
     from regen_env.vector_env import RegenBrakingVectorEnv
 
     venv = RegenBrakingVectorEnv(num_envs=3)
-    with pytest.raises(ValueError, match=_re("unknown key(s) 'initial_level'; known: profile")):
-        venv.reset(options={"initial_level": 2})
-    for seeds in ([1, 2], [1, 2, 3, 4]):
-        with pytest.raises(ValueError, match="seed: a list of 3 seeds"):
+    for options, names in ENV_ROWS:  # the single env's options, the same messages
+        with pytest.raises(ValueError, match=f"options: {_re(names)}"):
+            venv.reset(options=options)
+    for seeds in ([1, 2], (1, 2, 3, 4)):
+        with pytest.raises(ValueError, match="seed: a sequence of 3 seeds"):
             venv.reset(seed=seeds)
     venv.reset(seed=[1, 2, 3])
 

@@ -39,3 +39,18 @@ def test_masked_ppo_trains_in_remote_runners_and_never_samples_a_blocked_level()
 def test_plain_ppo_builds_the_env_from_its_module_qualified_id() -> None:
     (only,) = _run("--plain", "--iterations", "1")
     assert only["env_steps"] == 400 and only["episodes"] > 0
+
+
+@pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
+def test_masked_observation_passes_gymnasiums_checker_and_refuses_box_actions() -> None:
+    # the wrapper itself needs no Ray: checked here with the project's Gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    from regen_env.rllib import masked_env
+
+    env = masked_env({"profile": 1})
+    check_env(env, skip_render_check=True)  # it must be re-creatable from its spec
+    obs, _ = env.reset(seed=0)
+    assert obs["action_mask"].sum() == 4  # level 0 and the 3 above it under D = 3
+    with pytest.raises(ValueError, match="MaskedObservation: masks need discrete levels"):
+        masked_env({"action_type": "box"})

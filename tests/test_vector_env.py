@@ -12,6 +12,7 @@ from env_helpers import (
     TOP,
     _assert_same,
     _band,
+    same_vector_infos,
 )
 
 from regen_env import ENV_ID
@@ -219,19 +220,6 @@ def test_vector_action_masks_match_single_envs():
 
 
 
-def _same_infos(ours: dict, theirs: dict, where: str) -> None:
-    assert set(ours) == set(theirs), f"{where}: keys {sorted(set(ours) ^ set(theirs))}"
-    for key, value in theirs.items():
-        if isinstance(value, dict):
-            _same_infos(ours[key], value, f"{where}.{key}")
-        elif key == "final_obs":
-            for a, b in zip(ours[key], value, strict=True):
-                assert (a is None and b is None) or np.array_equal(a, b), where
-        else:
-            np.testing.assert_array_equal(ours[key], value, err_msg=f"{where}.{key}")
-            assert np.asarray(ours[key]).dtype == np.asarray(value).dtype, f"{where}.{key}"
-
-
 @pytest.mark.parametrize("mode", ["next_step", "same_step"])
 def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
     # Gymnasium's own vectorisation of the single env is the reference: the same
@@ -248,7 +236,7 @@ def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
     o1, i1 = ours.reset(seed=4)
     o2, i2 = theirs.reset(seed=4)
     np.testing.assert_array_equal(o1, o2)
-    _same_infos(i1, i2, "reset")
+    same_vector_infos(i1, i2, "reset")
     rng = np.random.default_rng(2)
     resets = 0
     for k in range(60):
@@ -257,7 +245,7 @@ def test_native_vector_env_equals_sync_vector_env(mode: str) -> None:
         for a, b, name in zip(r1[:4], r2[:4], ("obs", "reward", "terminated", "truncated"),
                               strict=True):
             np.testing.assert_array_equal(a, b, err_msg=f"step {k} {name}")
-        _same_infos(r1[4], r2[4], f"step {k}")
+        same_vector_infos(r1[4], r2[4], f"step {k}")
         resets += int(np.sum(r1[2] | r1[3]))
     assert resets >= 3
 
