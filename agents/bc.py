@@ -29,6 +29,7 @@ DAgger round, :func:`visited_states`), without one the dataset's off-path labels
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -123,16 +124,17 @@ class BCConfig:
         for name in ("epochs", "batch_size", "dagger_epochs"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"bc.{name}: must be >= 1, got {getattr(self, name)!r}")
-        if not self.learning_rate > 0:
-            raise ValueError(f"bc.learning_rate: must be > 0, got {self.learning_rate!r}")
+        if not 0 < self.learning_rate < math.inf:  # NaN fails every comparison
+            raise ValueError(f"bc.learning_rate: must be finite and > 0, "
+                             f"got {self.learning_rate!r}")
         for name in ("value_coef", "visited_weight", "seed", "off_path_weight",
                      "dagger_rounds"):
             value = getattr(self, name)
-            if value is not None and not value >= 0:
-                raise ValueError(f"bc.{name}: must be >= 0, got {value!r}")
-        if self.q_temperature_kj is not None and not self.q_temperature_kj > 0:
-            raise ValueError(f"bc.q_temperature_kj: must be > 0 or None (hard labels), "
-                             f"got {self.q_temperature_kj!r}")
+            if value is not None and not 0 <= value < math.inf:
+                raise ValueError(f"bc.{name}: must be finite and >= 0, got {value!r}")
+        if self.q_temperature_kj is not None and not 0 < self.q_temperature_kj < math.inf:
+            raise ValueError(f"bc.q_temperature_kj: must be finite and > 0 or None (hard "
+                             f"labels), got {self.q_temperature_kj!r}")
         if not 0 < self.gamma <= 1:
             raise ValueError(f"bc.gamma: must be in (0, 1], got {self.gamma!r}")
         if self.target_loss not in TARGET_LOSSES:

@@ -31,8 +31,13 @@ env config, was its keyword arguments)."""
 def save_policy(policy: MaskableActorCriticPolicy, directory: str | os.PathLike,
                 env: EnvConfig, config: PolicyConfig,
                 extra: dict[str, Any] | None = None) -> Path:
-    """Write ``policy.pt`` and ``policy.json`` into directory (both via rename)."""
+    """Write ``policy.pt`` and ``policy.json`` into directory (both via rename).
+
+    The old ``policy.json`` goes first: a writer killed between the two renames leaves
+    weights without metadata, which does not load, never new weights under old metadata.
+    """
     d = Path(directory)
+    (d / "policy.json").unlink(missing_ok=True)
     atomic_write(d / "policy.pt", lambda fh: torch.save(policy.state_dict(), fh))
     meta = {"format": "regen-policy", "version": POLICY_FORMAT_VERSION,
             "env": env.to_dict(), "observation_names": list(OBSERVATION_NAMES),
@@ -41,14 +46,32 @@ def save_policy(policy: MaskableActorCriticPolicy, directory: str | os.PathLike,
     return d
 
 
-def policy_config(meta: dict[str, Any]) -> PolicyConfig:
-    """The PolicyConfig stored in a checkpoint's metadata."""
-    return PolicyConfig(hidden=tuple(meta["policy"]["hidden"]),
-                        delta_actions=bool(meta["policy"]["delta_actions"]))
+def policy_config(meta: dict[str, Any], source: str = "policy") -> PolicyConfig:
+    """The PolicyConfig stored in a checkpoint's metadata.
+
+    Raises:
+        ValueError: naming ``source``, for a missing or malformed ``policy`` entry.
+    """
+    entry = meta.get("policy")
+    if not isinstance(entry, dict) or not isinstance(entry.get("hidden"), list) \
+            or not isinstance(entry.get("delta_actions"), bool):
+        raise ValueError(f"{source}: policy.json has no network layout (expected "
+                         f"\"policy\": {{\"hidden\": [...], \"delta_actions\": true|false}}, "
+                         f"got {entry!r:.80})")
+    try:
+        return PolicyConfig(hidden=tuple(entry["hidden"]), delta_actions=entry["delta_actions"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: policy.json's policy: {exc}") from None
 
 
 def checkpoint_env(meta: dict[str, Any], source: str = "policy") -> EnvConfig:
-    """The env a checkpoint was trained for (its ``policy.json``'s ``env``)."""
+    """The env a checkpoint was trained for (its ``policy.json``'s ``env``).
+
+    Raises:
+        ValueError: naming ``source``, for a missing or invalid ``env`` entry.
+    """
+    if "env" not in meta:
+        raise ValueError(f"{source}: policy.json has no env entry")
     return EnvConfig.from_dict(meta["env"], source=f"{source}: env")
 
 
@@ -70,6 +93,8 @@ def load_policy(directory: str | os.PathLike, env: EnvConfig | None = None
         meta = json.loads((d / "policy.json").read_text())
     except (OSError, ValueError) as exc:
         raise ValueError(f"policy {d}: no readable policy.json ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise ValueError(f"policy {d}: policy.json is not a JSON object")
     if meta.get("format") != "regen-policy" or meta.get("version") != POLICY_FORMAT_VERSION:
         raise ValueError(f"policy {d}: not a regen policy of version {POLICY_FORMAT_VERSION}")
     if meta.get("observation_names") != list(OBSERVATION_NAMES):
@@ -78,7 +103,7 @@ def load_policy(directory: str | os.PathLike, env: EnvConfig | None = None
     if env is not None and trained.diff(env, MODEL_FIELDS):
         raise ValueError(f"policy {d}: made for another env ("
                          f"{trained.describe_diff(env, MODEL_FIELDS)}: trained vs this env)")
-    config = policy_config(meta)
+    config = policy_config(meta, f"policy {d}")
     policy = make_policy(trained, config)
     pt = d / "policy.pt"
     if not pt.is_file():

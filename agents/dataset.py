@@ -309,7 +309,7 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
             arrays = {k: data[k] for k in ARRAY_KEYS}
     except Exception as exc:  # zip/format errors, missing arrays: not a complete dataset
         raise ValueError(f"dataset {p}: not a readable regen dataset ({exc})") from exc
-    if header.get("format") != "regen-demonstrations":
+    if not isinstance(header, dict) or header.get("format") != "regen-demonstrations":
         raise ValueError(f"dataset {p}: not a regen demonstrations file")
     if header.get("version") != FORMAT_VERSION:
         raise ValueError(f"dataset {p}: format version {header.get('version')}, this code "
@@ -318,9 +318,17 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
         raise ValueError(f"dataset {p}: recorded with another observation layout")
     if header.get("sha256") != _digest(arrays):
         raise ValueError(f"dataset {p}: checksum mismatch (incomplete or altered file)")
-    return Demonstrations(**arrays, env=EnvConfig.from_dict(header["env"], f"dataset {p}"),
-                          augment_per_stage=int(header["augment_per_stage"]),
-                          profile_seed=header.get("profile_seed"), path=str(p),
+    seed = header.get("profile_seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise ValueError(f"dataset {p}: header's profile_seed is not an integer (altered file)")
+    missing = [k for k in ("env", "augment_per_stage") if k not in header]
+    if missing or isinstance(header["augment_per_stage"], bool) \
+            or not isinstance(header["augment_per_stage"], int):
+        raise ValueError(f"dataset {p}: header without a valid "
+                         f"{', '.join(missing) or 'augment_per_stage'} (altered file)")
+    return Demonstrations(**arrays, env=EnvConfig.from_dict(header["env"], f"dataset {p}: env"),
+                          augment_per_stage=header["augment_per_stage"],
+                          profile_seed=seed, path=str(p),
                           extra_profiles=_extra_profiles(header, p))
 
 
@@ -332,6 +340,33 @@ def _extra_profiles(header: dict[str, Any], path: Path) -> tuple[Profile, ...]:
         raise ValueError(f"dataset {path}: extra_profiles: {exc}") from exc
 
 
+def check_minari_id(dataset_id: str) -> None:
+    """Refuse an id Minari would refuse, before the DP runs (``regen dataset --minari``).
+
+    Minari checks only when it writes, after the dataset is built, and leaves an empty
+    ``ID/data`` folder behind. Its rule: ``(NAMESPACE/)NAME-vVERSION``
+    (``minari.dataset.minari_dataset.DATASET_ID_RE``; without the version its
+    ``parse_dataset_id`` fails), and an existing dataset is never overwritten.
+
+    Raises:
+        ValueError: for an id that breaks the rule, one that exists, or no Minari.
+    """
+    try:
+        from minari.dataset.minari_dataset import DATASET_ID_RE
+        from minari.storage.datasets_root_dir import get_dataset_path
+    except ImportError as exc:
+        raise ValueError("minari: needs Minari: pip install 'regen-env[data]'") from exc
+    match = DATASET_ID_RE.fullmatch(dataset_id)
+    if match is None or match.group("version") is None:
+        raise ValueError(f"minari: {dataset_id!r} is not a Minari dataset id: "
+                         f"(NAMESPACE/)NAME-vVERSION, e.g. regen/dp-v0 (letters, digits, "
+                         f"- and _)")
+    path = get_dataset_path(dataset_id)
+    if path.exists():
+        raise ValueError(f"minari: dataset {dataset_id} already exists ({path}); Minari "
+                         f"never overwrites one: use another name or version")
+
+
 def export_minari(demos: Demonstrations, dataset_id: str) -> Any:
     """Write the demonstrations as a local Minari dataset (needs the ``data`` extra).
 
@@ -340,6 +375,7 @@ def export_minari(demos: Demonstrations, dataset_id: str) -> Any:
     and every episode's profile in the episode's ``options``, so
     ``env.reset(options=metadata["options"])`` replays the episode exactly.
     """
+    check_minari_id(dataset_id)
     import gymnasium as gym
     import minari
     from minari.data_collector import EpisodeBuffer

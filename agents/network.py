@@ -9,7 +9,8 @@ observations. Under a rate limit the policy acts on level changes (:class:`Actio
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Iterator
+import numbers
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,6 +57,24 @@ class PolicyConfig:
     """Hidden layer widths of the policy and value networks (separate, same widths)."""
     delta_actions: bool = True
     """Under a rate limit, act on level changes (ActionCoding) instead of levels."""
+
+    def __post_init__(self) -> None:
+        """Validate the layout here, so a bad one fails on load, not in torch after work."""
+        hidden = self.hidden
+        if isinstance(hidden, str | bytes) or not isinstance(hidden, Sequence) or not hidden \
+                or not all(_is_width(w) for w in hidden):
+            raise ValueError(f"policy.hidden: must be a non-empty list of integers >= 1 (the "
+                             f"hidden layers' widths), got {hidden!r}")
+        if not isinstance(self.delta_actions, bool):
+            raise ValueError(f"policy.delta_actions: must be true or false, "
+                             f"got {self.delta_actions!r}")
+        object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))  # hashable, JSON
+
+
+def _is_width(width: Any) -> bool:
+    """Whether ``width`` is a layer width: an integer >= 1 (a bool is not one)."""
+    return isinstance(width, numbers.Integral) and not isinstance(width, bool) \
+        and int(width) >= 1
 
 
 def policy_kwargs(config: PolicyConfig) -> dict[str, Any]:

@@ -14,6 +14,7 @@ and ``resume`` after an interruption.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +43,8 @@ class PPOConfig:
     """PPO fine-tuning hyperparameters (CleanRL-style: one documented field each)."""
 
     total_timesteps: int = 200_000
-    """Environment steps of fine-tuning, warm-up included."""
+    """Environment steps of fine-tuning, warm-up included, rounded up to whole rollouts of
+    ``n_envs * n_steps`` as SB3 does (the warm-up too): SB3 collects whole rollouts."""
     n_envs: int = 32
     """Cars simulated together (one kernel call per step)."""
     n_steps: int = 64
@@ -75,7 +77,8 @@ class PPOConfig:
     this fraction above it on the validation split's worst family (% of the DP): smaller
     gains were within the validation split's noise and did not hold on the test split."""
     checkpoint_every: int = 32768
-    """Steps between SB3 checkpoints (for ``resume``)."""
+    """Steps between SB3 checkpoints (for ``resume``), rounded down to a multiple of
+    ``n_envs`` (at least ``n_envs``): SB3's callbacks count vector steps."""
     seed: int = 0
     """Seed of the policy, PPO and the training profiles' generators."""
 
@@ -85,14 +88,34 @@ class PPOConfig:
                      "eval_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ppo.{name}: must be >= 1, got {getattr(self, name)!r}")
-        for name in ("learning_rate", "clip_range"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"ppo.{name}: must be > 0, got {getattr(self, name)!r}")
+        for name in ("learning_rate", "clip_range"):  # `> 0` alone lets infinity through
+            if not 0 < getattr(self, name) < math.inf:
+                raise ValueError(f"ppo.{name}: must be finite and > 0, "
+                                 f"got {getattr(self, name)!r}")
         for name in ("anchor_coef", "ent_coef", "value_warmup_steps", "seed"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"ppo.{name}: must be >= 0, got {getattr(self, name)!r}")
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ValueError(f"ppo.{name}: must be finite and >= 0, "
+                                 f"got {getattr(self, name)!r}")
+        if not math.isfinite(self.min_gain):  # negative is allowed: keep the final policy
+            raise ValueError(f"ppo.min_gain: must be finite, got {self.min_gain!r}")
+        if self.target_kl is not None and not 0 < self.target_kl < math.inf:
+            raise ValueError(f"ppo.target_kl: must be finite and > 0 or null (no early stop), "
+                             f"got {self.target_kl!r}")  # 0 would stop every update at once
         if not 0 < self.gamma <= 1:
             raise ValueError(f"ppo.gamma: must be in (0, 1], got {self.gamma!r}")
+        self._check_batch()
+
+    def _check_batch(self) -> None:
+        """Refuse a minibatch that does not split one rollout.
+
+        It needs >= 2 steps (SB3 normalises the advantages over it) and no more than the
+        rollout's ``n_envs * n_steps`` (SB3 would clip it).
+        """
+        rollout = self.n_envs * self.n_steps
+        if not 2 <= self.batch_size <= rollout:
+            raise ValueError(f"ppo.batch_size: must be in [2, ppo.n_envs x ppo.n_steps = "
+                             f"{self.n_envs} x {self.n_steps} = {rollout}], "
+                             f"got {self.batch_size}")
 
 
 def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from regen_env.levels import check_levels
 from regen_env.mappings import dataclass_kwargs
 from regen_env.model import VehicleModel
@@ -77,9 +79,13 @@ class EnvConfig:
         if not isinstance(self.params, Mapping):
             raise ValueError(f"params: must be a dict of dotted paths to values, "
                              f"got {self.params!r}")
-        object.__setattr__(self, "params", dict(self.params))
+        # NumPy numbers are accepted and stored as Python's: to_dict() must stay JSON
+        object.__setattr__(self, "params", {k: _plain(v) for k, v in self.params.items()})
         with_overrides(get_preset(self.preset), self.params)  # names a bad path or value
         check_levels(self.n_levels, self.max_level_step)
+        object.__setattr__(self, "n_levels", int(self.n_levels))
+        if self.max_level_step is not None:
+            object.__setattr__(self, "max_level_step", int(self.max_level_step))
         scale = self.reward_scale
         if isinstance(scale, bool) or not isinstance(scale, numbers.Real) or not (
                 math.isfinite(float(scale)) and scale > 0):
@@ -143,7 +149,10 @@ class EnvConfig:
         kwargs = dataclass_kwargs(cls, data, source)
         if isinstance(kwargs.get("params"), tuple):  # params is a mapping, not a list
             raise ValueError(f"{source}: params must be a mapping of dotted paths to values")
-        return cls(**kwargs)
+        try:
+            return cls(**kwargs)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
 
     def diff(self, other: EnvConfig, fields: tuple[str, ...] | None = None) -> list[str]:
         """The fields (and dotted parameter paths) whose values differ from ``other``'s.
@@ -170,6 +179,15 @@ class EnvConfig:
         mine, theirs = _flat(self), _flat(other)
         return "; ".join(f"{k}: {mine.get(k)!r} vs {theirs.get(k)!r}"
                          for k in self.diff(other, fields))
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value with NumPy scalars and arrays as Python numbers and lists."""
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return type(value)(_plain(v) for v in value)
+    return value
 
 
 def _flat(config: EnvConfig) -> dict[str, Any]:

@@ -223,7 +223,11 @@ class RegenBrakingEnv(gym.Env):
                  action_type: str = EnvConfig.action_type,
                  reward_scale: float = EnvConfig.reward_scale,
                  render_mode: str | None = None) -> None:
-        """Build the model and spaces; see the class docstring for the arguments."""
+        """Build the model and spaces; see the class docstring for the arguments.
+
+        An unknown keyword argument is Python's TypeError, not a ValueError: libraries
+        probe with one and catch that (TorchRL's ``GymEnv`` passes ``frameskip``).
+        """
         self.render_mode = check_render_mode(render_mode)
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
                                 action_type, reward_scale)

@@ -20,12 +20,14 @@ efficiency must lie in (0, 1]. Anything else raises ``ValueError`` naming the fi
 from __future__ import annotations
 
 import csv
+import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.params import MotorParams
 
 CSV_CORNER = "speed_rad_s\\torque_nm"
@@ -186,14 +188,20 @@ def _load_csv(p: Path) -> EfficiencyMap:
 
 
 def save_efficiency_map(emap: EfficiencyMap, path: str | os.PathLike) -> None:
-    """Write a map as CSV or NPZ (chosen by the extension)."""
+    """Write a map as CSV or NPZ (chosen by the extension), atomically.
+
+    A CSV cut at a line boundary would load as a smaller valid map, so it is written whole
+    or not at all (:func:`regen_env.atomic.atomic_write`).
+    """
     p = Path(path)
     if p.suffix.lower() == ".npz":
-        np.savez(p, speed_rad_s=emap.speed_rad_s, torque_nm=emap.torque_nm,
-                 efficiency=emap.efficiency)
+        atomic_write(p, lambda fh: np.savez(fh, speed_rad_s=emap.speed_rad_s,
+                                            torque_nm=emap.torque_nm,
+                                            efficiency=emap.efficiency))
         return
-    with p.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow([CSV_CORNER, *map(repr, emap.torque_nm.tolist())])
-        for w, row in zip(emap.speed_rad_s.tolist(), emap.efficiency.tolist(), strict=True):
-            writer.writerow([repr(w), *map(repr, row)])
+    text = io.StringIO(newline="")
+    writer = csv.writer(text)
+    writer.writerow([CSV_CORNER, *map(repr, emap.torque_nm.tolist())])
+    for w, row in zip(emap.speed_rad_s.tolist(), emap.efficiency.tolist(), strict=True):
+        writer.writerow([repr(w), *map(repr, row)])
+    atomic_write_text(p, text.getvalue())

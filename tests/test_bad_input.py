@@ -35,8 +35,8 @@ def files(tmp_path: Path) -> dict[str, Path]:
     out = {"random_bytes": tmp_path / "noise.json", "utf16": tmp_path / "wide.csv",
            "directory": tmp_path / "set.json", "a_file": tmp_path / "results.txt",
            "yaml_lots": tmp_path / "lots.yaml", "yaml_zero_epochs": tmp_path / "zero.yaml",
-           "yaml_no_seeds": tmp_path / "seeds.yaml",
-           "ok_profiles": tmp_path / "ok.json"}
+           "yaml_no_seeds": tmp_path / "seeds.yaml", "yaml_hidden": tmp_path / "hidden.yaml",
+           "yaml_tau_0": tmp_path / "tau.yaml", "ok_profiles": tmp_path / "ok.json"}
     out["random_bytes"].write_bytes(bytes(rng.integers(128, 256, 64, dtype=np.uint8)))
     out["utf16"].write_text("t_s,pedal_mm\n0,0\n1,10\n", encoding="utf-16")
     out["directory"].mkdir()
@@ -44,6 +44,8 @@ def files(tmp_path: Path) -> dict[str, Path]:
     out["yaml_lots"].write_text("dataset_episodes: lots\n")
     out["yaml_zero_epochs"].write_text("bc:\n  epochs: 0\n")
     out["yaml_no_seeds"].write_text("bc_seeds: []\n")
+    out["yaml_hidden"].write_text("policy:\n  hidden: [-4]\n")
+    out["yaml_tau_0"].write_text("bc_q_temperatures_kj: [0]\n")
     out["ok_profiles"].write_text('{"name": "p", "t_s": [0, 1], "pedal_mm": [0, 10]}')
     return out
 
@@ -63,10 +65,32 @@ CLI_ROWS = [
      "config.dataset_episodes: expected an integer, got 'lots'"),
     ("train --out {tmp}/t --config {yaml_zero_epochs}", "bc.epochs: must be >= 1, got 0"),
     ("train --out {tmp}/t --config {yaml_no_seeds}", "bc_seeds: need at least one entry"),
+    ("train --out {tmp}/t --config {yaml_hidden}",
+     "config.policy.hidden: must be a non-empty list of integers >= 1"),
+    ("train --out {tmp}/t --config {yaml_tau_0}",
+     "bc_q_temperatures_kj: each must be finite and > 0 or null"),
+    ("train --out {tmp}/t --config {random_bytes}", "noise.json: is not UTF-8"),
+    ("train --out {a_file}", "results.txt is an existing file"),
+    ("train --out {tmp}/t --max-level-step 3 --no-rate-limit",
+     "argument --no-rate-limit: not allowed with argument --max-level-step"),
+    ("reproduce --out {tmp}/o --param vehicle.mass_kg=1800 --param vehicle.mass_kg=1900",
+     "--param: vehicle.mass_kg given twice"),
+    ("sweep --grid vehicle.mass_kg=1500,1800 --param vehicle.mass_kg=1700 --out {tmp}/o",
+     "--grid: vehicle.mass_kg is also given with --param"),
+    ("sweep --grid vehicle.mass_kg=1500,1800 --agents= --out {tmp}/o", "agents: none given"),
+    ("dataset --out {directory} --episodes 1", "set.json is an existing directory"),
     ("dataset --out {tmp}/d.npz --episodes 0", "argument --episodes: must be >= 1, got 0"),
     ("dataset --out {tmp}/d.npz --episodes many", "argument --episodes: expected an integer"),
     ("dataset --out {tmp}/d.npz --workers 0", "argument --workers: must be >= 1"),
     ("bench --steps -1", "argument --steps: must be >= 1, got -1"),
+    ("bench --vec-steps 1", "argument --vec-steps: must be >= 2, got 1"),
+    ("bench --scaling --markdown", "--markdown: not with --scaling"),
+    ("bench --json {directory}", "set.json is an existing directory"),
+    ("bc --dataset {tmp}/d.npz --out {a_file}", "results.txt is an existing file"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --hard-labels --temperature-kj 0.5",
+     "--hard-labels: not with --temperature-kj"),
+    ("bc --dataset {tmp}/d.npz --out {tmp}/p --hard-labels --target-loss cross_entropy",
+     "--hard-labels: not with --target-loss"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs 0", "argument --epochs: must be >= 1"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --epochs -1", "argument --epochs: must be >= 1"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --dagger-epochs 0",
@@ -78,6 +102,7 @@ CLI_ROWS = [
     ("ppo --init {tmp}/p --out {tmp}/q --timesteps -5", "argument --timesteps: must be >= 1"),
     ("ppo --init {tmp}/p --out {tmp}/q --checkpoint-every 0",
      "argument --checkpoint-every: must be >= 1"),
+    ("ppo --init {tmp}/p --out {a_file}", "results.txt is an existing file"),
     ("profiles --out {tmp}/x.json --n 0", "argument --n: must be >= 1, got 0"),
     ("profiles --out {tmp}/x.json --seed -3", "argument --seed: must be >= 0, got -3"),
     ("reproduce --out {tmp}/r --param vehicle.mass_kg=1e30",
@@ -96,6 +121,52 @@ def test_cli_mistakes_exit_2_with_the_culprit_named(line: str, names: str, files
     assert "Traceback" not in err
     assert names in err, err
     assert not (tmp_path / "o").exists() and not (tmp_path / "t" / "dataset.npz").exists()
+
+
+@pytest.mark.parametrize(("dataset_id", "names"), [
+    ("bad id with spaces", "'bad id with spaces' is not a Minari dataset id"),
+    ("regen/dp", "'regen/dp' is not a Minari dataset id: (NAMESPACE/)NAME-vVERSION"),
+    ("regen/taken-v0", "dataset regen/taken-v0 already exists"),
+])
+def test_minari_id_is_checked_before_the_dataset_is_built(dataset_id: str, names: str,
+                                                          tmp_path, capsys,
+                                                          monkeypatch) -> None:
+    pytest.importorskip("minari")
+    root = tmp_path / "minari"
+    (root / "regen" / "taken-v0").mkdir(parents=True)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    rc, err = _cli(capsys, "dataset", "--out", str(tmp_path / "d.npz"), "--episodes", "1",
+                   "--minari", dataset_id)
+    assert rc == 2 and "Traceback" not in err
+    assert names in err, err
+    assert not (tmp_path / "d.npz").exists()  # refused before the DP ran
+    assert sorted(p.relative_to(root).as_posix() for p in root.rglob("*")) == [
+        "regen", "regen/taken-v0"]  # and no empty ID/data folder left behind
+
+
+def test_ppo_help_says_how_its_step_counts_are_rounded() -> None:
+    from agents.ppo import PPOConfig
+    from train.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    ppo = sub.choices["ppo"]  # type: ignore[index]
+    helps = {a.dest: " ".join((a.help or "").split()) for a in ppo._actions}
+    cfg = PPOConfig()
+    assert (f"rounded up to whole rollouts of n_envs x n_steps (PPOConfig: {cfg.n_envs} x "
+            f"{cfg.n_steps} = {cfg.n_envs * cfg.n_steps} steps), as SB3 does"
+            in helps["timesteps"])
+    assert (f"rounded down to a multiple of n_envs (PPOConfig: {cfg.n_envs})"
+            in helps["checkpoint_every"])
+
+
+def test_bench_refuses_counts_it_cannot_time_before_timing() -> None:
+    from train.bench import run_bench
+
+    for kwargs, names in (({"n_vec_steps": 1}, "n_vec_steps: must be an integer >= 2, got 1"),
+                          ({"n_steps": 0}, "n_steps: must be an integer >= 1, got 0"),
+                          ({"num_envs": 0}, "num_envs: must be an integer >= 1, got 0")):
+        with pytest.raises(ValueError, match=_re(names)):
+            run_bench(**kwargs, log=lambda _: None)
 
 
 def test_debug_shows_the_traceback(files, tmp_path, capsys) -> None:

@@ -196,3 +196,82 @@ def test_bc_seeds_default_to_three_under_a_rate_limit_and_one_without() -> None:
                             ).seeds == (4, 5)
     with pytest.raises(ValueError, match=r"bc_seeds: need at least one entry"):
         config_from_dict({"bc_seeds": []})
+
+
+# --- TrainConfig's YAML fields: checked on load, before any work ----------------------------
+INF, NAN = float("inf"), float("nan")
+TRAIN_ROWS = [
+    ({"policy": {"hidden": [-4]}}, "config.policy.hidden: must be a non-empty list of integers"),
+    ({"policy": {"hidden": []}}, "config.policy.hidden: must be a non-empty list"),
+    ({"policy": {"hidden": [128, 0]}}, "config.policy.hidden: must be a non-empty list"),
+    ({"bc": {"policy": {"hidden": [0]}}}, "config.bc.policy.hidden: must be a non-empty list"),
+    ({"bc": {"learning_rate": INF}}, "config.bc.learning_rate: must be finite and > 0, got inf"),
+    ({"bc": {"value_coef": INF}}, "config.bc.value_coef: must be finite and >= 0, got inf"),
+    ({"bc": {"visited_weight": INF}}, "config.bc.visited_weight: must be finite and >= 0"),
+    ({"bc": {"q_temperature_kj": INF}}, "config.bc.q_temperature_kj: must be finite and > 0"),
+    ({"ppo": {"learning_rate": INF}}, "ppo.learning_rate: must be finite and > 0, got inf"),
+    ({"ppo": {"clip_range": INF}}, "ppo.clip_range: must be finite and > 0, got inf"),
+    ({"ppo": {"ent_coef": INF}}, "ppo.ent_coef: must be finite and >= 0, got inf"),
+    ({"ppo": {"anchor_coef": INF}}, "ppo.anchor_coef: must be finite and >= 0, got inf"),
+    ({"ppo": {"min_gain": NAN}}, "ppo.min_gain: must be finite, got nan"),
+    ({"ppo": {"min_gain": INF}}, "ppo.min_gain: must be finite, got inf"),
+    ({"ppo": {"target_kl": 0}}, "ppo.target_kl: must be finite and > 0 or null"),
+    ({"ppo": {"target_kl": INF}}, "ppo.target_kl: must be finite and > 0 or null"),
+    ({"ppo": {"batch_size": 100000}}, "ppo.batch_size: must be in [2, ppo.n_envs x "
+                                      "ppo.n_steps = 32 x 64 = 2048], got 100000"),
+    ({"ppo": {"batch_size": 1}}, "ppo.batch_size: must be in [2, "),
+    ({"scratch_learning_rate": INF}, "scratch_learning_rate: must be finite and > 0, got inf"),
+    ({"scratch_learning_rate": 0}, "scratch_learning_rate: must be finite and > 0, got 0.0"),
+    ({"bc_q_temperatures_kj": [0]}, "bc_q_temperatures_kj: each must be finite and > 0 or null"),
+    ({"bc_q_temperatures_kj": [None, INF]}, "bc_q_temperatures_kj: each must be finite"),
+    ({"bc_q_temperatures_kj": [0.3, 0.3]}, "bc_q_temperatures_kj: each value once"),
+    ({"bc_seeds": [-1]}, "bc_seeds: each must be >= 0, got -1"),
+    ({"bc_seeds": [1, 1]}, "bc_seeds: each value once, got [1, 1]"),
+]
+
+
+@pytest.mark.parametrize(("data", "names"), TRAIN_ROWS, ids=[str(r[0]) for r in TRAIN_ROWS])
+def test_train_config_ranges_are_checked_on_load(data: dict, names: str) -> None:
+    from train.pipeline import config_from_dict
+
+    with pytest.raises(ValueError, match=re.escape(names)):
+        config_from_dict(data)
+
+
+def test_train_config_edges_that_stay_allowed() -> None:
+    from train.pipeline import config_from_dict
+
+    cfg = config_from_dict({"ppo": {"target_kl": None, "batch_size": 2048, "ent_coef": 0,
+                                    "min_gain": -1.0},  # < 0: the final policy is kept
+                            "bc_q_temperatures_kj": [None, 0.3], "bc_seeds": [0]})
+    assert cfg.ppo.target_kl is None and cfg.ppo.batch_size == 2048
+
+
+def test_yaml_infinity_and_binary_config_files_are_named(tmp_path) -> None:
+    from train.pipeline import load_config
+
+    (tmp_path / "inf.yaml").write_text("ppo:\n  ent_coef: .inf\n")
+    with pytest.raises(ValueError, match=re.escape("ppo.ent_coef: must be finite")):
+        load_config(tmp_path / "inf.yaml")
+    (tmp_path / "blob.yaml").write_bytes(b"bc:\n  epochs: \xff\xfe\x00\x01\n")
+    with pytest.raises(ValueError, match=re.escape(f"config {tmp_path / 'blob.yaml'}: is not "
+                                                   f"UTF-8 text (byte 14)")):
+        load_config(tmp_path / "blob.yaml")
+
+
+@pytest.mark.parametrize("hidden", [(-4,), (), (0,), (64, True), (1.5,), "64", None])
+def test_policy_config_refuses_a_bad_layout(hidden) -> None:
+    from agents.network import PolicyConfig
+
+    with pytest.raises(ValueError, match=r"policy.hidden: must be a non-empty list of integers"):
+        PolicyConfig(hidden=hidden)
+
+
+def test_policy_config_keeps_good_layouts_as_tuples_of_int() -> None:
+    from agents.network import PolicyConfig
+
+    cfg = PolicyConfig(hidden=[np.int64(32), 16])  # type: ignore[arg-type]
+    assert cfg.hidden == (32, 16) and all(type(w) is int for w in cfg.hidden)
+    assert hash(cfg) == hash(PolicyConfig(hidden=(32, 16)))
+    with pytest.raises(ValueError, match="policy.delta_actions: must be true or false"):
+        PolicyConfig(delta_actions=1)  # type: ignore[arg-type]

@@ -317,9 +317,25 @@ def guard_decision_s(repeats: int = 3, max_level_step: int | None = None) -> flo
     return float(np.median(times[1:]))
 
 
+def _check_sizes(n_steps: int, n_vec_steps: int, num_envs: int) -> None:
+    """Refuse counts whose figures would be 0 or NaN, which the JSON file then refuses.
+
+    The vector rows time chunks of ``n_vec_steps // 2`` steps: 1 step gives empty chunks.
+    """
+    for name, value, least in (("n_steps", n_steps, 1), ("n_vec_steps", n_vec_steps, 2),
+                               ("num_envs", num_envs, 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < least:
+            raise ValueError(f"{name}: must be an integer >= {least}, got {value!r}")
+
+
 def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
               log: Callable[[str], None] = print) -> dict[str, float]:
-    """Measure everything; return the figures (also printed as a table)."""
+    """Measure everything; return the figures (also printed as a table).
+
+    Raises:
+        ValueError: for a count too small to time (checked before any timing).
+    """
+    _check_sizes(n_steps, n_vec_steps, num_envs)
     first_step_s(cold=False)  # make sure the package cache exists before timing it
     res: dict[str, float] = {"jit_first_step_cold_s": first_step_s(cold=True),
                              "jit_first_step_cached_s": first_step_s(cold=False)}

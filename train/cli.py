@@ -23,6 +23,7 @@ from train.cli_options import (
     family_settings,
     given,
     grid,
+    integer,
     number,
 )
 
@@ -31,12 +32,17 @@ def _sweep(args: argparse.Namespace) -> None:
     from train.sweep import SWEEP_AGENTS, sweep
 
     grid: dict[str, list[Any]] = {}
+    fixed = {path for path, _ in args.param or ()}
     for path, values in args.grid:
         if path in grid:
             raise ValueError(f"--grid: {path} given twice (list its values once)")
+        if path in fixed:
+            raise ValueError(f"--grid: {path} is also given with --param (the grid sets it "
+                             f"at each point; give it once)")
         grid[path] = values
-    agents = [a.strip() for a in args.agents.split(",") if a.strip()] if args.agents \
-        else list(SWEEP_AGENTS)
+    # "" is a list of none, refused by the sweep as by regen evaluate; left out: the default
+    agents = [a.strip() for a in args.agents.split(",") if a.strip()] \
+        if args.agents is not None else list(SWEEP_AGENTS)
     sweep(args.out, grid, args.profiles or ["paper"], agents, env=env_from_args(args),
           **backend_from_args(args))
 
@@ -58,9 +64,14 @@ def _profiles(args: argparse.Namespace) -> None:
 
 
 def _dataset(args: argparse.Namespace) -> None:
-    from agents.dataset import export_minari, load_dataset
+    from agents.dataset import check_minari_id, export_minari, load_dataset
     from train.pipeline import TrainConfig, record_demonstrations
 
+    if Path(args.out).is_dir():
+        raise ValueError(f"out: {args.out} is an existing directory; --out is the NPZ file "
+                         f"to write")
+    if args.minari:
+        check_minari_id(args.minari)
     base = TrainConfig()
     cfg = dataclasses.replace(base, env=env_from_args(args, base.env),
                               demo_cycles=tuple(args.demo_cycle), **given(
@@ -74,15 +85,28 @@ def _dataset(args: argparse.Namespace) -> None:
         print(f"exported Minari dataset {args.minari}")
 
 
+def _bc_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The BCConfig fields of ``regen bc``'s options; --hard-labels has no temperature."""
+    if args.hard_labels:
+        for flag, value in (("--temperature-kj", args.temperature_kj),
+                            ("--target-loss", args.target_loss)):
+            if value is not None:
+                raise ValueError(f"--hard-labels: not with {flag} (hard labels clone the "
+                                 f"DP's actions: no cost-sensitive targets)")
+    return given(epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
+                 dagger_rounds=args.dagger_rounds, dagger_epochs=args.dagger_epochs,
+                 q_temperature_kj=args.temperature_kj, target_loss=args.target_loss)
+
+
 def _bc(args: argparse.Namespace) -> None:
     from agents.dataset import load_dataset
     from agents.policy import BCConfig, save_policy, train_bc
+    from train.scoring import check_out_dir
 
+    options = _bc_options(args)
+    check_out_dir(args.out)
     demos = load_dataset(args.dataset)
-    config = dataclasses.replace(BCConfig(), **given(
-        epochs=args.epochs, seed=args.seed, off_path_weight=args.off_path_weight,
-        dagger_rounds=args.dagger_rounds, dagger_epochs=args.dagger_epochs,
-        q_temperature_kj=args.temperature_kj, target_loss=args.target_loss))
+    config = dataclasses.replace(BCConfig(), **options)
     if args.hard_labels:
         config = dataclasses.replace(config, q_temperature_kj=None)
     policy, metrics = train_bc(demos, config, log=lambda m: print(
@@ -108,7 +132,9 @@ def _ppo(args: argparse.Namespace) -> None:
     from agents.selection import SelectionSplit
     from regen_env.profiles import random_settings
     from train.pipeline import TrainConfig
+    from train.scoring import check_out_dir
 
+    check_out_dir(args.out)
     init, meta = load_policy(args.init)
     pconf = policy_config(meta)
     config = dataclasses.replace(PPOConfig(), **given(
@@ -131,7 +157,9 @@ def _ppo(args: argparse.Namespace) -> None:
 
 def _train(args: argparse.Namespace) -> None:
     from train.pipeline import load_config, run_training
+    from train.scoring import check_out_dir
 
+    check_out_dir(args.out)
     config = load_config(args.config)
     config = dataclasses.replace(config, env=env_from_args(args, config.env),
                                  demo_cycles=(*config.demo_cycles, *args.demo_cycle))
@@ -150,6 +178,12 @@ def _evaluate(args: argparse.Namespace) -> None:
 
 
 def _bench(args: argparse.Namespace) -> None:
+    if args.json is not None and Path(args.json).is_dir():  # known before minutes of timing
+        raise ValueError(f"--json: {args.json} is an existing directory; it names the JSON "
+                         f"file to write")
+    if args.scaling and args.markdown:
+        raise ValueError("--markdown: not with --scaling (the table of docs/speed.md is of "
+                         "the speed figures, not the scaling run)")
     if args.scaling:
         import tempfile
 
@@ -239,7 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", required=True, help="policy directory to start from")
     p.add_argument("--out", required=True, help="policy directory to write")
     p.add_argument("--timesteps", type=COUNT,
-                   help="environment steps (default: PPOConfig.total_timesteps)")
+                   help="environment steps (default: PPOConfig.total_timesteps); rounded up "
+                        "to whole rollouts of n_envs x n_steps (PPOConfig: 32 x 64 = 2048 "
+                        "steps), as SB3 does")
     p.add_argument("--seed", type=INDEX, help="seed (default: PPOConfig.seed)")
     p.add_argument("--anchor-coef", type=number(0.0),
                    help="weight of KL(BC || policy) in the loss, 0: none "
@@ -251,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     family_args(p, "PPO trains and validates on (default: the policy's generator)")
     p.add_argument("--checkpoint-every", type=COUNT,
                    help="environment steps between checkpoints (default: "
-                        "PPOConfig.checkpoint_every)")
+                        "PPOConfig.checkpoint_every); rounded down to a multiple of n_envs "
+                        "(PPOConfig: 32), at least one vector step, as SB3 counts steps")
     p.add_argument("--resume", action="store_true",
                    help="continue from the newest checkpoint that loads (it says which; "
                         "with none yet, from the start)")
@@ -301,7 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_sweep)
     p = sub.add_parser("bench", help="speed as ratios to CartPole, measured here and now")
     p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
-    p.add_argument("--vec-steps", type=COUNT, default=200, help="vector steps to time")
+    p.add_argument("--vec-steps", type=integer(2), default=200,
+                   help="vector steps to time (>= 2: each timed chunk is half of them)")
     p.add_argument("--num-envs", type=COUNT, default=256, help="vector env width")
     p.add_argument("--scaling", action="store_true",
                    help="instead: the backends' scaling (DP demonstrations serial, on the "

@@ -26,8 +26,18 @@ def env_from_args(args: argparse.Namespace, base: Any = None) -> Any:
     elif args.max_level_step is not None:
         changes["max_level_step"] = args.max_level_step
     if args.param:
-        changes["params"] = dict(env.params) | dict(args.param)
+        changes["params"] = dict(env.params) | _unique_params(args.param)
     return env.replace(**changes) if changes else env
+
+
+def _unique_params(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """--param's values by path; a path given twice is refused (the last would win)."""
+    params: dict[str, Any] = {}
+    for path, value in pairs:
+        if path in params:
+            raise ValueError(f"--param: {path} given twice (give each path once)")
+        params[path] = value
+    return params
 
 
 def integer(minimum: int) -> Any:
@@ -126,11 +136,12 @@ def env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
     p.add_argument("--preset", help=f"parameter preset (default: {where}.preset)")
     p.add_argument("--param", action="append", type=param, metavar="PATH=VALUE",
                    help="override a preset value, e.g. --param vehicle.mass_kg=1800 "
-                        "(repeatable)")
-    p.add_argument("--max-level-step", type=COUNT,
-                   help=f"rate limit D in levels per interval (default: "
-                        f"{where}.max_level_step, the paper's 3)")
-    p.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
+                        "(repeatable, each path once)")
+    limit = p.add_mutually_exclusive_group()  # --no-rate-limit would drop the other silently
+    limit.add_argument("--max-level-step", type=COUNT,
+                       help=f"rate limit D in levels per interval (default: "
+                            f"{where}.max_level_step, the paper's 3)")
+    limit.add_argument("--no-rate-limit", action="store_true", help="D = no limit")
     p.add_argument("--n-levels", type=integer(2), help=f"front torque levels N (default: "
                                                  f"{where}.n_levels)")
 

@@ -72,6 +72,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     check_out_dir(out_dir)
     env = env or EnvConfig()
     profiles = _profiles(profiles_file, cycle, env)
+    # results are kept by profile name (traces.json, the figures): a repeated name is lost
+    check_unique(f"profile names in {profiles_file or cycle}", [p.name for p in profiles])
     model = env.model
     for prof in profiles:
         model.conditions(prof)  # reject bad payloads before any work

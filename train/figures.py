@@ -15,7 +15,7 @@ import numpy as np
 
 from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
-from regen_env.atomic import atomic_write_text
+from regen_env.atomic import atomic_write, atomic_write_text
 from train.scoring import pct_of_dp
 
 matplotlib.use("Agg")
@@ -86,8 +86,9 @@ def _remember(out: Path, written: list[Path]) -> list[Path]:
 
 
 def _save(fig: plt.Figure, path: Path) -> None:
+    """Write the figure atomically (its format from the suffix) and close it."""
     fig.tight_layout()
-    fig.savefig(path, dpi=150)
+    atomic_write(path, lambda fh: fig.savefig(fh, dpi=150, format=path.suffix[1:]))
     plt.close(fig)
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ from agents.policy import (
 )
 from agents.ppo import PPOConfig, finetune
 from agents.selection import SelectionSplit
+from regen_env.atomic import atomic_write_text
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.mappings import typed_value
 from regen_env.profiles import FAMILIES, Profile
@@ -45,6 +47,21 @@ TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload`` and the drive cycles
 stay out, so they are held out (docs/generalisation.md: without a rate limit this mixture
 lifted BC on those four from 99.52 to 99.63 % of the DP, worst 98.09 to 98.82 %)."""
+
+
+def _check_candidates(seeds: tuple[int, ...], temperatures: tuple[float | None, ...]
+                      ) -> None:
+    """The BC seeds and temperatures, checked on load: BC would refuse them after the DP."""
+    for name, values in (("bc_seeds", seeds), ("bc_q_temperatures_kj", temperatures)):
+        if len(set(values)) != len(values):
+            raise ValueError(f"{name}: each value once, got {list(values)}")
+    for seed in seeds:
+        if not seed >= 0:
+            raise ValueError(f"bc_seeds: each must be >= 0, got {seed!r}")
+    for tau in temperatures:
+        if tau is not None and not 0 < tau < math.inf:
+            raise ValueError(f"bc_q_temperatures_kj: each must be finite and > 0 or null "
+                             f"(hard labels), got {tau!r}")
 
 
 @dataclass(frozen=True)
@@ -121,6 +138,10 @@ class TrainConfig:
             raise ValueError("bc_seeds: need at least one entry (null: the default)")
         if not self.bc_q_temperatures_kj:
             raise ValueError("bc_q_temperatures_kj: need at least one entry")
+        _check_candidates(self.bc_seeds or (), self.bc_q_temperatures_kj)
+        if not 0 < self.scratch_learning_rate < math.inf:  # NaN fails every comparison
+            raise ValueError(f"scratch_learning_rate: must be finite and > 0, "
+                             f"got {self.scratch_learning_rate!r}")
         try:
             self.ppo_env  # noqa: B018
         except ValueError as exc:
@@ -172,9 +193,15 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
     return _merge(base or TrainConfig(), data, "config")
 
 
-def _check_resumed(demos: Any, ds_path: Path, env: EnvConfig, extra: list[Profile]) -> None:
-    """Refuse a dataset (of a resumed run) made for another env or other cycle events."""
+def _check_resumed(demos: Any, ds_path: Path, config: TrainConfig,
+                   extra: list[Profile]) -> None:
+    """Refuse a dataset (of a resumed run) that is not the one the config would record.
+
+    It must have the config's car and levels, generator, episode count and seed, and the
+    same drive-cycle events.
+    """
     hint = "use another --out or drop --resume"
+    env = config.env
     if demos.env.diff(env, MODEL_FIELDS):
         raise ValueError(f"dataset {ds_path}: made for another env "
                          f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
@@ -183,6 +210,13 @@ def _check_resumed(demos: Any, ds_path: Path, env: EnvConfig, extra: list[Profil
         raise ValueError(f"dataset {ds_path}: made with other drive-cycle events "
                          f"({len(demos.extra_profiles)} against the config's {len(extra)}); "
                          f"{hint}")
+    recorded = (demos.n_episodes - len(extra), demos.profile_seed, demos.env.generator)
+    if recorded != (config.dataset_episodes, config.train_seed, env.generator):
+        raise ValueError(f"dataset {ds_path}: {recorded[0]} random episodes of seed "
+                         f"{recorded[1]}, the config asks for {config.dataset_episodes} of seed "
+                         f"{config.train_seed}"
+                         f"{'' if recorded[2] == env.generator else ' from another generator'}"
+                         f"; {hint}")
 
 
 def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
@@ -245,9 +279,21 @@ def _merge(obj: Any, data: dict[str, Any], where: str) -> Any:
     try:
         return dataclasses.replace(obj, **changes)
     except ValueError as exc:
-        message = str(exc)
-        raise ValueError(message if message.startswith(where) else f"{where}: {message}") \
-            from None
+        raise ValueError(_located(str(exc), where)) from None
+
+
+def _located(message: str, where: str) -> str:
+    """``message`` of a section's check, prefixed with ``where`` once.
+
+    The sections' own checks name their fields ``bc.epochs``, ``policy.hidden``: under
+    ``where`` = ``config.bc`` that reads ``config.bc.epochs``, not ``config.bc: bc.epochs``.
+    """
+    if message.startswith(where):
+        return message
+    above, _, section = where.rpartition(".")
+    if above and message.startswith(f"{section}."):
+        return f"{above}.{message}"
+    return f"{where}: {message}"
 
 
 def load_config(path: str | Path | None) -> TrainConfig:
@@ -257,7 +303,10 @@ def load_config(path: str | Path | None) -> TrainConfig:
     import yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError as exc:  # a binary file: the codec's message has no path
+        raise ValueError(f"config {path}: is not UTF-8 text (byte {exc.start}); a config is "
+                         f"a YAML file") from exc
     except (OSError, yaml.YAMLError) as exc:
         raise ValueError(f"config {path}: cannot read ({exc})") from exc
     if not isinstance(data, dict):
@@ -287,15 +336,17 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     extra = config.demo_profiles()  # read the cycles before anything is written
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=1))
+    ds_path = out / "dataset.npz"
+    demos = load_dataset(ds_path) if resume and ds_path.exists() else None
+    if demos is not None:  # before config.json is replaced: a refused run changes nothing
+        _check_resumed(demos, ds_path, config, extra)
+    atomic_write_text(out / "config.json", json.dumps(config.to_dict(), indent=1))
     env = config.env
     report: dict[str, Any] = {"env": env.to_dict()}
     t0 = time.perf_counter()
-    ds_path = out / "dataset.npz"
-    if not (resume and ds_path.exists()):
+    if demos is None:
         record_demonstrations(ds_path, config, extra, workers=config.workers)
-    demos = load_dataset(ds_path)
-    _check_resumed(demos, ds_path, env, extra)
+        demos = load_dataset(ds_path)
     report["dataset"] = {"episodes": demos.n_episodes, "cycle_events": len(extra),
                          "transitions": int(demos.obs.shape[0]),
                          "dp_kj_mean": float(demos.dp_kj.mean()),
@@ -335,5 +386,5 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
         log(f"{name}: best validation worst family {best['worst_family_pct']:.2f} % of DP "
             f"(start {start['worst_family_pct']:.2f} %), mean {best['mean_kj']:.2f} kJ")
     report["seconds"] = time.perf_counter() - t0
-    (out / "report.json").write_text(json.dumps(report, indent=1))
+    atomic_write_text(out / "report.json", json.dumps(report, indent=1))
     return report

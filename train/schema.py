@@ -28,12 +28,15 @@ def validate_results(data: Any) -> None:
         raise ValueError("results.json: needs a 'profiles' list and a 'summary' dict")
     for i, prof in enumerate(data["profiles"]):
         where = f"profiles[{i}]"
-        if not isinstance(prof.get("name"), str) or not isinstance(prof.get("agents"), dict):
+        if not isinstance(prof, dict) or not isinstance(prof.get("name"), str) \
+                or not isinstance(prof.get("agents"), dict):
             raise ValueError(f"results.json: {where} needs 'name' (str) and 'agents' (dict)")
         for agent, run in prof["agents"].items():
             _validate_run(run, f"{where}.agents.{agent}")
     has_dp = all("dp" in p["agents"] for p in data["profiles"])
     for agent, entry in data["summary"].items():
+        if not isinstance(entry, dict):
+            raise ValueError(f"results.json: summary.{agent} must be a dict")
         keys = SUMMARY_KEYS if has_dp else SUMMARY_KEYS[:1]
         for key in keys:
             _real(entry.get(key), f"summary.{agent}.{key}")
@@ -47,8 +50,12 @@ def _validate_families(data: dict[str, Any]) -> None:
         raise ValueError("results.json: 'families' must be a dict")
     names = {p["name"] for p in data["profiles"]}
     for family, agents in families.items():
+        if not isinstance(agents, dict):
+            raise ValueError(f"results.json: families.{family} must be a dict of agents")
         for agent, entry in agents.items():
             where = f"families.{family}.{agent}"
+            if not isinstance(entry, dict):
+                raise ValueError(f"results.json: {where} must be a dict")
             for key in FAMILY_KEYS:
                 _real(entry.get(key), f"{where}.{key}")
             if entry.get("worst_profile") not in names:
@@ -64,6 +71,8 @@ def _validate_run(run: Any, where: str) -> None:
             raise ValueError(f"results.json: {where} lacks {key!r}")
     _real(run["battery_kj"], f"{where}.battery_kj")
     _real(run["friction_kj"], f"{where}.friction_kj")
+    if not isinstance(run["ledger"], dict):
+        raise ValueError(f"results.json: {where}.ledger must be a dict")
     for key in LEDGER_KEYS:
         _real(run["ledger"].get(key), f"{where}.ledger.{key}")
     levels = run["levels"]

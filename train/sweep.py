@@ -68,6 +68,7 @@ def set_profiles(source: str, env: EnvConfig,
         return cycle_events(source.removeprefix("cycle:"), env.model.preset)
     if source not in loaded:
         loaded[source] = load_profiles(source)
+        check_unique(f"profile names in {source}", [p.name for p in loaded[source]])
     return loaded[source]
 
 

@@ -29,6 +29,8 @@ MAX_STEER_RAD = 0.5
 """Largest accepted front steer angle magnitude [rad]."""
 
 _REQUIRED_KEYS = ("name", "t_s", "pedal_mm")
+NAME_FORBIDDEN = frozenset("/\\" + "".join(map(chr, range(32))) + "\x7f")
+"""Characters a profile name may not hold: it names files (``<name>_levels.png``)."""
 _OPTIONAL_KEYS = ("v0_mps", "mu", "grade_rad", "steer_rad", "load_kg", "family", "mu_points")
 
 
@@ -148,6 +150,10 @@ class Profile:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"profile: name must be a non-empty str, got {self.name!r}")
+        if any(c in self.name for c in NAME_FORBIDDEN) or self.name in (".", ".."):
+            # names become file names (regen evaluate's figures): no path may escape --out
+            raise ValueError(f"profile: name must not contain '/', '\\' or a control "
+                             f"character, nor be '.' or '..', got {self.name!r}")
         prefix = f"profile {self.name!r}"
         self._validate_arrays(prefix)
         self._validate_scalars(prefix)
