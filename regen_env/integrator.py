@@ -150,7 +150,7 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     em_f, fr_f, em_r, fr_r = allocate(t_cmd, m * z_app * g * rw, lo, hi, lim_f, lim_r)
     acc[O_EMF_PEAK] = max(acc[O_EMF_PEAK], em_f)  # t_cmd acts only through em_f (and O_CUT)
     u_oc = open_circuit_voltage(prm, tables, st[S_SOC])
-    scale = cap_charging(prm, tables, em_f, em_r, wf_pred, wr_pred, u_oc, st[S_SOC])
+    scale = cap_charging(prm, tables, em_f, em_r, wf_pred, wr_pred, u_oc, st[S_SOC], hstep)
     cut_f, cut_r = em_f * (1.0 - scale), em_r * (1.0 - scale)
     em_f, em_r = em_f - cut_f, em_r - cut_r
 

@@ -24,6 +24,7 @@ from regen_env.layout import (
     P_FMAP_NT,
     P_FMAP_OFF,
     P_IMAX,
+    P_QAS,
     P_R_GEAR,
     P_R_PMAX,
     P_R_TPEAK,
@@ -173,12 +174,15 @@ def allocate(t_cmd: float, t_tot: float, lo: float, hi: float, lim_f: float,
 
 @njit(borrowed=True)
 def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, wf: float,
-                 wr: float, u_oc: float, soc: float) -> float:
+                 wr: float, u_oc: float, soc: float, hstep: float) -> float:
     """Factor (<= 1) on both EM torques so the charging current stays below its limit.
 
-    The scaled torques change eta slightly, so the factor is refined by a fixed point.
+    The limit is the battery's current limit, or less near full: what fills the battery in
+    this substep (a full 50 ms substep at 400 A is 20 A s, about 3e-5 of the charge; capped
+    only at SoC >= 1, it went in past full). The scaled torques change eta slightly, so the
+    factor is refined by a fixed point.
     """
-    i_max = prm[P_IMAX] if soc < 1.0 else 0.0
+    i_max = min(prm[P_IMAX], max(1.0 - soc, 0.0) * prm[P_QAS] / hstep)
     p_cap = u_oc * i_max + prm[P_RCHG] * i_max * i_max
     if em_f * wf + em_r * wr <= p_cap:  # eta <= 1: shaft power bounds electric power
         return 1.0

@@ -10,7 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from regen_env.components import braking_intensity, copy_into, kinetic_energy
+from regen_env.components import (
+    allocation_bounds,
+    braking_intensity,
+    copy_into,
+    kinetic_energy,
+)
 from regen_env.jit import njit
 from regen_env.layout import (
     P_COS_GRADE,
@@ -64,8 +69,11 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
     st[S_SOC] = conditions[6]
     st[S_KE0] = kinetic_energy(st, prm)
-    # Deceleration estimate for the first substep's predictions (later: the last one).
-    z0 = braking_intensity(pedal_mm[0])
+    # Deceleration estimate for the first substep's predictions (later: the last one): the
+    # intensity the allocator applies, not the pedal's. Above the road's grip the pedal's
+    # would predict an end speed the car cannot reach (at 80 mm, 13.8 against 7.5 m/s2 on
+    # mu 0.9), the wheels would be solved against it, and a slow car's front wheel locked.
+    z0 = allocation_bounds(prm, braking_intensity(pedal_mm[0]))[2]
     st[S_AX] = -(z0 * prm[P_G] + prm[P_FROLL] * prm[P_G] + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
 
 

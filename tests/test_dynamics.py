@@ -163,7 +163,7 @@ def test_charge_limit_scale_uses_the_whole_current_limit() -> None:
     prm, tables = model.base_row, model.tables
     w, u, soc = 20.0 / R_W, 363.3333, 0.6
     for em_f, em_r in ((1000.0, 200.0), (600.0, 0.0), (2000.0, 500.0)):
-        scale = K.cap_charging(prm, tables, em_f, em_r, w, w, u, soc)
+        scale = K.cap_charging(prm, tables, em_f, em_r, w, w, u, soc, 0.05)
         pe = (em_f * scale * w * K.motor_efficiency(prm, tables, True, em_f * scale, w)
               + em_r * scale * w * K.motor_efficiency(prm, tables, False, em_r * scale, w))
         current = K.charge_current(pe, u, prm[K.P_RCHG])
