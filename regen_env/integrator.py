@@ -134,6 +134,12 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     """Advance one car by one substep; add interval sums to ``acc``, the trace row to ``sub``."""
     n = int(prm[P_NPTS])
     tm = st[S_T] + 0.5 * hstep
+    # The v_y r / -v_x r terms, which do no work, as an exact rotation split around the
+    # forces (Strang): half by the start's r h here, half by the mid-point's after. All of
+    # it after the forces, as before 2026-12-22, left the stored v_y a_y h / 2 low.
+    th0 = 0.5 * st[S_R] * hstep
+    if th0 != 0.0:
+        rotate_velocity(st, th0)
     z = braking_intensity(profile_at(profile, n, 1, tm))
     delta = profile_at(profile, n, 2, tm)
     prm[P_MU] = road_mu(prm, profile, n, tm)  # every equation below reads the present mu
@@ -211,19 +217,17 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
 
     f_grade = m * g * prm[P_SIN_GRADE]
     fx_body = fxf * cd - fyf * sd + fxr - cxd * mx - f_grade
-    vx1, vy1, r1 = 2.0 * mx - vx, 2.0 * my - vy, 2.0 * mr - r
-    th = mr * hstep  # exact rotation for the v_y r / -v_x r terms: keeps |v|
-    if th != 0.0:
-        ct, stt = math.cos(th), math.sin(th)
-        vx1, vy1 = vx1 * ct + vy1 * stt, -vx1 * stt + vy1 * ct
-    st[S_VX], st[S_VY], st[S_R] = vx1, vy1, r1
+    st[S_VX], st[S_VY], st[S_R] = 2.0 * mx - vx, 2.0 * my - vy, 2.0 * mr - r
+    th1 = 0.5 * mr * hstep  # the rotation's second half: keeps |v|
+    if th1 != 0.0:
+        rotate_velocity(st, th1)
     st[S_WF], st[S_WR] = wf1, wr1
     st[S_AX] = fx_body / m
-    psi_m = st[S_PSI] + 0.5 * th
+    psi_m = st[S_PSI] + th0  # the mid-point velocities' frame
     cp, sp = (math.cos(psi_m), math.sin(psi_m)) if psi_m != 0.0 else (1.0, 0.0)
     st[S_X] += hstep * (mx * cp - my * sp)
     st[S_Y] += hstep * (mx * sp + my * cp)
-    st[S_PSI] += th
+    st[S_PSI] += th0 + th1
     st[S_T] += hstep
     st[L_SLIP_F] += hstep * (slip_dissipation(fxf, ufm, 0.0 if lock_f else wfm, rw) - fyf * wlf)
     st[L_SLIP_R] += hstep * (slip_dissipation(fxr, urm, 0.0 if lock_r else wrm, rw) - fyr * wlr)
@@ -243,6 +247,14 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     sub[T_TEM_F], sub[T_TFR_F], sub[T_TEM_R], sub[T_TFR_R] = em_f, fr_f, em_r, fr_r
     sub[T_DEMAND], sub[T_SPEED] = t_tot, planar_speed(st)
     sub[T_SLIP_F], sub[T_SLIP_R], sub[T_ABS] = sigf, sigr, absx
+
+
+@njit(borrowed=True)
+def rotate_velocity(st: np.ndarray, th: float) -> None:
+    """Turn the body-frame velocity (v_x, v_y) by the frame's rotation ``th`` [rad]."""
+    ct, stt = math.cos(th), math.sin(th)
+    vx, vy = st[S_VX], st[S_VY]
+    st[S_VX], st[S_VY] = vx * ct + vy * stt, -vx * stt + vy * ct
 
 
 @njit(borrowed=True)

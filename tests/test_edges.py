@@ -72,3 +72,21 @@ def test_a_battery_that_fills_mid_stop_takes_only_what_it_can_hold() -> None:
                                                "tire_slip_kj"))
     assert sinks == pytest.approx(kinetic, rel=1e-9)
     assert np.isfinite(kinetic)
+
+
+@pytest.mark.parametrize("substep_s", [0.05, 0.0125])
+def test_the_steady_sideslip_does_not_depend_on_the_substep(substep_s: float) -> None:
+    # Steady cornering at 10 m/s, delta = 0.01 rad, no pedal: the bicycle's steady state is
+    # v_y = l_r r - m v_x^2 r l_f / (L C_r) (about 0.0180 m/s here; Dugoff's secant stiffness
+    # and the load transfer move it by a few tenths of a percent). With the whole rotation
+    # after the forces the stored v_y was first order in the substep: 0.0082 at 50 ms.
+    env = RegenBrakingEnv(profile={"name": "curve", "t_s": [0.0, 20.0], "pedal_mm": [0.0, 0.0],
+                                   "v0_mps": 10.0, "steer_rad": [0.01, 0.01]},
+                          params={"sim.substep_s": substep_s})
+    env.reset()
+    for _ in range(12):
+        env.step(0)
+    st, prm = env._batch.state[0], env._batch.params[0]
+    lf, lr, vx, r = prm[K.P_LF], prm[K.P_LR], st[K.S_VX], st[K.S_R]
+    bicycle = lr * r - prm[K.P_MASS] * vx * vx * r * lf / ((lf + lr) * prm[K.P_CAR])
+    assert st[K.S_VY] == pytest.approx(bicycle, rel=0.01)
