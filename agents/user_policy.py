@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.base import AGENT_NAMES
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import Profile
 
@@ -36,9 +37,12 @@ class UserPolicyAgent:
     policy: Any
     """A callable ``obs -> level`` or an object with SB3's ``predict``."""
     rate_limited: bool = True
+    profile_name: str = field(default="", init=False, repr=False)
+    """The profile of the episode being run (for error messages)."""
 
     def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
-        """Nothing to prepare: the policy is causal."""
+        """Nothing to prepare (the policy is causal); remember the profile's name."""
+        self.profile_name = profile.name
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
         """The policy's level for this observation.
@@ -55,11 +59,14 @@ class UserPolicyAgent:
         else:
             action = self.policy(obs)
         arr = np.asarray(action.detach().cpu() if hasattr(action, "detach") else action)
-        if arr.size != 1 or arr.dtype.kind not in "iub" and not (
+        where = f"policy {self.name!r} on profile {self.profile_name!r}"
+        if arr.size != 1 or arr.dtype.kind not in "iu" and not (
                 arr.dtype.kind == "f" and float(arr.reshape(-1)[0]).is_integer()):
-            raise ValueError(f"policy {self.name!r}: must return one integer level, got "
-                             f"{action!r}")
-        return int(arr.reshape(-1)[0])
+            raise ValueError(f"{where}: must return one integer level, got {action!r}")
+        level = int(arr.reshape(-1)[0])
+        if not 0 <= level < env.n_levels:
+            raise ValueError(f"{where}: level {level} outside [0, {env.n_levels - 1}]")
+        return level
 
 
 def policy_agent(spec: str | Any, name: str = "policy") -> UserPolicyAgent:
@@ -70,6 +77,8 @@ def policy_agent(spec: str | Any, name: str = "policy") -> UserPolicyAgent:
             no SB3 algorithm reads, or an object that is neither callable nor has
             ``predict``.
     """
+    if name in AGENT_NAMES:  # "dp" would stand in for the DP every "% of DP" divides by
+        raise ValueError(f"policy name {name!r}: a built-in agent's; give it another name")
     policy = _load(spec) if isinstance(spec, str) else spec
     if not (callable(policy) or hasattr(policy, "predict")):
         raise ValueError(f"policy {spec!r}: neither callable (obs -> level) nor an object "

@@ -13,22 +13,31 @@ all of them are scored the same way: replayed in the env's kernel (:func:`replay
 - :func:`predictive_plan`: the same on a *forecast* of the interval's pedal, extrapolated
   at its present rate from what the driver has done so far (:func:`rate_forecast`): a
   causal, model-based controller, the non-learned reference for the learned agents.
+
+The last two, and the forecasts, live in :mod:`dp_expert.greedy` (the DP tries greedy's
+plan too, and must not import this module's controllers); they are re-exported here.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from dp_expert.greedy import (
+    Forecast,
+    greedy_plan,
+    hold_forecast,
+    interval_energies,
+    predictive_plan,
+    rate_forecast,
+)
 from dp_expert.rollout import controller_plan, n_stages, replay
 from regen_env import kernel as K
-from regen_env.levels import feasible_levels
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
-from regen_env.state import Batch
 
 DEFAULT_FIXED_BETA = 0.6
 """Front share of the fixed-beta baseline [-]: the smallest round value that meets eq. 9 on
@@ -100,77 +109,6 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
     return best[1], best[2]
 
 
-Forecast = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
-"""(the car's observation at the start of an interval, the interval's end time [s]) ->
-breakpoints (t_s, pedal_mm) of the pedal the candidates are simulated on. Built from the
-observation, a forecast is causal by construction."""
-
-
-def rate_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The pedal extrapolated at its present rate until ``t_end_s``, clamped to [0, 80] mm.
-
-    The stroke, its rate (the kernel's backward difference over the last control interval)
-    and the time are the observation's own (``OBS_PEDAL``, ``OBS_PEDAL_RATE``, ``OBS_T``).
-    """
-    t_s, x_mm = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL])
-    x_end = float(np.clip(x_mm + float(obs[K.OBS_PEDAL_RATE]) * (t_end_s - t_s), 0.0, 80.0))
-    return np.array([t_s, t_end_s]), np.array([x_mm, x_end])
-
-
-def hold_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """The pedal held at its present stroke until ``t_end_s`` (the observation's own)."""
-    t_s, x_mm = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL])
-    return np.array([t_s, t_end_s]), np.array([x_mm, x_mm])
-
-
-def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
-                      forecast: Forecast | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Car 0's rate-feasible levels and each one's battery energy [J] in the coming interval.
-
-    One batched kernel call (:meth:`~regen_env.model.VehicleModel.branch`), on the true
-    pedal of ``profile``, or with ``forecast`` on the pedal it forecasts from the car's
-    observation (causal). Shapes: (L,), (L,).
-    """
-    levels = np.flatnonzero(feasible_levels(int(car.applied[0]), model.n_levels,
-                                            model.max_level_step))
-    pedal = None
-    if forecast is not None:
-        t_s = float(car.obs[0, K.OBS_T])
-        dt = model.preset.sim.control_interval_s
-        pedal = forecast(car.obs[0], min(t_s + dt, float(profile.t_s[-1])))
-    energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal)
-    return levels, energy
-
-
-def greedy_plan(model: VehicleModel, profile: Profile, initial_level: int = 0,
-                forecast: Forecast | None = None, prefer_high: bool = False) -> np.ndarray:
-    """Per interval, the rate-feasible level that stores the most energy in that interval.
-
-    Every candidate is simulated from the current state in one batched kernel call
-    (:meth:`regen_env.model.VehicleModel.branch`), on the true pedal or, with ``forecast``,
-    on the forecast one (the car itself always drives the true pedal). Ties go to the
-    lowest level, or the highest with ``prefer_high``. Shape: (K,).
-    """
-    car = model.new_batch(1, profile.t_s.size)
-    model.load(car, 0, profile, initial_level)
-    model.observe(car)
-    plan = np.empty(n_stages(model, profile), dtype=np.int64)
-    for k in range(plan.size):
-        levels, energy = interval_energies(model, profile, car, forecast)
-        best = levels.size - 1 - int(np.argmax(energy[::-1])) if prefer_high else int(
-            np.argmax(energy))
-        plan[k] = levels[best]
-        car.command[0] = plan[k]
-        model.step(car)
-    return plan
-
-
-def predictive_plan(model: VehicleModel, profile: Profile, initial_level: int = 0) -> np.ndarray:
-    """Greedy on the pedal extrapolated at its present rate (:func:`rate_forecast`).
-
-    Causal: each decision uses the car's present state and the pedal up to now, as a
-    controller in the car could. Ties (levels the allocator cuts to the same torque) go to
-    the highest level, ready for the press to go on. Shape: (K,).
-    """
-    return greedy_plan(model, profile, initial_level, forecast=rate_forecast,
-                       prefer_high=True)
+__all__ = ["BETA_SWEEP", "DEFAULT_FIXED_BETA", "FixedBeta", "Forecast", "IdealBeta",
+           "best_fixed_beta", "controller_plan", "greedy_plan", "hold_forecast",
+           "interval_energies", "n_stages", "predictive_plan", "rate_forecast", "replay"]

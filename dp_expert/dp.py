@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dp_expert.greedy import greedy_plan
 from dp_expert.rollout import n_stages, plan_energies, replay, replay_outputs_many
 from regen_env import kernel as K
 from regen_env.jit import njit
@@ -188,6 +189,8 @@ class DPSolver:
         energies = plan_energies(replays[1])[:len(rivals)]
         result = self._iterate(profile, plan, initial_level, reach,
                                self._row(replays, len(rivals) if first is None else first))
+        if not result.converged:
+            result = self._greedy_restart(profile, initial_level, reach, result)
         best = int(np.argmax(energies))
         if energies[best] <= result.predicted_j * (1.0 + RIVAL_MARGIN):
             return result
@@ -197,6 +200,21 @@ class DPSolver:
         dominated = energies[best] > result.predicted_j * (1.0 + DOMINANCE_MARGIN)
         return dataclasses.replace(top, converged=False, dominated=bool(dominated),
                                    iterations=result.iterations + restarted.iterations)
+
+    def _greedy_restart(self, profile: Profile, initial_level: int, reach: np.ndarray,
+                        result: DPResult) -> DPResult:
+        """The iteration from greedy's plan if that stores more, else ``result``.
+
+        Called after an iteration that did not settle: near-tied plans can cycle below a
+        fixed point that greedy's plan is or leads to (without a rate limit, 40-46 J above
+        the cycle's best on two held-out descents).
+        """
+        plan = greedy_plan(self.model, profile, initial_level)
+        first = self._trajectory(profile, plan, initial_level)
+        if first[1][1].sum() <= result.predicted_j * (1.0 + RIVAL_MARGIN):
+            return result
+        restarted = self._iterate(profile, plan, initial_level, reach, first, keep_best=True)
+        return dataclasses.replace(restarted, iterations=result.iterations + restarted.iterations)
 
     def _iterate(self, profile: Profile, plan: np.ndarray, initial_level: int,
                  reach: np.ndarray, first: tuple[np.ndarray, tuple] | None = None,

@@ -170,6 +170,20 @@ def test_repeated_profile_names_are_refused_before_any_work(tmp_path: Path) -> N
     assert not (tmp_path / "out" / "results.json").exists()
 
 
+def test_a_profile_whose_pedal_never_brakes_is_refused_before_any_work(tmp_path: Path
+                                                                      ) -> None:
+    # the DP stores 0 kJ on it: "% of DP" divided by zero after every episode had run
+    path = tmp_path / "idle.json"
+    path.write_text(json.dumps([{"name": "idle", "t_s": [0, 2], "pedal_mm": [0, 0]}]))
+    with pytest.raises(ValueError, match="profile 'idle': the pedal never brakes"):
+        evaluate(path, ["dp", "fixed_beta"], tmp_path / "out", figures=False)
+    from train.scoring import pct_of_dp
+
+    entry = {"name": "x", "agents": {"dp": {"battery_kj": 0.0}, "a": {"battery_kj": 0.0}}}
+    with pytest.raises(ValueError, match="profile 'x': the DP stores 0.0 kJ"):
+        pct_of_dp(entry, "a")
+
+
 def test_numpy_numbers_in_an_env_config_are_stored_as_python_numbers() -> None:
     cfg = EnvConfig(n_levels=np.int64(10), max_level_step=np.int32(3),
                     params={"vehicle.mass_kg": np.float32(1800.0)})

@@ -483,3 +483,22 @@ def test_stage_rewards_on_a_fine_grid_memory_and_cells() -> None:
         batch.command[:] = np.arange(n)
         model.step(batch)
         np.testing.assert_allclose(rewards[k], batch.out[:, K.O_BATT], rtol=1e-12, atol=0)
+
+
+def test_dp_is_not_below_greedy_where_its_iteration_cycles() -> None:
+    # Without a rate limit, on two held-out descents the iteration ran its 30 rounds among
+    # near-tied plans and returned 40-46 J (0.007 %) below greedy's plan, which is itself a
+    # fixed point. An iteration that does not settle now also tries greedy's plan.
+    from dp_expert.baselines import greedy_plan
+    from regen_env.profiles import load_profiles
+
+    model = _model(N_PAPER, None)
+    profiles = {p.name: p for p in load_profiles("data/heldout_families.json")}
+    for name in ("descent_1", "descent_2"):
+        profile = profiles[name]
+        result = DPSolver(model).solve(profile)
+        greedy = replay(model, profile, greedy_plan(model, profile))[1].sum()
+        assert result.predicted_j >= greedy * (1 - 1e-12), name
+        assert result.converged, name
+        assert result.predicted_j == pytest.approx(
+            replay(model, profile, result.plan)[1].sum(), rel=1e-12)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -95,9 +96,47 @@ def test_a_policy_that_answers_nonsense_is_named() -> None:
     agent = policy_agent(lambda obs: "x", "silly")
     env = regen_env.env.RegenBrakingEnv()
     obs, _ = env.reset(seed=0)
-    with pytest.raises(ValueError, match="policy 'silly': must return one integer level"):
+    with pytest.raises(ValueError, match="policy 'silly' on profile '': must return one "
+                                         "integer level"):
         agent.act(obs, env)
     assert policy_agent(lambda obs: np.int64(5)).act(obs, env) == 5
+
+
+@pytest.mark.parametrize("answer, names", [
+    (True, "must return one integer level, got True"),
+    (np.bool_(False), "must return one integer level"),
+    (225, "level 225 outside [0, 224]"), (-1, "level -1 outside [0, 224]")])
+def test_a_policy_level_that_is_no_level_names_the_policy_and_profile(answer: object,
+                                                                      names: str) -> None:
+    # a bool would pass as level 0 or 1; an out-of-range level used to reach the env, whose
+    # message named neither the policy nor the profile
+    agent = policy_agent(lambda obs: answer, "mine")
+    env = regen_env.env.RegenBrakingEnv(profile=2)
+    obs, _ = env.reset(seed=0)
+    agent.reset(env, env.profile)
+    with pytest.raises(ValueError, match=re.escape(f"policy 'mine' on profile 'paper_2': "
+                                                   f"{names}")):
+        agent.act(obs, env)
+
+
+@pytest.mark.parametrize("name", ["dp", "fixed_beta", "bc"])
+def test_a_policy_may_not_take_a_built_in_agents_name(name: str) -> None:
+    # named "dp" it stood in for the DP, and every "% of DP" was relative to it
+    with pytest.raises(ValueError, match=f"policy name '{name}': a built-in agent's"):
+        policy_agent(half_front, name)
+
+
+def test_evaluate_refuses_an_env_whose_actions_are_not_levels(profiles: Path,
+                                                             tmp_path: Path) -> None:
+    # every agent's level read as a Box value was clipped to the top level: fixed beta
+    # scored as max_front, and a policy answering 0 as the DP
+    from regen_env.config import EnvConfig
+
+    with pytest.raises(ValueError, match="agents act on levels; run them in an env with "
+                                         "action_type='discrete', got 'box'"):
+        evaluate_policy(half_front, profiles, tmp_path / "o", agents=("dp", "fixed_beta"),
+                        env=EnvConfig(action_type="box"))
+    assert not (tmp_path / "o").exists()
 
 
 def half_front(obs: np.ndarray) -> int:

@@ -13,6 +13,8 @@ from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
 from regen_env.profiles.cycles import cycle_events
 from train.scoring import (
+    check_brakes,
+    check_level_actions,
     check_out_dir,
     check_unique,
     cycle_table,
@@ -71,12 +73,14 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     check_unique("agents", names)
     check_out_dir(out_dir)
     env = env or EnvConfig()
+    check_level_actions(env)
     profiles = _profiles(profiles_file, cycle, env)
     # results are kept by profile name (traces.json, the figures): a repeated name is lost
     check_unique(f"profile names in {profiles_file or cycle}", [p.name for p in profiles])
     model = env.model
     for prof in profiles:
         model.conditions(prof)  # reject bad payloads before any work
+        check_brakes(prof)
     agents = [*(make_agent(name, models_dir) for name in agent_names), *extra_agents]
     _check_models(agents, env, models_dir)
     with tqdm(total=len(profiles), desc="evaluate", unit="profile") as bar:

@@ -18,6 +18,8 @@ import numpy as np
 
 from agents.base import Agent, run_episode
 from regen_env.atomic import atomic_write_text
+from regen_env.components import braking_intensity
+from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.profiles import Profile, profile_family
 
@@ -65,8 +67,43 @@ def family_summary(profiles: list[dict[str, Any]]) -> dict[str, dict[str, dict[s
 
 
 def pct_of_dp(profile: dict[str, Any], agent: str) -> float:
-    """An agent's battery energy on a profile entry as % of the DP's."""
-    return 100.0 * profile["agents"][agent]["battery_kj"] / profile["agents"]["dp"]["battery_kj"]
+    """An agent's battery energy on a profile entry as % of the DP's.
+
+    Raises:
+        ValueError: naming the profile, where the DP stores nothing (no % of it exists).
+    """
+    dp = profile["agents"]["dp"]["battery_kj"]
+    if not dp > 0.0:
+        raise ValueError(f"profile {profile['name']!r}: the DP stores {dp} kJ, so there is "
+                         f"no % of it; leave the profile out")
+    return 100.0 * profile["agents"][agent]["battery_kj"] / dp
+
+
+def check_level_actions(env: EnvConfig) -> None:
+    """Refuse an env whose actions are not levels (agents act on levels).
+
+    A level read as a Box value in [-1, 1] would be clipped to the top level.
+
+    Raises:
+        ValueError: naming the action type.
+    """
+    if env.action_type != "discrete":
+        raise ValueError(f"env: agents act on levels; run them in an env with "
+                         f"action_type='discrete', got {env.action_type!r}")
+
+
+def check_brakes(profile: Profile) -> None:
+    """Refuse a profile whose pedal never asks for braking (checked before any work).
+
+    No agent can store anything on it, and "% of the DP" would divide by zero.
+
+    Raises:
+        ValueError: naming the profile.
+    """
+    if braking_intensity(float(np.max(profile.pedal_mm))) <= 0.0:
+        raise ValueError(f"profile {profile.name!r}: the pedal never brakes (at most "
+                         f"{float(np.max(profile.pedal_mm))} mm), so there is nothing to "
+                         f"recover and no % of the DP")
 
 
 def cycle_total(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:

@@ -25,6 +25,8 @@ from regen_env.config import EnvConfig
 from regen_env.profiles import Profile, load_profiles, paper_profile
 from regen_env.profiles.cycles import STANDARD_CYCLES, cycle_events
 from train.scoring import (
+    check_brakes,
+    check_level_actions,
     check_out_dir,
     check_unique,
     format_table,
@@ -69,6 +71,8 @@ def set_profiles(source: str, env: EnvConfig,
     if source not in loaded:
         loaded[source] = load_profiles(source)
         check_unique(f"profile names in {source}", [p.name for p in loaded[source]])
+        for profile in loaded[source]:
+            check_brakes(profile)
     return loaded[source]
 
 
@@ -92,6 +96,7 @@ def sweep(out_dir: str | os.PathLike, grid: Mapping[str, Sequence[Any]],
     check_unique("sets", sets)
     check_out_dir(out_dir)
     env = env or EnvConfig()
+    check_level_actions(env)
     points = grid_points(grid)
     keys, tasks = _tasks(points, sets, [make_agent(name) for name in agents], env)
     with tqdm(total=sum(len(t[2]) for t in tasks), desc="sweep", unit="profile") as bar:
