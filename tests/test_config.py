@@ -275,3 +275,20 @@ def test_policy_config_keeps_good_layouts_as_tuples_of_int() -> None:
     assert hash(cfg) == hash(PolicyConfig(hidden=(32, 16)))
     with pytest.raises(ValueError, match="policy.delta_actions: must be true or false"):
         PolicyConfig(delta_actions=1)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("text, key, line", [
+    ("dataset_episodes: 4\ndataset_episodes: 8\n", "dataset_episodes", 2),
+    ("ppo:\n  learning_rate: 0.001\n  n_epochs: 4\n  learning_rate: 0.1\n", "learning_rate", 4)])
+def test_a_config_key_given_twice_is_refused_naming_it(tmp_path, text: str, key: str,
+                                                       line: int) -> None:
+    # PyYAML alone keeps the last one silently
+    from train.pipeline import load_config
+
+    path = tmp_path / "twice.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=rf"config .*twice\.yaml: .*key '{key}' given twice "
+                                         rf"\(line {line}\)"):
+        load_config(path)
+    path.write_text(text.rsplit("\n", 2)[0] + "\n")  # without the repeat: loads
+    load_config(path)

@@ -300,18 +300,9 @@ def load_config(path: str | Path | None) -> TrainConfig:
     """The default config, overridden by a YAML file if given."""
     if path is None:
         return TrainConfig()
-    import yaml
+    from train.yaml_file import read_yaml_mapping
 
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-    except UnicodeDecodeError as exc:  # a binary file: the codec's message has no path
-        raise ValueError(f"config {path}: is not UTF-8 text (byte {exc.start}); a config is "
-                         f"a YAML file") from exc
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"config {path}: cannot read ({exc})") from exc
-    if not isinstance(data, dict):
-        raise ValueError(f"config {path}: must be a mapping of fields")
-    return config_from_dict(data)
+    return config_from_dict(read_yaml_mapping(path))
 
 
 def record_demonstrations(path: str | Path, config: TrainConfig, extra: list[Profile],
