@@ -51,6 +51,7 @@ from agents.network import (
     PolicyConfig,
     coding_for,
     greedy_rollout,
+    is_count,
     make_policy,
     masked_log_probs,
 )
@@ -122,8 +123,9 @@ class BCConfig:
     def __post_init__(self) -> None:
         """Validate the counts, rates and choices; raise ValueError naming the field."""
         for name in ("epochs", "batch_size", "dagger_epochs"):
-            if getattr(self, name) is not None and getattr(self, name) < 1:
-                raise ValueError(f"bc.{name}: must be >= 1, got {getattr(self, name)!r}")
+            if getattr(self, name) is not None and not is_count(getattr(self, name)):
+                raise ValueError(f"bc.{name}: must be an integer >= 1, "
+                                 f"got {getattr(self, name)!r}")
         if not 0 < self.learning_rate < math.inf:  # NaN fails every comparison
             raise ValueError(f"bc.learning_rate: must be finite and > 0, "
                              f"got {self.learning_rate!r}")

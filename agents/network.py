@@ -62,7 +62,7 @@ class PolicyConfig:
         """Validate the layout here, so a bad one fails on load, not in torch after work."""
         hidden = self.hidden
         if isinstance(hidden, str | bytes) or not isinstance(hidden, Sequence) or not hidden \
-                or not all(_is_width(w) for w in hidden):
+                or not all(is_count(w) for w in hidden):
             raise ValueError(f"policy.hidden: must be a non-empty list of integers >= 1 (the "
                              f"hidden layers' widths), got {hidden!r}")
         if not isinstance(self.delta_actions, bool):
@@ -71,10 +71,13 @@ class PolicyConfig:
         object.__setattr__(self, "hidden", tuple(int(w) for w in hidden))  # hashable, JSON
 
 
-def _is_width(width: Any) -> bool:
-    """Whether ``width`` is a layer width: an integer >= 1 (a bool is not one)."""
-    return isinstance(width, numbers.Integral) and not isinstance(width, bool) \
-        and int(width) >= 1
+def is_count(value: Any) -> bool:
+    """Whether ``value`` is a count (a layer width, epochs, steps): an integer >= 1.
+
+    Not a bool: ``True < 1`` is False, so a bool passed a plain ``>= 1`` check.
+    """
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool) \
+        and int(value) >= 1
 
 
 def policy_kwargs(config: PolicyConfig) -> dict[str, Any]:

@@ -30,7 +30,7 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
-from agents.network import distribution_checks_off, masked_log_probs
+from agents.network import distribution_checks_off, is_count, masked_log_probs
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
 from agents.ppo_checkpoints import AtomicCheckpoint, load_newest, save_checkpoint
 from agents.selection import SelectionScore, SelectionSplit
@@ -86,8 +86,9 @@ class PPOConfig:
         """Validate the counts and rates; raise ValueError naming the field."""
         for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs",
                      "eval_every", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"ppo.{name}: must be >= 1, got {getattr(self, name)!r}")
+            if not is_count(getattr(self, name)):
+                raise ValueError(f"ppo.{name}: must be an integer >= 1, "
+                                 f"got {getattr(self, name)!r}")
         for name in ("learning_rate", "clip_range"):  # `> 0` alone lets infinity through
             if not 0 < getattr(self, name) < math.inf:
                 raise ValueError(f"ppo.{name}: must be finite and > 0, "

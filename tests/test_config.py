@@ -292,3 +292,15 @@ def test_a_config_key_given_twice_is_refused_naming_it(tmp_path, text: str, key:
         load_config(path)
     path.write_text(text.rsplit("\n", 2)[0] + "\n")  # without the repeat: loads
     load_config(path)
+
+
+@pytest.mark.parametrize("config, field, value", [
+    ("ppo", "n_epochs", True), ("bc", "epochs", True), ("bc", "batch_size", 2.5)])
+def test_a_bool_or_fraction_is_not_a_count(config: str, field: str, value: object) -> None:
+    # True < 1 is False: a bare >= 1 check took True as one epoch
+    from agents.bc import BCConfig
+    from agents.ppo import PPOConfig
+
+    make = {"ppo": PPOConfig, "bc": BCConfig}[config]
+    with pytest.raises(ValueError, match=f"{config}.{field}: must be an integer >= 1"):
+        make(**{field: value})
