@@ -304,7 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
                                         "events: results.json, figures")
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--profiles", help="profile file (JSON or CSV)")
-    source.add_argument("--cycle", help="udds, hwfet (pip install 'regen[cycles]') or a drive "
+    source.add_argument("--cycle", help="udds, hwfet (pip install 'regen-env[cycles]') or a drive "
                                         "cycle CSV (t_s and speed_mps, speed_kmh or speed_mph): "
                                         "every braking event, and the cycle's total")
     p.add_argument("--agents", default="dp,fixed_beta,fixed_beta_free,greedy",

@@ -3,7 +3,8 @@
 One :class:`TrainConfig` (every field documented; YAML files override it, see
 ``configs/``) drives the run. The output directory gets ``dataset.npz``, ``bc/``, ``ppo/``
 and ``ppo_scratch/`` (policy checkpoints that ``regen evaluate --models DIR`` loads),
-``tb/`` (TensorBoard), ``checkpoints/`` (for ``--resume``), ``config.json`` and
+``ppo_run/`` and ``ppo_scratch_run/`` (TensorBoard logs and checkpoints for ``--resume``),
+``config.json`` and
 ``report.json``.
 
 Splits: training profiles come from the generator with ``train_seed`` (the dataset) and from
@@ -44,9 +45,10 @@ from regen_env.profiles.cycles import cycle_events
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
-four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload`` and the drive cycles
-stay out, so they are held out (docs/generalisation.md: without a rate limit this mixture
-lifted BC on those four from 99.52 to 99.63 % of the DP, worst 98.09 to 98.82 %)."""
+four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload``, ``ice_patch`` and the
+drive cycles stay out, so they are held out (docs/generalisation.md: without a rate limit
+this mixture lifted BC on the first four from 99.52 to 99.63 % of the DP, worst 98.09 to
+98.82 %)."""
 
 
 def _check_candidates(seeds: tuple[int, ...], temperatures: tuple[float | None, ...]

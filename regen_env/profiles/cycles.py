@@ -35,7 +35,7 @@ KMH_PER_MPS = 3.6
 MPH_PER_MPS = 3.6 / 1.609344
 _SPEED_COLUMNS = {"speed_mps": 1.0, "speed_kmh": KMH_PER_MPS, "speed_mph": MPH_PER_MPS}
 STANDARD_CYCLES = ("udds", "hwfet")
-"""The EPA cycles FASTSim ships as resources (``pip install 'regen[cycles]'``)."""
+"""The EPA cycles FASTSim ships as resources (``pip install 'regen-env[cycles]'``)."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ def standard_cycle(name: str) -> SpeedTrace:
     try:
         import fastsim
     except ImportError as exc:
-        raise ValueError(f"cycle {name!r} needs FASTSim: pip install 'regen[cycles]' "
+        raise ValueError(f"cycle {name!r} needs FASTSim: pip install 'regen-env[cycles]' "
                          f"(fastsim==3.1.0), or give the cycle as a CSV file") from exc
     data = fastsim.Cycle.from_resource(f"{name}.csv").to_dict()
     return SpeedTrace(name, np.array(data["time_seconds"], dtype=float),
