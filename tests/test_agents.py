@@ -108,10 +108,10 @@ def test_train_learns_from_the_drive_cycle_events_it_is_given(tiny_training: Pat
     assert [p.name for p in demos.profiles()[-2:]] == ["city_0", "city_1"]
     assert json.loads((tiny_training / "config.json").read_text())["demo_cycles"] == [
         str(tiny_training / "city.csv")]
-    # a resumed run with other cycle events refuses the dataset, by name
+    # a resumed run with other cycle events is refused, naming the setting
     proc = _run_cli("train", "--out", str(tiny_training), "--config", "configs/tiny.yaml",
                     "--resume")
-    assert proc.returncode != 0 and "other drive-cycle events" in proc.stderr
+    assert proc.returncode != 0 and "other settings (demo_cycles: " in proc.stderr
     assert "Traceback" not in proc.stderr
 
 

@@ -219,3 +219,20 @@ def test_an_unknown_env_keyword_is_pythons_type_error_naming_it(make: Any) -> No
 def test_results_json_of_the_wrong_shape_is_a_value_error(data: dict, where: str) -> None:
     with pytest.raises(ValueError, match=f"results.json: {where}"):
         validate_results(data)
+
+
+def test_a_resumed_run_refuses_other_settings_than_its_config_json(tmp_path: Path) -> None:
+    # PPO went on from the killed run's checkpoints with the new settings (exit 0)
+    from train.resume import check_same_config
+
+    base = load_config("configs/tiny.yaml")
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps(base.to_dict()))
+    other = dataclasses.replace(base, ppo=dataclasses.replace(base.ppo, learning_rate=0.01),
+                                bc_seeds=(3,))
+    with pytest.raises(ValueError, match=r"config\.json: the run was made with other settings "
+                                         r"\(bc_seeds: \[0, 1\] vs \[3\], ppo.learning_rate: "):
+        run_training(tmp_path, other, resume=True)
+    assert json.loads(path.read_text()) == json.loads(json.dumps(base.to_dict()))  # untouched
+    check_same_config(path, dataclasses.replace(base, workers=2))  # changes no result
+    check_same_config(tmp_path / "none.json", other)  # a run that wrote nothing yet

@@ -377,3 +377,19 @@ def test_ppo_killed_then_resumed_past_a_torn_checkpoint_keeps_its_history(
                             "512"], capture_output=True, text=True, timeout=300, check=False)
     assert fresh.returncode == 0, fresh.stderr[-3000:]
     assert "resume: no checkpoint in" in fresh.stdout and "starting from step 0" in fresh.stdout
+
+
+def test_a_ctrl_c_wrapped_by_numba_still_reads_as_an_interruption() -> None:
+    # a KeyboardInterrupt inside compiled code surfaces as a SystemError (1 in ~13 Ctrl-Cs
+    # during the DP): it must exit 130 with one line, not as a crash
+    from train.cli import _interrupted
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("CPUDispatcher(<function backward>) returned a result with an "
+                              "exception set") from inner
+    except SystemError as exc:
+        assert _interrupted(exc)
+    assert not _interrupted(SystemError("a real one"))

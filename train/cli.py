@@ -364,7 +364,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"regen {args.command}: interrupted", file=sys.stderr)
         return 130
+    except SystemError as exc:  # numba wraps a Ctrl-C that lands inside compiled code
+        if not _interrupted(exc):
+            raise
+        print(f"regen {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 0
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in the exception's chain of causes."""
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return True
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return False
 
 
 if __name__ == "__main__":

@@ -38,10 +38,11 @@ from agents.policy import (
 from agents.ppo import PPOConfig, finetune
 from agents.selection import SelectionSplit
 from regen_env.atomic import atomic_write_text
-from regen_env.config import MODEL_FIELDS, EnvConfig
+from regen_env.config import EnvConfig
 from regen_env.mappings import typed_value
 from regen_env.profiles import FAMILIES, Profile
 from regen_env.profiles.cycles import cycle_events
+from train.resume import check_resumed, check_same_config
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
@@ -195,32 +196,6 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
     return _merge(base or TrainConfig(), data, "config")
 
 
-def _check_resumed(demos: Any, ds_path: Path, config: TrainConfig,
-                   extra: list[Profile]) -> None:
-    """Refuse a dataset (of a resumed run) that is not the one the config would record.
-
-    It must have the config's car and levels, generator, episode count and seed, and the
-    same drive-cycle events.
-    """
-    hint = "use another --out or drop --resume"
-    env = config.env
-    if demos.env.diff(env, MODEL_FIELDS):
-        raise ValueError(f"dataset {ds_path}: made for another env "
-                         f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
-                         f"{hint}")
-    if [p.name for p in demos.extra_profiles] != [p.name for p in extra]:
-        raise ValueError(f"dataset {ds_path}: made with other drive-cycle events "
-                         f"({len(demos.extra_profiles)} against the config's {len(extra)}); "
-                         f"{hint}")
-    recorded = (demos.n_episodes - len(extra), demos.profile_seed, demos.env.generator)
-    if recorded != (config.dataset_episodes, config.train_seed, env.generator):
-        raise ValueError(f"dataset {ds_path}: {recorded[0]} random episodes of seed "
-                         f"{recorded[1]}, the config asks for {config.dataset_episodes} of seed "
-                         f"{config.train_seed}"
-                         f"{'' if recorded[2] == env.generator else ' from another generator'}"
-                         f"; {hint}")
-
-
 def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
     """BC for each action coding, temperature and seed; the best on the selection split wins.
@@ -330,9 +305,11 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ds_path = out / "dataset.npz"
+    if resume:  # before config.json is replaced: a refused run changes nothing
+        check_same_config(out / "config.json", config)
     demos = load_dataset(ds_path) if resume and ds_path.exists() else None
-    if demos is not None:  # before config.json is replaced: a refused run changes nothing
-        _check_resumed(demos, ds_path, config, extra)
+    if demos is not None:
+        check_resumed(demos, ds_path, config, extra)
     atomic_write_text(out / "config.json", json.dumps(config.to_dict(), indent=1))
     env = config.env
     report: dict[str, Any] = {"env": env.to_dict()}

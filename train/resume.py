@@ -1,0 +1,70 @@
+"""What a resumed ``regen train`` must match: the killed run's settings and its dataset.
+
+A run resumed with other settings would go on from checkpoints made with the old ones (PPO)
+or train on a dataset the config would not record; both are refused, naming what differs,
+before anything is written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from regen_env.config import MODEL_FIELDS
+from regen_env.profiles import Profile
+
+
+def check_same_config(path: Path, config: Any) -> None:
+    """Refuse to resume a run whose ``config.json`` holds other settings than ``config``.
+
+    ``workers`` aside (it changes no result). PPO would go on from checkpoints made with the
+    old settings. ``config``: a :class:`train.pipeline.TrainConfig`.
+
+    Raises:
+        ValueError: naming the file and every setting that differs.
+    """
+    if not path.exists():
+        return
+    old, new = json.loads(path.read_text()), json.loads(json.dumps(config.to_dict()))
+    differ = _differing(old, new)
+    if differ:
+        raise ValueError(f"{path}: the run was made with other settings ({', '.join(differ)}: "
+                         f"theirs vs this config's); resume with the same config, or use "
+                         f"another --out")
+
+
+def _differing(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """The dotted keys where two JSON values differ, as ``key: old vs new``."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) if k != "workers" or prefix
+                for d in _differing(old.get(k), new.get(k), f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} vs {new!r}"]
+
+
+def check_resumed(demos: Any, ds_path: Path, config: Any, extra: list[Profile]) -> None:
+    """Refuse a dataset (of a resumed run) that is not the one the config would record.
+
+    It must have the config's (a :class:`train.pipeline.TrainConfig`) car and levels,
+    generator, episode count and seed, and the same drive-cycle events.
+
+    Raises:
+        ValueError: naming the dataset and what differs.
+    """
+    hint = "use another --out or drop --resume"
+    env = config.env
+    if demos.env.diff(env, MODEL_FIELDS):
+        raise ValueError(f"dataset {ds_path}: made for another env "
+                         f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
+                         f"{hint}")
+    if [p.name for p in demos.extra_profiles] != [p.name for p in extra]:
+        raise ValueError(f"dataset {ds_path}: made with other drive-cycle events "
+                         f"({len(demos.extra_profiles)} against the config's {len(extra)}); "
+                         f"{hint}")
+    recorded = (demos.n_episodes - len(extra), demos.profile_seed, demos.env.generator)
+    if recorded != (config.dataset_episodes, config.train_seed, env.generator):
+        raise ValueError(f"dataset {ds_path}: {recorded[0]} random episodes of seed "
+                         f"{recorded[1]}, the config asks for {config.dataset_episodes} of seed "
+                         f"{config.train_seed}"
+                         f"{'' if recorded[2] == env.generator else ' from another generator'}"
+                         f"; {hint}")
