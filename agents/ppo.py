@@ -14,9 +14,9 @@ and ``resume`` after an interruption.
 from __future__ import annotations
 
 import copy
-import math
+import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -30,93 +30,15 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from torch.nn import functional as F
 
-from agents.network import distribution_checks_off, is_count, masked_log_probs
+from agents.network import distribution_checks_off, masked_log_probs
 from agents.policy import REWARD_SCALE, ActionCoding, PolicyConfig, coding_for, policy_kwargs
 from agents.ppo_checkpoints import AtomicCheckpoint, load_newest, save_checkpoint
+from agents.ppo_config import PPOConfig
 from agents.selection import SelectionScore, SelectionSplit
+from regen_env.atomic import atomic_write_text
 from regen_env.config import EnvConfig
+from regen_env.mappings import json_differences
 from regen_env.sb3 import RegenBrakingSB3VecEnv
-
-
-@dataclass(frozen=True)
-class PPOConfig:
-    """PPO fine-tuning hyperparameters (CleanRL-style: one documented field each)."""
-
-    total_timesteps: int = 200_000
-    """Environment steps of fine-tuning, warm-up included, rounded up to whole rollouts of
-    ``n_envs * n_steps`` as SB3 does (the warm-up too): SB3 collects whole rollouts."""
-    n_envs: int = 32
-    """Cars simulated together (one kernel call per step)."""
-    n_steps: int = 64
-    """Rollout length per car between updates."""
-    batch_size: int = 512
-    """Minibatch size."""
-    n_epochs: int = 4
-    """Passes over each rollout."""
-    learning_rate: float = 3e-5
-    """Adam step size: low, to stay near the BC policy."""
-    clip_range: float = 0.1
-    """PPO ratio clip: small, for the same reason."""
-    target_kl: float | None = 0.02
-    """Early stop of an update once the KL to the rollout policy exceeds this (None: no)."""
-    ent_coef: float = 0.0
-    """Entropy bonus (none: BC already gives a spread)."""
-    gamma: float = 0.99
-    """Discount (the BC value head was fitted with the same)."""
-    anchor_coef: float = 1.0
-    """Weight of KL(pi_BC || pi) in the PPO loss (``AnchoredPPO``; 0: plain MaskablePPO).
-    Only when fine-tuning; PPO from scratch has no anchor. With 1, validation stayed within
-    0.03 % of BC over 200 000 steps in both settings; without it, a BC policy trained with
-    cross-entropy targets drifted 2.6 % down (docs/agents.md)."""
-    value_warmup_steps: int = 8192
-    """First steps with the actor frozen, so the critic adapts before the actor moves."""
-    eval_every: int = 16384
-    """Steps between evaluations on the validation split."""
-    min_gain: float = 0.001
-    """A checkpoint replaces the kept policy (BC's to begin with) only if it scores more than
-    this fraction above it on the validation split's worst family (% of the DP): smaller
-    gains were within the validation split's noise and did not hold on the test split."""
-    checkpoint_every: int = 32768
-    """Steps between SB3 checkpoints (for ``resume``), rounded down to a multiple of
-    ``n_envs`` (at least ``n_envs``): SB3's callbacks count vector steps."""
-    seed: int = 0
-    """Seed of the policy, PPO and the training profiles' generators."""
-
-    def __post_init__(self) -> None:
-        """Validate the counts and rates; raise ValueError naming the field."""
-        for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs",
-                     "eval_every", "checkpoint_every"):
-            if not is_count(getattr(self, name)):
-                raise ValueError(f"ppo.{name}: must be an integer >= 1, "
-                                 f"got {getattr(self, name)!r}")
-        for name in ("learning_rate", "clip_range"):  # `> 0` alone lets infinity through
-            if not 0 < getattr(self, name) < math.inf:
-                raise ValueError(f"ppo.{name}: must be finite and > 0, "
-                                 f"got {getattr(self, name)!r}")
-        for name in ("anchor_coef", "ent_coef", "value_warmup_steps", "seed"):
-            if not 0 <= getattr(self, name) < math.inf:
-                raise ValueError(f"ppo.{name}: must be finite and >= 0, "
-                                 f"got {getattr(self, name)!r}")
-        if not math.isfinite(self.min_gain):  # negative is allowed: keep the final policy
-            raise ValueError(f"ppo.min_gain: must be finite, got {self.min_gain!r}")
-        if self.target_kl is not None and not 0 < self.target_kl < math.inf:
-            raise ValueError(f"ppo.target_kl: must be finite and > 0 or null (no early stop), "
-                             f"got {self.target_kl!r}")  # 0 would stop every update at once
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"ppo.gamma: must be in (0, 1], got {self.gamma!r}")
-        self._check_batch()
-
-    def _check_batch(self) -> None:
-        """Refuse a minibatch that does not split one rollout.
-
-        It needs >= 2 steps (SB3 normalises the advantages over it) and no more than the
-        rollout's ``n_envs * n_steps`` (SB3 would clip it).
-        """
-        rollout = self.n_envs * self.n_steps
-        if not 2 <= self.batch_size <= rollout:
-            raise ValueError(f"ppo.batch_size: must be in [2, ppo.n_envs x ppo.n_steps = "
-                             f"{self.n_envs} x {self.n_steps} = {rollout}], "
-                             f"got {self.batch_size}")
 
 
 def _log_probs(policy: Any, obs: th.Tensor, masks: Any) -> th.Tensor:
@@ -327,6 +249,39 @@ def _set_actor_trainable(policy: MaskableActorCriticPolicy, trainable: bool) -> 
             p.requires_grad_(trainable)
 
 
+RUN_SETTINGS = "settings.json"
+"""The run folder's record of what its checkpoints were made with (:func:`run_settings`)."""
+
+
+def run_settings(env: EnvConfig, policy_config: PolicyConfig, config: PPOConfig,
+                 validation: SelectionSplit) -> dict[str, Any]:
+    """What a resumed run must share with the killed one, as JSON.
+
+    The env, the network layout, the PPO settings (the step budget and checkpoint spacing
+    may change) and the validation profiles. The initial weights are not compared.
+    """
+    ppo = {k: v for k, v in asdict(config).items()
+           if k not in ("total_timesteps", "checkpoint_every")}
+    return json.loads(json.dumps({"env": env.to_dict(), "policy": asdict(policy_config),
+                                  "ppo": ppo, "validation": [p.name for p in validation.profiles]}))
+
+
+def check_run_settings(path: Path, settings: dict[str, Any], resume: bool) -> None:
+    """Record a new run's settings; refuse to resume one made with others.
+
+    Raises:
+        ValueError: naming the file and every setting that differs.
+    """
+    if resume and path.exists():
+        differ = json_differences(json.loads(path.read_text()), settings)
+        if differ:
+            raise ValueError(f"{path}: the run was made with other settings "
+                             f"({', '.join(differ)}: theirs vs these); resume with the same "
+                             f"options, or use another --out")
+        return
+    atomic_write_text(path, json.dumps(settings, indent=1))
+
+
 def finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConfig,
              config: PPOConfig, validation: SelectionSplit, out_dir: str | Path,
              resume: bool = False, log: Callable[[str], None] | None = None,
@@ -358,6 +313,8 @@ def _finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConf
         config.n_envs, seed=config.seed, **env.randomised().to_dict())),
         REWARD_SCALE), coding)
     ckpt_dir = out / "checkpoints"
+    check_run_settings(out / RUN_SETTINGS, run_settings(env, policy_config, config, validation),
+                       resume)
     found = load_newest(ckpt_dir, lambda p: AnchoredPPO.load(
         p, env=venv, tensorboard_log=str(out / "tb")), log or print) if resume else None
     kept: dict[str, Any] | None = None

@@ -83,3 +83,15 @@ def _describe(hint: Any) -> str:
         return f"a list, each entry {_describe(typing.get_args(hint)[0])}"
     names = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
     return names.get(hint, getattr(hint, "__name__", str(hint)))
+
+
+def json_differences(old: Any, new: Any, ignore: tuple[str, ...] = (), prefix: str = ""
+                     ) -> list[str]:
+    """Where two JSON values differ, as ``dotted.key: old vs new``.
+
+    Keys in ``ignore`` (dotted from the top) are skipped.
+    """
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) if f"{prefix}{k}" not in ignore
+                for d in json_differences(old.get(k), new.get(k), ignore, f"{prefix}{k}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} vs {new!r}"]

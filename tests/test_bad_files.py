@@ -236,3 +236,28 @@ def test_a_resumed_run_refuses_other_settings_than_its_config_json(tmp_path: Pat
     assert json.loads(path.read_text()) == json.loads(json.dumps(base.to_dict()))  # untouched
     check_same_config(path, dataclasses.replace(base, workers=2))  # changes no result
     check_same_config(tmp_path / "none.json", other)  # a run that wrote nothing yet
+
+
+def test_a_resumed_ppo_run_refuses_other_settings(tmp_path: Path) -> None:
+    # regen ppo --resume went on with another seed, anchor or validation split (exit 0)
+    from agents.ppo import PPOConfig, check_run_settings, run_settings
+    from agents.selection import SelectionSplit
+
+    env = EnvConfig(n_levels=9)
+    split = SelectionSplit.draw(env, 2, 5)
+    path = tmp_path / "settings.json"
+    base = run_settings(env, PolicyConfig(), PPOConfig(), split)
+    check_run_settings(path, base, resume=False)  # a new run records its settings
+    assert json.loads(path.read_text()) == base
+    longer = run_settings(env, PolicyConfig(), PPOConfig(total_timesteps=10, checkpoint_every=5),
+                          split)
+    check_run_settings(path, longer, resume=True)  # a longer budget may resume
+    for changed, key in ((run_settings(env, PolicyConfig(), PPOConfig(seed=7), split),
+                          "ppo.seed: 0 vs 7"),
+                         (run_settings(env, PolicyConfig(), PPOConfig(anchor_coef=0.5), split),
+                          "ppo.anchor_coef: 1.0 vs 0.5"),
+                         (run_settings(env, PolicyConfig(), PPOConfig(),
+                                       SelectionSplit.draw(env, 3, 5)), "validation: ")):
+        with pytest.raises(ValueError, match=f"settings.json: the run was made with other "
+                                             f"settings \\({key}"):
+            check_run_settings(path, changed, resume=True)

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from regen_env.config import MODEL_FIELDS
+from regen_env.mappings import json_differences
 from regen_env.profiles import Profile
 
 
@@ -27,19 +28,11 @@ def check_same_config(path: Path, config: Any) -> None:
     if not path.exists():
         return
     old, new = json.loads(path.read_text()), json.loads(json.dumps(config.to_dict()))
-    differ = _differing(old, new)
+    differ = json_differences(old, new, ignore=("workers",))
     if differ:
         raise ValueError(f"{path}: the run was made with other settings ({', '.join(differ)}: "
                          f"theirs vs this config's); resume with the same config, or use "
                          f"another --out")
-
-
-def _differing(old: Any, new: Any, prefix: str = "") -> list[str]:
-    """The dotted keys where two JSON values differ, as ``key: old vs new``."""
-    if isinstance(old, dict) and isinstance(new, dict):
-        return [d for k in sorted(set(old) | set(new)) if k != "workers" or prefix
-                for d in _differing(old.get(k), new.get(k), f"{prefix}{k}.")]
-    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} vs {new!r}"]
 
 
 def check_resumed(demos: Any, ds_path: Path, config: Any, extra: list[Profile]) -> None:
