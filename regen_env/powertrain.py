@@ -182,7 +182,10 @@ def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, 
     only at SoC >= 1, it went in past full). The scaled torques change eta slightly, so the
     factor is refined by a fixed point.
     """
-    i_max = min(prm[P_IMAX], max(1.0 - soc, 0.0) * prm[P_QAS] / hstep)
+    i_max = prm[P_IMAX]
+    room = max(1.0 - soc, 0.0) * prm[P_QAS]  # charge the battery still takes [A s]
+    if room < i_max * hstep:  # near full only: no division in the usual substep
+        i_max = room / hstep
     p_cap = u_oc * i_max + prm[P_RCHG] * i_max * i_max
     if em_f * wf + em_r * wr <= p_cap:  # eta <= 1: shaft power bounds electric power
         return 1.0
