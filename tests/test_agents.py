@@ -115,6 +115,29 @@ def test_train_learns_from_the_drive_cycle_events_it_is_given(tiny_training: Pat
     assert "Traceback" not in proc.stderr
 
 
+def test_a_resumed_train_keeps_the_bc_its_ppo_checkpoints_started_from(
+        tiny_training: Path, tmp_path: Path) -> None:
+    # --resume used to train BC again: PPO went on from checkpoints of the old BC, and a BC
+    # that came out otherwise (seen in 3 of ~30 tiny runs) was saved beside them
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(tiny_training, out)
+    before = (out / "bc" / "policy.pt").read_bytes()
+    city = out / "city.csv"
+    config = json.loads((out / "config.json").read_text())
+    config["demo_cycles"] = [str(city)]
+    (out / "config.json").write_text(json.dumps(config))
+    proc = _run_cli("train", "--out", str(out), "--config", "configs/tiny.yaml",
+                    "--demo-cycle", str(city), "--resume")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"BC: resumed from {out / 'bc'}" in proc.stdout
+    assert (out / "bc" / "policy.pt").read_bytes() == before
+    report = json.loads((out / "report.json").read_text())
+    assert report["bc"]["accuracy"] == json.loads(
+        (tiny_training / "report.json").read_text())["bc"]["accuracy"]
+
+
 def test_dataset_command_takes_drive_cycle_events(tmp_path: Path) -> None:
     city = write_city_cycle(tmp_path)
     proc = _run_cli("dataset", "--out", str(tmp_path / "d.npz"), "--episodes", "2",

@@ -31,7 +31,9 @@ from agents.policy import (
     PolicyConfig,
     bc_accuracy,
     coding_for,
+    load_policy,
     make_policy,
+    policy_config,
     save_policy,
     train_bc,
 )
@@ -196,6 +198,23 @@ def config_from_dict(data: dict[str, Any], base: TrainConfig | None = None) -> T
     return _merge(base or TrainConfig(), data, "config")
 
 
+def _resumed_bc(directory: Path, env: EnvConfig, log: Callable[[str], None]
+                ) -> tuple[Any, PolicyConfig, dict[str, Any]] | None:
+    """The killed run's BC, if it was saved whole; else None.
+
+    PPO's checkpoints start from it, so a resumed run must not train another
+    (``--resume``'s config equals the run's, :func:`train.resume.check_same_config`).
+    """
+    if not (directory / "policy.json").exists():
+        return None  # not saved yet, or killed while saving (policy.json goes first)
+    policy, meta = load_policy(directory, env)
+    metrics = meta.get("metrics")
+    if not isinstance(metrics, dict):
+        return None
+    log(f"BC: resumed from {directory}")
+    return policy, policy_config(meta, f"policy {directory}"), metrics
+
+
 def _best_bc(demos: Any, config: TrainConfig, selection: SelectionSplit,
              log: Callable[[str], None]) -> tuple[Any, PolicyConfig, dict[str, Any]]:
     """BC for each action coding, temperature and seed; the best on the selection split wins.
@@ -328,8 +347,12 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     # PPO validates on its own generator; the same draws as the selection's when it is env's
     validation = (selection if config.ppo_profile is None else SelectionSplit.draw(
         config.ppo_env, n_sel, config.validation_seed)).head(config.validation_episodes)
-    bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
-    save_policy(bc_policy, out / "bc", env, bc_pconf, {"metrics": bc_metrics})
+    found = _resumed_bc(out / "bc", env, log) if resume else None
+    if found is None:
+        bc_policy, bc_pconf, bc_metrics = _best_bc(demos, config, selection, log)
+        save_policy(bc_policy, out / "bc", env, bc_pconf, {"metrics": bc_metrics})
+    else:
+        bc_policy, bc_pconf, bc_metrics = found
     report["bc"] = bc_metrics | {
         "accuracy_within_1": bc_accuracy(bc_policy, demos, coding_for(env, bc_pconf),
                                          1),
