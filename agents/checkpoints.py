@@ -53,15 +53,14 @@ def policy_config(meta: dict[str, Any], source: str = "policy") -> PolicyConfig:
         ValueError: naming ``source``, for a missing or malformed ``policy`` entry.
     """
     entry = meta.get("policy")
-    if not isinstance(entry, dict) or not isinstance(entry.get("hidden"), list) \
-            or not isinstance(entry.get("delta_actions"), bool):
-        raise ValueError(f"{source}: policy.json has no network layout (expected "
-                         f"\"policy\": {{\"hidden\": [...], \"delta_actions\": true|false}}, "
-                         f"got {entry!r:.80})")
-    try:
-        return PolicyConfig(hidden=tuple(entry["hidden"]), delta_actions=entry["delta_actions"])
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{source}: policy.json's policy: {exc}") from None
+    layout = (f"{source}: policy.json has no network layout (expected \"policy\": "
+              f"{{\"hidden\": [...], \"delta_actions\": true|false}}, got {entry!r:.80}")
+    if not isinstance(entry, dict) or not {"hidden", "delta_actions"} <= entry.keys():
+        raise ValueError(f"{layout})")
+    try:  # PolicyConfig checks the widths and the flag
+        return PolicyConfig(hidden=entry["hidden"], delta_actions=entry["delta_actions"])
+    except ValueError as exc:
+        raise ValueError(f"{layout}: {exc})") from None
 
 
 def checkpoint_env(meta: dict[str, Any], source: str = "policy") -> EnvConfig:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import numbers
 from typing import Any
 
@@ -13,6 +12,7 @@ from gymnasium import spaces
 from regen_env import kernel as K
 from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
+from regen_env.env_input import RESET_OPTIONS, box_to_level, check_options, initial_level
 from regen_env.info import empty_interval, info_dict, ledger_kj
 from regen_env.levels import feasible_levels
 from regen_env.model import Batch, SubstepTrace, VehicleModel
@@ -60,52 +60,6 @@ def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
     # float32 rounding must not put a valid value outside: widen by one ulp
     return (np.nextafter(np.array(low, np.float32), np.float32(-np.inf)),
             np.nextafter(np.array(high, np.float32), np.float32(np.inf)))
-
-
-RESET_OPTIONS = ("profile", "initial_level")
-"""The keys ``reset(options=...)`` knows."""
-
-
-def check_options(options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:
-    """``options`` (``{}`` for None); a misspelt key is an error, not silently ignored.
-
-    Raises:
-        ValueError: for a non-dict or a key outside ``known`` (the message lists them).
-    """
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ValueError(f"options: must be a dict, got {type(options).__name__}")
-    unknown = sorted(str(k) for k in options if k not in known)
-    if unknown:
-        raise ValueError(f"options: unknown key(s) {', '.join(map(repr, unknown))}; "
-                         f"known: {', '.join(known)}")
-    return options
-
-
-def initial_level(model: VehicleModel, options: dict[str, Any]) -> int:
-    """The level a reset starts at: ``options["initial_level"]``, else 0.
-
-    Raises:
-        ValueError: for a non-integer level or one outside ``[0, n_levels - 1]``.
-    """
-    if "initial_level" not in options:
-        return 0
-    try:
-        return model.check_level(options["initial_level"])
-    except ValueError as exc:
-        raise ValueError(f"options: initial_level {str(exc)[len('level: '):]}") from None
-
-
-def box_to_level(value: float, n_levels: int) -> int:
-    """Level of a Box action in [-1, 1]: linear, rounded; values outside are clipped.
-
-    Raises:
-        ValueError: for NaN.
-    """
-    if math.isnan(value):
-        raise ValueError("action: NaN is not a valid Box action")
-    return int(round((min(max(value, -1.0), 1.0) + 1.0) * 0.5 * (n_levels - 1)))
 
 
 class RegenBrakingEnv(gym.Env):

@@ -29,13 +29,8 @@ from gymnasium.vector.utils import batch_space
 
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
-from regen_env.env import (
-    RESET_OPTIONS,
-    box_to_level,
-    check_options,
-    initial_level,
-    observation_bounds,
-)
+from regen_env.env import observation_bounds
+from regen_env.env_input import RESET_OPTIONS, box_to_level, check_options, initial_level
 from regen_env.info import empty_interval, info_dict
 from regen_env.levels import feasible_levels
 from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
@@ -50,19 +45,20 @@ cache (a buffer of 512 points made a step on paper profile 1, 2 points, 10 % slo
 its reset bursts copied 4 MB)."""
 
 
-def _is_seed(seed: Any) -> bool:
-    """An integer >= 0 (not a bool): what ``np.random.default_rng`` takes as a seed."""
-    return (isinstance(seed, int | np.integer) and not isinstance(seed, bool)
-            and int(seed) >= 0)
+def _is_int(value: Any, minimum: int) -> bool:
+    """An integer (Python's or NumPy's; not a bool) >= ``minimum``.
+
+    A seed of ``np.random.default_rng`` is one >= 0, a step count one >= 1.
+    """
+    return (isinstance(value, int | np.integer) and not isinstance(value, bool)
+            and int(value) >= minimum)
 
 
 def _check_max_steps(value: int | None) -> int | None:
     """``max_episode_steps``: None or an integer >= 1."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+    if value is not None and not _is_int(value, 1):
         raise ValueError(f"max_episode_steps: must be None or an integer >= 1, got {value!r}")
-    return int(value)
+    return None if value is None else int(value)
 
 
 class RowProfiles(Sequence[Profile | None]):
@@ -311,7 +307,7 @@ class RegenBrakingVectorEnv(VectorEnv):
 
     def _seeds(self, seed: Any) -> list[int | None]:
         """One seed per sub-env: ``seed + i`` for an integer, else the sequence's entries."""
-        if _is_seed(seed):
+        if _is_int(seed, 0):
             return [int(seed) + i for i in range(self.num_envs)]
         if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
             raise ValueError(f"seed: must be None, an integer >= 0 or a sequence of "
@@ -320,7 +316,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed: a sequence of {self.num_envs} seeds (one per sub-env), "
                              f"got {len(seeds)}")
-        bad = [s for s in seeds if s is not None and not _is_seed(s)]
+        bad = [s for s in seeds if s is not None and not _is_int(s, 0)]
         if bad:
             raise ValueError(f"seed: each entry must be None or an integer >= 0, got {bad[0]!r}")
         return [None if s is None else int(s) for s in seeds]
