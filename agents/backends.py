@@ -18,10 +18,12 @@ docs/cluster.md). Results do not depend on the thread count (every car is indepe
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
+import signal
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
@@ -58,7 +60,53 @@ def map_chunks(fn: Callable[[T], R], chunks: Sequence[T], backend: str = "local"
     with ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker,
                              initargs=(os.getpid(),),
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        return _collect(pool.map(fn, chunks), progress)
+        futures = []
+        try:
+            with _ctrl_c_blocked():  # the first submits start the workers, which inherit it
+                for chunk in chunks:
+                    futures.append(pool.submit(fn, chunk))
+            return _collect((future.result() for future in futures), progress)
+        except KeyboardInterrupt:
+            _terminate(pool)
+            raise
+        except BaseException:
+            for future in futures:  # the pool's exit then waits only for running chunks
+                future.cancel()
+            raise
+
+
+@contextlib.contextmanager
+def _ctrl_c_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread while it starts the pool's processes, which inherit that.
+
+    A terminal's Ctrl-C goes to every process of the foreground group. Workers that took it
+    would each print a traceback from wherever their imports or chunk were, and a worker
+    killed while starting breaks the pool. A blocked signal stays pending, never delivered,
+    in the workers, while here it arrives as soon as the block ends: the parent alone gets
+    the KeyboardInterrupt and ends the pool (:func:`_terminate`).
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """End an interrupted pool's workers now; the chunks not done fail as a broken pool.
+
+    The workers never see Ctrl-C (:func:`_ctrl_c_blocked`), so without this the pool's
+    exit would wait for every chunk. The futures are not cancelled first: on Python 3.11
+    the pool's manager thread raises on a cancelled future when it finds its workers gone.
+    ``_processes`` is private to concurrent.futures (CPython 3.8-3.13); without it the
+    exit waits.
+    """
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(OSError, ValueError):
+            proc.terminate()
 
 
 def one_thread() -> None:

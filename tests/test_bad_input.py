@@ -315,6 +315,43 @@ def test_dataset_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
     assert not (tmp_path / "d.npz").exists()
 
 
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+@pytest.mark.parametrize("after_s", [0.0, 4.0])
+def test_ctrl_c_stops_a_pooled_dataset_with_one_line(tmp_path: Path, after_s: float) -> None:
+    # a terminal's Ctrl-C goes to the whole process group: workers starting (0 s) or
+    # running (4 s) must not print tracebacks or outlive it, and nothing is written
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "train.cli", "dataset", "--out",
+                             str(tmp_path / "d.npz"), "--episodes", "4000", "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        deadline, workers = time.time() + 120, set()
+        while len(workers) < 2 and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+            workers = {k for k in _children(proc.pid) if _alive(k)}
+        assert len(workers) >= 2, "the pool's workers never started"
+        time.sleep(after_s)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    lines = err.decode().strip().splitlines()  # the progress bar's lines, then the message
+    assert lines[-1] == "regen dataset: interrupted"
+    assert not any("Traceback" in line or "Error" in line for line in lines)
+    deadline = time.time() + 10
+    while any(_alive(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "workers outlived the Ctrl-C"
+    assert not (tmp_path / "d.npz").exists()
+
 PPO_SCRIPT = """
 import json, sys
 from pathlib import Path
