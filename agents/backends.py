@@ -13,7 +13,11 @@ Every worker (a pool process, a Ray task) runs its chunk on one thread
 (:func:`one_thread`): the physics kernel is numba-parallel and torch multi-threaded, so
 ``workers`` processes each using every core would oversubscribe the machine (measured on 2
 cores: two pool workers of two threads each took 2.5 times as long as one process; see
-docs/cluster.md). Results do not depend on the thread count (every car is independent).
+docs/cluster.md). The physics' results do not depend on the thread count (every car is
+independent). torch's float32 arithmetic may, in its last bits: BC is fitted in the parent,
+on its threads, but a learned agent evaluated in a worker runs on one, so a level its
+logits tie on to the last bit could differ from a serial run's (not seen; measured only for
+the planners and rules, ``tests/test_backends.py``).
 """
 
 from __future__ import annotations

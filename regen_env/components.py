@@ -141,11 +141,15 @@ def ece_beta_bounds(z: float, mu: float, cos_grade: float, lf: float, lr: float,
 
     Where the band of eq. 9-19 is not empty, it is returned with z_applied = z. It is empty
     exactly when z > mu cos a: no split keeps both axles within the road's friction (the
-    two adhesion bounds cross there; eq. 9-12 alone always overlap for cos a >= 0.7). The
-    demand is then limited to what the road allows, z_applied = mu cos a (both axles at
-    k = mu), and the band is the single split that loads both axles equally, the ideal
-    distribution beta = (l_r cos a + z h) / (L cos a): it meets eq. 9 with equality and
-    eq. 11-12 for cos a >= 0.7 (docs: "Braking at the adhesion limit").
+    two adhesion bounds cross there; eq. 9-12 alone always overlap for cos a >= 0.7), or
+    when z h > l_f cos a, past the tipping point where the rear axle's load is gone. The
+    demand is then limited to what the road allows, z_applied = min(mu cos a,
+    l_f cos a / h) (ours, the second: a car with its weight forward and a high grip
+    would otherwise be asked for more than its front axle can take, with beta > 1 and a
+    negative rear torque), and the band is the single split that loads both axles
+    equally, the ideal distribution beta = (l_r cos a + z h) / (L cos a) <= 1: it meets
+    eq. 9 with equality and eq. 11-12 for cos a >= 0.7 (docs: "Braking at the adhesion
+    limit").
 
     Returns:
         (lo, hi, z_applied), lo <= hi.
@@ -153,7 +157,7 @@ def ece_beta_bounds(z: float, mu: float, cos_grade: float, lf: float, lr: float,
     lo, hi = ece_band(z, mu, cos_grade, lf, lr, h)
     if lo <= hi:
         return lo, hi, z
-    z_road = min(mu * cos_grade, z)
+    z_road = min(mu * cos_grade, z, lf * cos_grade / h)
     beta = (lr * cos_grade + z_road * h) / ((lf + lr) * cos_grade)
     return beta, beta, z_road
 

@@ -115,6 +115,7 @@ from regen_env.powertrain import (
     allocate,
     cap_charging,
     charge_current,
+    charge_room,
     motor_efficiency,
     open_circuit_voltage,
     wheel_torque_limits,
@@ -271,6 +272,12 @@ def account(st: np.ndarray, prm: np.ndarray, tables: np.ndarray, acc: np.ndarray
     pe_f = pm_f * motor_efficiency(prm, tables, True, em_f, wfm) if pm_f > 0.0 else 0.0
     pe_r = pm_r * motor_efficiency(prm, tables, False, em_r, wrm) if pm_r > 0.0 else 0.0
     cur = charge_current(pe_f + pe_r, u_oc, prm[P_RCHG])  # eq. 24
+    # The cap (powertrain.cap_charging) sized the torques at the predicted wheel speeds;
+    # at the mid-point ones the last substep before full may ask a little more. The
+    # battery takes no more than its room, and the rest is lost in it (a sink that grows).
+    room = charge_room(prm, st[S_SOC])
+    if cur * hstep > room:  # near full only: no division in the usual substep
+        cur = room / hstep
     p_store = u_oc * cur  # eq. 25-26: eta_bat P = U_oc I
     st[S_SOC] += hstep * cur / prm[P_QAS]
     st[L_BATT] += hstep * p_store

@@ -173,31 +173,47 @@ def allocate(t_cmd: float, t_tot: float, lo: float, hi: float, lim_f: float,
 
 
 @njit(borrowed=True)
+def charge_room(prm: np.ndarray, soc: float) -> float:
+    """Charge the battery still takes before it is full [A s]."""
+    return max(1.0 - soc, 0.0) * prm[P_QAS]
+
+
+@njit(borrowed=True)
 def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, wf: float,
                  wr: float, u_oc: float, soc: float, hstep: float) -> float:
     """Factor (<= 1) on both EM torques so the charging current stays below its limit.
 
     The limit is the battery's current limit, or less near full: what fills the battery in
     this substep (a full 50 ms substep at 400 A is 20 A s, about 3e-5 of the charge; capped
-    only at SoC >= 1, it went in past full). The scaled torques change eta slightly, so the
-    factor is refined by a fixed point.
+    only at SoC >= 1, it went in past full). The scaled torques change eta, so the factor
+    solves P_e(scale) = P_cap: a fixed point, kept inside the bracket it has found and
+    bisected where it leaves it. Near full, the cap is a few hundred watts, below the
+    machine's fixed losses, and the fixed point alone diverges (2026-12-22: it returned a
+    factor that let 22 A in where 1.2 A was left); the bracket's safe end is returned then.
     """
     i_max = prm[P_IMAX]
-    room = max(1.0 - soc, 0.0) * prm[P_QAS]  # charge the battery still takes [A s]
+    room = charge_room(prm, soc)
     if room < i_max * hstep:  # near full only: no division in the usual substep
         i_max = room / hstep
     p_cap = u_oc * i_max + prm[P_RCHG] * i_max * i_max
     if em_f * wf + em_r * wr <= p_cap:  # eta <= 1: shaft power bounds electric power
         return 1.0
+    lo, hi = 0.0, 1.0  # P_e(lo) <= P_cap; P_e(hi) > P_cap once evaluated
     scale = 1.0
-    for _ in range(30):  # fixed point on eta(scaled torque): contracts by ~dln(eta)/dln(T)
+    for _ in range(60):  # the fixed point contracts by ~dln(eta)/dln(T) where it converges
         pe = (em_f * scale * wf * motor_efficiency(prm, tables, True, em_f * scale, wf)
               + em_r * scale * wr * motor_efficiency(prm, tables, False, em_r * scale, wr))
+        if pe <= p_cap:
+            lo = scale
+        else:
+            hi = scale
         if pe <= 0.0:
             return scale
         new = min(scale * p_cap / pe, 1.0)
         if abs(new - scale) <= 1e-13 * scale:
             return new
-        scale = new
-    return scale
+        scale = new if lo < new < hi else 0.5 * (lo + hi)
+        if hi - lo <= 1e-13 * hi:
+            break
+    return lo
 

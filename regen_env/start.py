@@ -69,12 +69,15 @@ def start_row(st: np.ndarray, prm: np.ndarray, base: np.ndarray, prof: np.ndarra
     st[S_WF] = st[S_WR] = v0 / prm[P_RW]  # free rolling: zero slip
     st[S_SOC] = conditions[6]
     st[S_KE0] = kinetic_energy(st, prm)
-    # Deceleration estimate for the first substep's predictions (later: the last one): the
-    # intensity the allocator applies, not the pedal's. Above the road's grip the pedal's
-    # would predict an end speed the car cannot reach (at 80 mm, 13.8 against 7.5 m/s2 on
-    # mu 0.9), the wheels would be solved against it, and a slow car's front wheel locked.
+    # Deceleration estimate for the first substep's predictions (later: the last one's
+    # forces, integrator.substep): the intensity the allocator applies, not the pedal's,
+    # and the same resistances and grade. Above the road's grip the pedal's would predict
+    # an end speed the car cannot reach (at 80 mm, 13.8 against 7.5 m/s2 on mu 0.9), the
+    # wheels would be solved against it, and a slow car's front wheel locked.
+    g = prm[P_G]
     z0 = allocation_bounds(prm, braking_intensity(pedal_mm[0]))[2]
-    st[S_AX] = -(z0 * prm[P_G] + prm[P_FROLL] * prm[P_G] + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
+    st[S_AX] = -(z0 * g + prm[P_FROLL] * g * prm[P_COS_GRADE] + g * prm[P_SIN_GRADE]
+                 + prm[P_KAERO] * v0 * v0 / prm[P_MASS])
 
 
 @njit(borrowed=True)

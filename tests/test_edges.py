@@ -1,15 +1,29 @@
-"""Hand values at two edges of the model: a slow car stopping at the grip limit, and a
-battery that fills up mid-stop (docs/model.md, "Battery" and "Stopping").
+"""Hand values at the edges of the model: a slow car stopping at the grip limit, a battery
+that fills up mid-stop, a car braked past its tipping point (docs/model.md, "Battery",
+"Stopping" and "Braking at the adhesion limit").
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from env_helpers import STOP_SPEED_MPS, TOP
+from physics_helpers import (
+    PAPER,
+    SINKS,
+    assert_ledger_closes,
+    model_for,
+    profile,
+    run_episode,
+    u_oc,
+)
 
 from regen_env import kernel as K
+from regen_env.components import ece_beta_bounds
 from regen_env.env import RegenBrakingEnv
+from regen_env.profiles import paper_profile
 
 
 def _hard_stop(v0: float, mu: float) -> RegenBrakingEnv:
@@ -35,13 +49,19 @@ def test_a_slow_car_at_the_grip_limit_stops_at_the_stop_speed(v0: float, mu: flo
     assert info["speed_mps"] == pytest.approx(STOP_SPEED_MPS, rel=1e-3)
 
 
-def test_the_first_deceleration_estimate_is_what_the_road_gives() -> None:
+@pytest.mark.parametrize("grade", [0.0, 0.1])
+def test_the_first_deceleration_estimate_is_what_the_road_gives(grade: float) -> None:
     # hand value: 80 mm asks for more than mu = 0.3 gives; the allocator applies the ABS's
-    # share of mu (0.85, vehicle.abs_adhesion_use) on a level road, so the estimate is
-    # -(0.85 * 0.3 * g + f_r * g + k_aero v0^2 / m)
-    env = _hard_stop(20.0, 0.3)
+    # share of mu (0.85, vehicle.abs_adhesion_use) times cos a, so the estimate is
+    # -(0.85 * 0.3 * g cos a + f_r g cos a + g sin a + k_aero v0^2 / m), the forces every
+    # later substep's estimate holds (the grade and cos a were left out before 2026-12-22)
+    env = RegenBrakingEnv(profile={"name": "slow", "t_s": [0.0, 10.0],
+                                   "pedal_mm": [80.0, 80.0], "v0_mps": 20.0, "mu": 0.3,
+                                   "grade_rad": grade})
+    env.reset()
     st, prm = env._batch.state[0], env._batch.params[0]
-    expected = -(0.85 * 0.3 * prm[K.P_G] + prm[K.P_FROLL] * prm[K.P_G]
+    g, c, s = prm[K.P_G], math.cos(grade), math.sin(grade)
+    expected = -(0.85 * 0.3 * g * c + prm[K.P_FROLL] * g * c + g * s
                  + prm[K.P_KAERO] * 20.0 ** 2 / prm[K.P_MASS])
     assert st[K.S_AX] == pytest.approx(expected, rel=1e-12)
 
@@ -90,3 +110,64 @@ def test_the_steady_sideslip_does_not_depend_on_the_substep(substep_s: float) ->
     lf, lr, vx, r = prm[K.P_LF], prm[K.P_LR], st[K.S_VX], st[K.S_R]
     bicycle = lr * r - prm[K.P_MASS] * vx * vx * r * lf / ((lf + lr) * prm[K.P_CAR])
     assert st[K.S_VY] == pytest.approx(bicycle, rel=0.01)
+
+
+LIFT = {"vehicle.cg_to_front_axle_m": 0.75, "vehicle.cg_to_rear_axle_m": 1.41}
+"""Weight forward (65 % on the front axle), the paper's CG height: tips at z = 1.196."""
+
+
+@pytest.mark.parametrize("grade", [0.0, -0.1])
+def test_a_car_past_its_tipping_point_brakes_at_it(grade: float) -> None:
+    # Hand values: with l_f = 0.75 m and h = 0.627 m the rear axle's load is gone at
+    # z = l_f cos a / h (1.196 on a level road), below the 1.275 that the ABS's share of
+    # mu = 1.5 allows and the 1.4 that 80 mm asks for. Limited by mu alone, the ideal split
+    # was beta = (l_r + z h) / L = 1.023: the rear motor drove its wheel (-150 N m and
+    # below), its loss sink fell and the car gained 45 kJ it was not given.
+    c = math.cos(grade)
+    lo, hi, z = ece_beta_bounds(1.4, 0.85 * 1.5, c, 0.75, 1.41, 0.627)
+    assert lo == pytest.approx(1.0, abs=1e-12) and hi == pytest.approx(1.0, abs=1e-12)
+    assert z == pytest.approx(0.75 * c / 0.627, rel=1e-12)
+    model = model_for(LIFT, None)
+    tip = profile("tip", [0.0, 10.0], [80.0, 80.0], v0_mps=25.0, mu=1.5, grade_rad=grade)
+    for level in (0, TOP):
+        ep = run_episode(model, [tip], level)
+        out = ep.out[:, 0]
+        assert np.all(out[:, K.O_TEM_R] >= 0.0) and np.all(out[:, K.O_TFR_R] >= 0.0)
+        assert np.all(out[:, K.O_BETA] <= 1.0 + 1e-12)
+        ledgers = [ep.ledger(k) for k in range(len(ep.out))]
+        for key in (*SINKS, "motor_loss_front_kj", "motor_loss_rear_kj"):
+            values = [np.asarray(g[key] if key in g else g["detail"][key]).item()
+                      for g in ledgers]
+            assert np.all(np.diff(values) >= -1e-12), key
+        assert_ledger_closes(ep.ledger())
+
+
+def test_a_nearly_full_battery_on_the_rear_motor_ends_full() -> None:
+    # From SoC 0.999 on paper profile 1 with the rear motor alone (level 0, no rate limit).
+    # The last substep before full leaves about 1.2 A for its 50 ms, a cap of a few hundred
+    # watts, below the machine's fixed losses; the charging cap's fixed point diverged there
+    # and let 22 A in (SoC 1.0000017, 0.41 kJ more than the battery holds).
+    soc0 = 0.999
+    ep = run_episode(model_for({"battery.initial_soc": soc0}, None), [paper_profile(1)], 0)
+    assert np.all(ep.state[:, 0, K.S_SOC] <= 1.0)
+    soc = np.linspace(soc0, 1.0, 10_001)
+    holds_kj = np.trapezoid(u_oc(soc), soc) * PAPER.battery.capacity_as * 1e-3
+    stored = np.asarray(ep.ledger()["battery_kj"]).item()
+    # P = U_oc(SoC at the substep's start) I is a left sum of the rising U_oc: at most the
+    # integral, and it fills (profile 1 gives up about 600 kJ)
+    assert 0.999 * holds_kj <= stored <= holds_kj
+
+
+def test_the_charging_cap_holds_below_the_machine_s_fixed_losses() -> None:
+    # the arguments of the substep above (rear EM 711 N m at 41.2 rad/s, 1.2 A left): the
+    # factor must bring the electric power to the cap, not above it
+    env = RegenBrakingEnv(profile=1, max_level_step=None)
+    env.reset()
+    prm, tables = env._batch.params[0], env.model.tables
+    soc, hstep, em_r, wr = 0.9999999000628844, 0.05, 711.3441490034588, 41.22808232993028
+    u = K.open_circuit_voltage(prm, tables, soc)
+    scale = K.cap_charging(prm, tables, 0.0, em_r, 0.0, wr, u, soc, hstep)
+    i_max = (1.0 - soc) * prm[K.P_QAS] / hstep
+    p_cap = u * i_max + prm[K.P_RCHG] * i_max ** 2
+    pe = em_r * scale * wr * K.motor_efficiency(prm, tables, False, em_r * scale, wr)
+    assert 0.999 * p_cap <= pe <= p_cap * (1.0 + 1e-12)  # the fixed point ends within 1e-13

@@ -31,7 +31,7 @@ from regen_env.profiles import (
 from regen_env.profiles.families import ICE_PATCH
 
 T = np.round(np.arange(0.0, 8.01, 0.1), 10)
-PRESS = np.where(T < 0.5, 0.0, 30.0)  # 30 mm (z = 0.38) from 0.5 s: above what ice gives
+PRESS = np.where(T < 0.5, 0.0, 30.0)  # 30 mm (z = 0.40) from 0.5 s: above what ice gives
 ON_ICE = (T >= 3.0) & (T < 6.0)
 MU_DRY, MU_ICE = 0.9, 0.15
 
