@@ -47,7 +47,7 @@ def check_render_mode(mode: Any) -> str | None:
         import matplotlib  # noqa: F401
     except ImportError as exc:
         raise ValueError(f"render_mode={mode!r} needs matplotlib: pip install "
-                         "'regen-env[train]'") from exc
+                         "'regen-env[video]' (or [train])") from exc
     return str(mode)
 
 

@@ -1,4 +1,4 @@
-"""Write data/heldout_families.json: 5 profiles of every shift family, from seed 2026.
+"""Write regen_env/profiles/heldout_families.json: 5 profiles of every shift family, from seed 2026.
 
 The set draws only the shift families (regen_env.profiles.families). Since 2026-12-15
 ``regen train`` learns from train.pipeline.TRAINING_FAMILIES, which include four of them
@@ -22,7 +22,7 @@ PER_FAMILY = 5
 SEED = 2026
 
 
-def main(path: str = "data/heldout_families.json") -> None:
+def main(path: str = "regen_env/profiles/heldout_families.json") -> None:
     """Draw the set and write it to ``path``."""
     children = iter(np.random.SeedSequence(SEED).spawn(PER_FAMILY * len(SHIFT_FAMILIES)))
     profiles = [random_profile(np.random.default_rng(next(children)), family=fam,

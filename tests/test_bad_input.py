@@ -419,7 +419,7 @@ def test_ppo_killed_then_resumed_past_a_torn_checkpoint_keeps_its_history(
 def test_a_ctrl_c_wrapped_by_numba_still_reads_as_an_interruption() -> None:
     # a KeyboardInterrupt inside compiled code surfaces as a SystemError (1 in ~13 Ctrl-Cs
     # during the DP): it must exit 130 with one line, not as a crash
-    from train.cli import _interrupted
+    from train.cli_errors import interrupted
 
     try:
         try:
@@ -428,5 +428,30 @@ def test_a_ctrl_c_wrapped_by_numba_still_reads_as_an_interruption() -> None:
             raise SystemError("CPUDispatcher(<function backward>) returned a result with an "
                               "exception set") from inner
     except SystemError as exc:
-        assert _interrupted(exc)
-    assert not _interrupted(SystemError("a real one"))
+        assert interrupted(exc)
+    assert not interrupted(SystemError("a real one"))
+
+
+@pytest.mark.parametrize(("missing", "command"), [
+    ("tqdm", ["reproduce", "--no-figures"]),
+    ("torch", ["evaluate", "--profiles", "PROFILES", "--agents", "fixed_beta", "--no-figures"]),
+])
+def test_a_missing_optional_dependency_names_its_extra(tmp_path: Path, missing: str,
+                                                      command: list[str]) -> None:
+    # the base install (numpy, numba, gymnasium) has the `regen` script but not [train]
+    import subprocess
+    import sys
+
+    from regen_env.profiles import paper_profile, save_profiles
+
+    save_profiles(tmp_path / "p.json", [paper_profile(1)])
+    argv = [str(tmp_path / "p.json") if a == "PROFILES" else a for a in command]
+    argv += ["--out", str(tmp_path / "out")]
+    code = (f"import sys; sys.modules[{missing!r}] = None; from train.cli import main; "
+            f"sys.exit(main({argv!r}))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines()[-1] == (
+        f"regen {command[0]}: error: needs {missing}: pip install 'regen-env[train]'")
+    assert "Traceback" not in run.stderr

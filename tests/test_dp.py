@@ -493,7 +493,7 @@ def test_dp_is_not_below_greedy_where_its_iteration_cycles() -> None:
     from regen_env.profiles import load_profiles
 
     model = _model(N_PAPER, None)
-    profiles = {p.name: p for p in load_profiles("data/heldout_families.json")}
+    profiles = {p.name: p for p in load_profiles("heldout")}
     for name in ("descent_1", "descent_2"):
         profile = profiles[name]
         result = DPSolver(model).solve(profile)

@@ -163,7 +163,7 @@ def test_heldout_family_set_holds_only_shift_families():
 
     from regen_env.profiles import load_profiles
 
-    path = Path(__file__).resolve().parents[1] / "data" / "heldout_families.json"
+    path = Path(__file__).resolve().parents[1] / "regen_env" / "profiles" / "heldout_families.json"
     counts = Counter(p.family for p in load_profiles(path))
     assert counts == dict.fromkeys(SHIFT_FAMILIES, 5)
     assert not set(counts) & set(FAMILIES)

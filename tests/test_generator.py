@@ -257,7 +257,7 @@ def test_codes_run_their_family_shapes(code) -> None:
 
 
 def test_shift_family_draws_are_those_of_the_stored_heldout_set(tmp_path) -> None:
-    # data/heldout_families.json was drawn by the NumPy generator the compiled draw
+    # regen_env/profiles/heldout_families.json was drawn by the NumPy generator the compiled draw
     # replaced; redrawing it with the script that made it must give the same file
     import runpy
 
@@ -266,7 +266,7 @@ def test_shift_family_draws_are_those_of_the_stored_heldout_set(tmp_path) -> Non
     script = runpy.run_path(str(ROOT / "scripts" / "make_heldout_families.py"))
     script["main"](str(tmp_path / "heldout.json"))
     assert load_profiles(tmp_path / "heldout.json") == \
-        load_profiles(ROOT / "data" / "heldout_families.json")
+        load_profiles(ROOT / "regen_env" / "profiles" / "heldout_families.json")
 
 
 def test_random_profile_needs_a_generator() -> None:

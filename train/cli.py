@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from train.cli_errors import run_command
 from train.cli_options import (
     COUNT,
     INDEX,
@@ -303,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="agents on a profile file or a drive cycle's braking "
                                         "events: results.json, figures")
     source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--profiles", help="profile file (JSON or CSV)")
+    source.add_argument("--profiles", help="profile file (JSON or CSV), or heldout: the "
+                                           "held-out family set the package ships")
     source.add_argument("--cycle", help="udds, hwfet (pip install 'regen-env[cycles]') or a drive "
                                         "cycle CSV (t_s and speed_mps, speed_kmh or speed_mph): "
                                         "every braking event, and the cycle's total")
@@ -328,8 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(repeatable: the grid is the product)")
     p.add_argument("--profiles", action="append",
                    help="a profile set: paper (the three scenarios), udds, hwfet, "
-                        "cycle:FILE.csv (braking events, cut again at each point) or a "
-                        "profile file (repeatable; default: paper)")
+                        "cycle:FILE.csv (braking events, cut again at each point), "
+                        "heldout (the held-out family set) or a profile file (repeatable; "
+                        "default: paper)")
     p.add_argument("--agents", help="comma-separated planners and rules (default: "
                                     "dp,fixed_beta,max_front)")
     p.add_argument("--out", required=True, help="output directory (sweep.json, sweep.csv)")
@@ -353,35 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``regen`` console script."""
-    args = build_parser().parse_args(argv)
-    try:
-        args.func(args)
-    except (ValueError, OSError) as exc:  # bad input, a file problem: a clean message
-        if args.debug:
-            raise
-        print(f"regen {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"regen {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except SystemError as exc:  # numba wraps a Ctrl-C that lands inside compiled code
-        if not _interrupted(exc):
-            raise
-        print(f"regen {args.command}: interrupted", file=sys.stderr)
-        return 130
-    return 0
-
-
-def _interrupted(exc: BaseException) -> bool:
-    """Whether a KeyboardInterrupt is in the exception's chain of causes."""
-    seen: set[int] = set()
-    link: BaseException | None = exc
-    while link is not None and id(link) not in seen:
-        if isinstance(link, KeyboardInterrupt):
-            return True
-        seen.add(id(link))
-        link = link.__cause__ or link.__context__
-    return False
+    return run_command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -36,7 +36,12 @@ Files are written as JSON only, atomically (temporary file, fsync, rename).
 from __future__ import annotations
 
 from regen_env.profiles.families import SHIFT_FAMILIES, FamilySpec
-from regen_env.profiles.files import load_profiles, save_profiles
+from regen_env.profiles.files import (
+    HELDOUT_FAMILIES_FILE,
+    HELDOUT_SET,
+    load_profiles,
+    save_profiles,
+)
 from regen_env.profiles.generator import (
     ALL_FAMILIES,
     EMERGENCY_MIN_PEAK_MM,
@@ -75,6 +80,8 @@ __all__ = [
     "EMERGENCY_MIN_PEAK_MM",
     "FAMILIES",
     "FamilySpec",
+    "HELDOUT_FAMILIES_FILE",
+    "HELDOUT_SET",
     "MAX_DURATION_S",
     "MAX_GRADE_RAD",
     "MAX_MU",

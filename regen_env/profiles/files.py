@@ -14,12 +14,21 @@ from pathlib import Path
 from regen_env.atomic import atomic_write_text
 from regen_env.profiles.profile import Profile
 
+HELDOUT_SET = "heldout"
+"""What :func:`load_profiles` (and so ``regen evaluate --profiles``) reads as the held-out
+family set shipped with the package, :data:`HELDOUT_FAMILIES_FILE`."""
+
+HELDOUT_FAMILIES_FILE = Path(__file__).with_name("heldout_families.json")
+"""5 profiles of every shift family, seed 2026, that training never draws
+(``scripts/make_heldout_families.py``; docs/generalisation.md). Package data: it is in the
+wheel, so an installed copy has it too."""
+
 
 def load_profiles(path: str | os.PathLike) -> list[Profile]:
     """Load the profiles of a JSON or CSV file (format in the module docstring).
 
     Args:
-        path: A ``.json`` or ``.csv`` file.
+        path: A ``.json`` or ``.csv`` file, or ``"heldout"`` (:data:`HELDOUT_SET`).
 
     Returns:
         The profiles in file order (a CSV file gives exactly one).
@@ -30,7 +39,7 @@ def load_profiles(path: str | os.PathLike) -> list[Profile]:
         FileNotFoundError: The file does not exist.
 
     """
-    path = Path(path)
+    path = HELDOUT_FAMILIES_FILE if str(path) == HELDOUT_SET else Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".json", ".csv"):
         raise ValueError(
