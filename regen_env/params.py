@@ -227,6 +227,8 @@ class BatteryParams:
             _fail(owner, "soc_points", "must increase strictly and cover [0, 1]")
         if min(volts) <= 0:
             _fail(owner, "open_circuit_voltage_v", "must be > 0")
+        if any(b < a for a, b in zip(volts, volts[1:], strict=False)):  # a cell's U_oc rises
+            _fail(owner, "open_circuit_voltage_v", "must not decrease as soc_points increase")
         if not 0.0 <= self.initial_soc < 1.0:
             _fail(owner, "initial_soc", f"must be in [0, 1), got {self.initial_soc!r}")
 

@@ -74,6 +74,7 @@ CONSTRUCTORS = pytest.mark.parametrize("make", [RegenBrakingEnv, _make_vec2],
     ("scenario.grade_rad", 0.4),
     ("vehicle.abs_adhesion_use", 0.5),
     ("vehicle.abs_adhesion_use", 1.2),
+    ("battery.open_circuit_voltage_v", [400.0, 380.0, 370.0, 395.0]),  # falls from 0 to 0.8
 ])
 def test_bad_params_raise_naming_the_path(make, path, value):
     with pytest.raises(ValueError, match=re.escape(path)):
