@@ -86,6 +86,7 @@ CLI_ROWS = [
     ("bench --steps -1", "argument --steps: must be >= 1, got -1"),
     ("bench --vec-steps 1", "argument --vec-steps: must be >= 2, got 1"),
     ("bench --scaling --markdown", "--markdown: not with --scaling"),
+    ("bench --scaling --num-envs 8", "--steps, --vec-steps, --num-envs: not with --scaling"),
     ("bench --json {directory}", "set.json is an existing directory"),
     ("bc --dataset {tmp}/d.npz --out {a_file}", "results.txt is an existing file"),
     ("bc --dataset {tmp}/d.npz --out {tmp}/p --hard-labels --temperature-kj 0.5",

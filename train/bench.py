@@ -22,6 +22,7 @@ import regen_env
 from regen_env.config import EnvConfig
 from regen_env.profiles import ALL_FAMILIES
 from train.bench_tables import format_bench
+from train.cli_options import BENCH_SIZES
 
 FIRST_STEP_SNIPPET = (
     "import time; t = time.perf_counter(); import gymnasium as gym; import regen_env; "
@@ -328,7 +329,8 @@ def _check_sizes(n_steps: int, n_vec_steps: int, num_envs: int) -> None:
             raise ValueError(f"{name}: must be an integer >= {least}, got {value!r}")
 
 
-def run_bench(n_steps: int = 20000, n_vec_steps: int = 200, num_envs: int = 256,
+def run_bench(n_steps: int = BENCH_SIZES["n_steps"], n_vec_steps: int = BENCH_SIZES["n_vec_steps"],
+              num_envs: int = BENCH_SIZES["num_envs"],
               log: Callable[[str], None] = print) -> dict[str, float]:
     """Measure everything; return the figures (also printed as a table).
 

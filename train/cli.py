@@ -14,6 +14,7 @@ from typing import Any
 
 from train.cli_errors import run_command
 from train.cli_options import (
+    BENCH_SIZES,
     COUNT,
     INDEX,
     backend_args,
@@ -185,6 +186,10 @@ def _bench(args: argparse.Namespace) -> None:
     if args.scaling and args.markdown:
         raise ValueError("--markdown: not with --scaling (the table of docs/speed.md is of "
                          "the speed figures, not the scaling run)")
+    sizes = given(n_steps=args.steps, n_vec_steps=args.vec_steps, num_envs=args.num_envs)
+    if args.scaling and sizes:
+        raise ValueError("--steps, --vec-steps, --num-envs: not with --scaling (it times a "
+                         "fixed DP-demonstration workload on each backend)")
     if args.scaling:
         import tempfile
 
@@ -196,12 +201,11 @@ def _bench(args: argparse.Namespace) -> None:
     else:
         from train.bench import run_bench
 
-        res = run_bench(n_steps=args.steps, n_vec_steps=args.vec_steps,
-                        num_envs=args.num_envs)
+        res = run_bench(**sizes)
         if args.markdown:
             from train.bench_tables import format_markdown
 
-            print(format_markdown(res, args.num_envs))
+            print(format_markdown(res, sizes.get("num_envs", BENCH_SIZES["num_envs"])))
     if args.json:
         from train.reproduce import write_json_atomic
 
@@ -340,10 +344,13 @@ def build_parser() -> argparse.ArgumentParser:
     backend_args(p, "1, this process")
     p.set_defaults(func=_sweep)
     p = sub.add_parser("bench", help="speed as ratios to CartPole, measured here and now")
-    p.add_argument("--steps", type=COUNT, default=20000, help="single-env steps to time")
-    p.add_argument("--vec-steps", type=integer(2), default=200,
-                   help="vector steps to time (>= 2: each timed chunk is half of them)")
-    p.add_argument("--num-envs", type=COUNT, default=256, help="vector env width")
+    p.add_argument("--steps", type=COUNT, help="single-env steps to time (default: "
+                                               f"{BENCH_SIZES['n_steps']})")
+    p.add_argument("--vec-steps", type=integer(2),
+                   help="vector steps to time (>= 2: each timed chunk is half of them; "
+                        f"default: {BENCH_SIZES['n_vec_steps']})")
+    p.add_argument("--num-envs", type=COUNT,
+                   help=f"vector env width (default: {BENCH_SIZES['num_envs']})")
     p.add_argument("--scaling", action="store_true",
                    help="instead: the backends' scaling (DP demonstrations serial, on the "
                         "local pool and on Ray with 1 and 2 workers; Ray's per-task overhead)")

@@ -126,6 +126,12 @@ def family_args(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--family-weights", help="comma-separated relative weights of --families")
 
 
+BENCH_SIZES = {"n_steps": 20000, "n_vec_steps": 200, "num_envs": 256}
+"""``regen bench``'s workload (:func:`train.bench.run_bench`'s defaults): single-env steps,
+vector steps and the vector env's width. Here, so that the parser shows them without
+importing the benchmark."""
+
+
 def given(**options: Any) -> dict[str, Any]:
     """The options set on the command line; the rest keep their config class's default."""
     return {k: v for k, v in options.items() if v is not None}
