@@ -27,6 +27,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
@@ -81,22 +82,38 @@ def map_chunks(fn: Callable[[T], R], chunks: Sequence[T], backend: str = "local"
 
 @contextlib.contextmanager
 def _ctrl_c_blocked() -> Iterator[None]:
-    """Block SIGINT in this thread while it starts the pool's processes, which inherit that.
+    """Hold Ctrl-C back while the pool's processes start: they never see it, this run does.
 
     A terminal's Ctrl-C goes to every process of the foreground group. Workers that took it
     would each print a traceback from wherever their imports or chunk were, and a worker
-    killed while starting breaks the pool. A blocked signal stays pending, never delivered,
-    in the workers, while here it arrives as soon as the block ends: the parent alone gets
-    the KeyboardInterrupt and ends the pool (:func:`_terminate`).
+    killed while starting breaks the pool. SIGINT is blocked in this thread while it starts
+    them, and they inherit the block: in them it stays pending, never delivered. Here a
+    SIGINT that comes meanwhile (to any thread) is only noted, so that no KeyboardInterrupt
+    lands between a worker's start and the pool's record of it, and is raised again once
+    the block ends: the parent alone gets it and ends the pool (:func:`_terminate`). Not on
+    Windows (no signal masks), where the workers get it as before.
     """
-    if not hasattr(signal, "pthread_sigmask"):  # not on Windows
+    if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    noted: list[int] = []
+
+    def note(signum: int, _frame: Any) -> None:
+        noted.append(signum)
+
+    main = threading.current_thread() is threading.main_thread()  # handlers: main only
+    handler = signal.signal(signal.SIGINT, note) if main else None
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, ())  # read first: blocking may raise
     try:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending SIGINT is noted here
+        if main:  # None: a handler not set from Python; Python's own is the nearest
+            signal.signal(signal.SIGINT, signal.default_int_handler if handler is None
+                          else handler)
+    if noted:
+        signal.raise_signal(signal.SIGINT)  # under the caller's own handler again
 
 
 def _terminate(pool: ProcessPoolExecutor) -> None:

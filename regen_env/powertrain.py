@@ -190,6 +190,7 @@ def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, 
     bisected where it leaves it. Near full, the cap is a few hundred watts, below the
     machine's fixed losses, and the fixed point alone diverges (2026-12-22: it returned a
     factor that let 22 A in where 1.2 A was left); the bracket's safe end is returned then.
+    (A converged fixed point may end above the cap by its 1e-13 tolerance.)
     """
     i_max = prm[P_IMAX]
     room = charge_room(prm, soc)
@@ -198,6 +199,8 @@ def cap_charging(prm: np.ndarray, tables: np.ndarray, em_f: float, em_r: float, 
     p_cap = u_oc * i_max + prm[P_RCHG] * i_max * i_max
     if em_f * wf + em_r * wr <= p_cap:  # eta <= 1: shaft power bounds electric power
         return 1.0
+    if p_cap <= 0.0:  # full: no charging (the fixed point's answer too, in two steps)
+        return 0.0
     lo, hi = 0.0, 1.0  # P_e(lo) <= P_cap; P_e(hi) > P_cap once evaluated
     scale = 1.0
     for _ in range(60):  # the fixed point contracts by ~dln(eta)/dln(T) where it converges

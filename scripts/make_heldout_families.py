@@ -1,4 +1,6 @@
-"""Write regen_env/profiles/heldout_families.json: 5 profiles of every shift family, from seed 2026.
+"""Write the held-out family set: 5 profiles of every shift family, from seed 2026.
+
+The file is regen_env.profiles.HELDOUT_FAMILIES_FILE, package data.
 
 The set draws only the shift families (regen_env.profiles.families). Since 2026-12-15
 ``regen train`` learns from train.pipeline.TRAINING_FAMILIES, which include four of them
@@ -16,13 +18,18 @@ from pathlib import Path
 
 import numpy as np
 
-from regen_env.profiles import SHIFT_FAMILIES, random_profile, save_profiles
+from regen_env.profiles import (
+    HELDOUT_FAMILIES_FILE,
+    SHIFT_FAMILIES,
+    random_profile,
+    save_profiles,
+)
 
 PER_FAMILY = 5
 SEED = 2026
 
 
-def main(path: str = "regen_env/profiles/heldout_families.json") -> None:
+def main(path: str | Path = HELDOUT_FAMILIES_FILE) -> None:
     """Draw the set and write it to ``path``."""
     children = iter(np.random.SeedSequence(SEED).spawn(PER_FAMILY * len(SHIFT_FAMILIES)))
     profiles = [random_profile(np.random.default_rng(next(children)), family=fam,

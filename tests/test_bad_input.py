@@ -317,6 +317,14 @@ def test_dataset_workers_die_with_a_killed_parent(tmp_path: Path) -> None:
 
 
 
+def _pool_worker(pid: int) -> bool:
+    """Whether ``pid`` is a spawned pool worker (not multiprocessing's resource tracker)."""
+    try:
+        return b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 @pytest.mark.parametrize("after_s", [0.0, 4.0])
 def test_ctrl_c_stops_a_pooled_dataset_with_one_line(tmp_path: Path, after_s: float) -> None:
@@ -335,7 +343,7 @@ def test_ctrl_c_stops_a_pooled_dataset_with_one_line(tmp_path: Path, after_s: fl
         deadline, workers = time.time() + 120, set()
         while len(workers) < 2 and time.time() < deadline and proc.poll() is None:
             time.sleep(0.05)
-            workers = {k for k in _children(proc.pid) if _alive(k)}
+            workers = {k for k in _children(proc.pid) if _alive(k) and _pool_worker(k)}
         assert len(workers) >= 2, "the pool's workers never started"
         time.sleep(after_s)
         os.killpg(proc.pid, signal.SIGINT)

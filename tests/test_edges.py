@@ -171,3 +171,26 @@ def test_the_charging_cap_holds_below_the_machine_s_fixed_losses() -> None:
     p_cap = u * i_max + prm[K.P_RCHG] * i_max ** 2
     pe = em_r * scale * wr * K.motor_efficiency(prm, tables, False, em_r * scale, wr)
     assert 0.999 * p_cap <= pe <= p_cap * (1.0 + 1e-12)  # the fixed point ends within 1e-13
+
+
+def test_the_battery_takes_no_more_than_its_room_at_the_mid_point_speeds() -> None:
+    # The cap sizes the torques at predicted wheel speeds; if the mid-point ones are higher
+    # on the last substep before full, the current asked for exceeds what is left. The
+    # battery then takes exactly its room (SoC 1), and the rest is lost in it.
+    from regen_env.integrator import account
+
+    env = RegenBrakingEnv(profile=1, max_level_step=None)
+    env.reset()
+    st, prm, tables = env._batch.state[0].copy(), env._batch.params[0].copy(), env.model.tables
+    soc, hstep, em_r, wrm = 1.0 - 1e-7, 0.05, 230.0, 41.2  # room 0.06 A s: 1.2 A for 50 ms
+    st[K.S_SOC] = soc
+    before = st.copy()
+    u = K.open_circuit_voltage(prm, tables, soc)
+    acc = np.zeros(K.N_OUT)
+    account(st, prm, tables, acc, hstep, u, (0.0, 0.0, em_r, 0.0, 0.0, 0.0), 0.0, wrm)
+    room_as = 1e-7 * prm[K.P_QAS]
+    pe = em_r * wrm * K.motor_efficiency(prm, tables, False, em_r, wrm)
+    assert st[K.S_SOC] == pytest.approx(1.0, abs=1e-15) and st[K.S_SOC] <= 1.0 + 1e-15
+    assert st[K.L_BATT] - before[K.L_BATT] == pytest.approx(u * room_as, rel=1e-9)
+    lost = st[K.L_BATT_LOSS] - before[K.L_BATT_LOSS]
+    assert lost == pytest.approx(hstep * pe - u * room_as, rel=1e-9) and lost > 0.0

@@ -10,6 +10,7 @@ from regen_env.params import get_preset
 from regen_env.profiles import (
     ALL_FAMILIES,
     FAMILIES,
+    HELDOUT_FAMILIES_FILE,
     SHIFT_FAMILIES,
     Profile,
     RandomProfileConfig,
@@ -159,11 +160,10 @@ def test_payload_family_refused_for_a_car_that_cannot_carry_it():
 
 def test_heldout_family_set_holds_only_shift_families():
     from collections import Counter
-    from pathlib import Path
 
     from regen_env.profiles import load_profiles
 
-    path = Path(__file__).resolve().parents[1] / "regen_env" / "profiles" / "heldout_families.json"
+    path = HELDOUT_FAMILIES_FILE
     counts = Counter(p.family for p in load_profiles(path))
     assert counts == dict.fromkeys(SHIFT_FAMILIES, 5)
     assert not set(counts) & set(FAMILIES)

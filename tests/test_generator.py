@@ -13,6 +13,7 @@ from profile_helpers import _count_presses, _family
 
 from regen_env.profiles import (
     FAMILIES,
+    HELDOUT_FAMILIES_FILE,
     MAX_STROKE_MM,
     Profile,
     RandomProfileConfig,
@@ -266,7 +267,7 @@ def test_shift_family_draws_are_those_of_the_stored_heldout_set(tmp_path) -> Non
     script = runpy.run_path(str(ROOT / "scripts" / "make_heldout_families.py"))
     script["main"](str(tmp_path / "heldout.json"))
     assert load_profiles(tmp_path / "heldout.json") == \
-        load_profiles(ROOT / "regen_env" / "profiles" / "heldout_families.json")
+        load_profiles(HELDOUT_FAMILIES_FILE)
 
 
 def test_random_profile_needs_a_generator() -> None:

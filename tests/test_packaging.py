@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
+
+from regen_env.profiles import HELDOUT_FAMILIES_FILE, load_profiles
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("regen_env", "dp_expert", "agents", "train")
@@ -47,4 +52,25 @@ def test_the_wheel_carries_the_data_an_installed_copy_reads(tmp_path: Path) -> N
     assert run.returncode == 0, run.stderr[-2000:]
     where, count = run.stdout.split()
     assert Path(where).is_relative_to(tmp_path / "site")
-    assert count == "45"
+    assert int(count) == len(load_profiles(HELDOUT_FAMILIES_FILE)) > 0
+
+
+def _name(requirement: str) -> str:
+    return re.split(r"[\[<>=!~; ]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def test_each_extra_a_cli_message_names_brings_that_module() -> None:
+    # train.cli_errors.EXTRAS tells a user which extra to install for a missing module
+    from train.cli_errors import EXTRAS
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "optional-dependencies"]
+    providers = importlib.metadata.packages_distributions()
+    checked = 0
+    for module, extra in EXTRAS.items():
+        dists = {d.lower().replace("_", "-") for d in providers.get(module, [])}
+        if not dists:  # not installed here (fastsim): nothing to compare with
+            continue
+        assert dists & {_name(r) for r in extras[extra]}, (module, extra, dists)
+        checked += 1
+    assert checked >= len(EXTRAS) - 1

@@ -186,8 +186,8 @@ def _bench(args: argparse.Namespace) -> None:
     if args.scaling and args.markdown:
         raise ValueError("--markdown: not with --scaling (the table of docs/speed.md is of "
                          "the speed figures, not the scaling run)")
-    sizes = given(n_steps=args.steps, n_vec_steps=args.vec_steps, num_envs=args.num_envs)
-    if args.scaling and sizes:
+    asked = given(n_steps=args.steps, n_vec_steps=args.vec_steps, num_envs=args.num_envs)
+    if args.scaling and asked:
         raise ValueError("--steps, --vec-steps, --num-envs: not with --scaling (it times a "
                          "fixed DP-demonstration workload on each backend)")
     if args.scaling:
@@ -201,11 +201,12 @@ def _bench(args: argparse.Namespace) -> None:
     else:
         from train.bench import run_bench
 
+        sizes = {**BENCH_SIZES, **asked}
         res = run_bench(**sizes)
         if args.markdown:
             from train.bench_tables import format_markdown
 
-            print(format_markdown(res, sizes.get("num_envs", BENCH_SIZES["num_envs"])))
+            print(format_markdown(res, sizes["num_envs"]))
     if args.json:
         from train.reproduce import write_json_atomic
 
