@@ -2,7 +2,8 @@
 
 ``regen evaluate --policy SPEC`` and :func:`policy_agent` accept:
 
-- ``MODULE:NAME``: an importable object; a callable ``obs -> level`` (a function, a
+- ``MODULE:NAME``: an object importable from the working directory or the Python path;
+  a callable ``obs -> level`` (a function, a
   ``torch.nn.Module`` returning a level, anything), or an object with SB3's
   ``predict(obs, deterministic=True)`` (a loaded SB3 or sb3-contrib model);
 - ``FILE.zip``: an SB3 model saved with ``model.save``, loaded with the first of
@@ -18,6 +19,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,8 +44,14 @@ class UserPolicyAgent:
     """The profile of the episode being run (for error messages)."""
 
     def reset(self, env: RegenBrakingEnv, profile: Profile) -> None:
-        """Nothing to prepare (the policy is causal); remember the profile's name."""
+        """Check a model's spaces against the env's; remember the profile's name.
+
+        Raises:
+            ValueError: naming the policy, for a model (SB3's ``action_space`` and
+                ``observation_space``) made for other spaces than the env's.
+        """
         self.profile_name = profile.name
+        _check_spaces(self.name, self.policy, env)
 
     def act(self, obs: np.ndarray, env: RegenBrakingEnv) -> int:
         """The policy's level for this observation.
@@ -86,6 +95,20 @@ def policy_agent(spec: str | Any, name: str = "policy") -> UserPolicyAgent:
     return UserPolicyAgent(name, policy)
 
 
+def _check_spaces(name: str, policy: Any, env: RegenBrakingEnv) -> None:
+    """Refuse a model whose spaces are not the env's (its answers would mean other levels)."""
+    acts, sees = getattr(policy, "action_space", None), getattr(policy, "observation_space", None)
+    n = getattr(acts, "n", None)
+    if n is not None and int(n) != env.n_levels:
+        raise ValueError(f"policy {name!r}: acts in {acts}, the env's levels are "
+                         f"{env.action_space} (regen's own PPO checkpoints act in level steps: "
+                         f"score a regen ppo or regen train output with --models DIR)")
+    shape = getattr(sees, "shape", None)
+    if shape is not None and tuple(shape) != env.observation_space.shape:
+        raise ValueError(f"policy {name!r}: observes {sees}, the env's observation is "
+                         f"{env.observation_space}")
+
+
 def _load(spec: str) -> Any:
     if spec.endswith(".zip"):
         return _load_sb3(Path(spec))
@@ -94,7 +117,7 @@ def _load(spec: str) -> Any:
         raise ValueError(f"policy {spec!r}: expected MODULE:NAME (e.g. mypkg.agents:policy) "
                          "or an SB3 model FILE.zip")
     try:
-        obj: Any = importlib.import_module(module_name)
+        obj: Any = _import_here(module_name)
     except ImportError as exc:
         raise ValueError(f"policy {spec!r}: cannot import {module_name!r} ({exc})") from None
     for part in attr.split("."):
@@ -102,6 +125,23 @@ def _load(spec: str) -> Any:
             raise ValueError(f"policy {spec!r}: {module_name!r} has no {attr!r}")
         obj = getattr(obj, part)
     return obj
+
+
+def _import_here(module_name: str) -> Any:
+    """``importlib.import_module`` with the working directory importable, as ``python -m``.
+
+    A console script's sys.path does not hold it, and ``mypol.py`` beside the user is what
+    ``--policy mypol:policy`` means.
+    """
+    here = os.getcwd()
+    added = here not in sys.path and "" not in sys.path
+    if added:
+        sys.path.insert(0, here)
+    try:
+        return importlib.import_module(module_name)
+    finally:
+        if added:
+            sys.path.remove(here)
 
 
 def _load_sb3(path: Path) -> Any:

@@ -153,3 +153,35 @@ def test_evaluate_policy_in_worker_processes_writes_the_same_bytes(tmp_path: Pat
                         figures=False, workers=workers)
         runs[workers] = (tmp_path / f"w{workers}" / "results.json").read_bytes()
     assert runs[1] == runs[2] and b'"policy"' in runs[1]
+
+
+def test_a_policy_module_in_the_working_directory_imports(profiles: Path, tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    # `regen` is a console script: its sys.path holds its own directory, not the user's
+    (tmp_path / "beside_me.py").write_text("def policy(obs):\n    return 224\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    path_before = list(sys.path)
+    agent = policy_agent("beside_me:policy")
+    assert agent.policy(None) == 224
+    assert sys.path == path_before  # the working directory was importable for this only
+    sys.modules.pop("beside_me", None)
+
+
+@pytest.mark.parametrize(("n_levels", "names"), [
+    (7, "acts in Discrete(7), the env's levels are Discrete(31)"),
+])
+def test_a_model_made_for_other_levels_is_refused_naming_them(profiles: Path, tmp_path: Path,
+                                                              n_levels: int,
+                                                              names: str) -> None:
+    # e.g. a regen ppo checkpoint, which acts in 2 D + 1 level steps
+    from stable_baselines3 import PPO
+
+    from regen_env.config import EnvConfig
+
+    model = PPO("MlpPolicy", gym.make(regen_env.ENV_ID, n_levels=n_levels), n_steps=64,
+                batch_size=32, seed=0, device="cpu")
+    model.save(tmp_path / "other.zip")
+    with pytest.raises(ValueError, match=re.escape(f"policy 'policy': {names}")):
+        evaluate_policy(str(tmp_path / "other.zip"), profiles, tmp_path / "eval",
+                        agents=("dp",), env=EnvConfig(n_levels=31), figures=False)
