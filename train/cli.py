@@ -23,6 +23,7 @@ from train.cli_options import (
     env_from_args,
     family_args,
     family_settings,
+    figure_args,
     given,
     grid,
     integer,
@@ -53,7 +54,7 @@ def _reproduce(args: argparse.Namespace) -> None:
     from train.reproduce import reproduce
 
     reproduce(args.out, env=env_from_args(args), figures=not args.no_figures,
-              **backend_from_args(args))
+              figure_format=args.figure_format, **backend_from_args(args))
 
 
 def _profiles(args: argparse.Namespace) -> None:
@@ -175,8 +176,9 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     extra = [policy_agent(args.policy, args.policy_name)] if args.policy else []
     evaluate(args.profiles or None, [a.strip() for a in args.agents.split(",") if a.strip()],
-             args.out, models_dir=args.models, env=env_from_args(args), figures=not args.no_figures,
-             cycle=args.cycle, extra_agents=extra, **backend_from_args(args))
+             args.out, models_dir=args.models, env=env_from_args(args),
+             figures=not args.no_figures, figure_format=args.figure_format, cycle=args.cycle,
+             extra_agents=extra, **backend_from_args(args))
 
 
 def _bench(args: argparse.Namespace) -> None:
@@ -230,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("reproduce", help="the paper's three scenarios: DP vs baselines")
     p.add_argument("--out", required=True, help="output directory")
     env_args(p)
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    figure_args(p)
     backend_args(p, "1, this process")
     p.set_defaults(func=_reproduce)
     p = sub.add_parser("profiles", help="write random profiles to a JSON file")
@@ -323,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy-name", default="policy",
                    help="its name in results.json and the figures (default: policy)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    figure_args(p)
     env_args(p)
     backend_args(p, "1, this process")
     p.set_defaults(func=_evaluate)

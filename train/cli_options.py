@@ -137,6 +137,13 @@ def given(**options: Any) -> dict[str, Any]:
     return {k: v for k, v in options.items() if v is not None}
 
 
+def figure_args(p: argparse.ArgumentParser) -> None:
+    """``--no-figures`` and ``--figure-format`` (train.figures.FIGURE_FORMATS checks it)."""
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--figure-format", default="png", metavar="FORMAT",
+                   help="png (150 dpi, the default), or pdf or svg (vector, for a paper)")
+
+
 def env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:
     """The env options; each left out keeps ``where``'s value."""
     p.add_argument("--preset", help=f"parameter preset (default: {where}.preset)")

@@ -35,7 +35,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
              log: Callable[[str], None] = print,
              cycle: str | os.PathLike | None = None,
              extra_agents: Sequence[Any] = (), backend: str = "local", workers: int = 1,
-             address: str | None = None) -> dict[str, Any]:
+             address: str | None = None, figure_format: str = "png") -> dict[str, Any]:
     """Run the agents; write results.json, traces.json and figures.
 
     Args:
@@ -46,6 +46,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
         env: the env the agents run in (its profile is replaced by each profile in turn);
             the default config by default. ``fixed_beta_free`` runs it without a rate limit.
         figures: whether to draw the figures.
+        figure_format: theirs, ``train.figures.FIGURE_FORMATS`` (png, pdf, svg).
         log: where the tables go.
         cycle: instead of ``profiles_file``, ``"udds"``, ``"hwfet"`` (the ``cycles`` extra)
             or a drive-cycle CSV: its braking events
@@ -72,6 +73,10 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
                          "AGENT_NAMES, e.g. dp,fixed_beta)")
     check_unique("agents", names)
     check_out_dir(out_dir)
+    if figures:  # before the runs, not after them
+        from train.figures import check_format
+
+        check_format(figure_format)
     env = env or EnvConfig()
     check_level_actions(env)
     profiles = _profiles(profiles_file, cycle, env)
@@ -100,7 +105,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     if figures:
         from train.figures import evaluation_figures
 
-        evaluation_figures(results, traces, out)
+        evaluation_figures(results, traces, out, figure_format=figure_format)
     _report(results, log)
     return results
 
@@ -147,7 +152,8 @@ def evaluate_policy(policy: Any, profiles: str | os.PathLike, out_dir: str | os.
                     agents: Sequence[str] = ("dp", "fixed_beta", "max_front", "predictive"),
                     env: EnvConfig | None = None, name: str = "policy",
                     figures: bool = True, backend: str = "local", workers: int = 1,
-                    address: str | None = None) -> dict[str, Any]:
+                    address: str | None = None,
+                    figure_format: str = "png") -> dict[str, Any]:
     """Score a policy of yours against the DP and the rules: ``results.json`` and figures.
 
     ``policy``: a callable ``obs -> level``, an object with SB3's ``predict`` (a trained
@@ -161,4 +167,4 @@ def evaluate_policy(policy: Any, profiles: str | os.PathLike, out_dir: str | os.
 
     return evaluate(profiles, list(agents), out_dir, env=env, figures=figures,
                     extra_agents=[policy_agent(policy, name)], backend=backend,
-                    workers=workers, address=address)
+                    workers=workers, address=address, figure_format=figure_format)

@@ -1,4 +1,6 @@
-"""Figures of the reproduction (matplotlib, Agg backend, PNG at 150 dpi).
+"""Figures of the reproduction and the evaluation (matplotlib, Agg backend).
+
+PNG at 150 dpi, or PDF or SVG for a paper (``figure_format``).
 
 One function per figure; each takes the traces written to ``traces.json`` so a figure can
 be redrawn without re-running the simulation.
@@ -21,14 +23,17 @@ from train.scoring import pct_of_dp
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
-AGENT_STYLE = {"dp": ("DP", "C0", "-"),
-               "fixed_beta": (f"fixed β = {DEFAULT_FIXED_BETA}", "C1", "--"),
-               "fixed_beta_free": ("fixed β, no rate limit", "C2", ":"),
-               "greedy": ("greedy", "C3", "-."), "best_fixed_beta": ("best fixed β", "C4", "--"),
-               "ideal_beta": ("ideal β", "C5", ":"), "bc": ("BC", "C6", "-"),
-               "ppo": ("PPO", "C7", "-"), "max_front": ("max front (ramp)", "C8", "--"),
-               "ppo_scratch": ("PPO from scratch", "C9", "-."),
-               "predictive": ("predictive (rate forecast)", "k", ":"),
+# The agents of every default run in Okabe and Ito's colour-blind-safe palette (and line
+# styles where lines cross); the variants after them in other colours of their own.
+AGENT_STYLE = {"dp": ("DP", "#0072B2", "-"),
+               "fixed_beta": (f"fixed β = {DEFAULT_FIXED_BETA}", "#E69F00", "--"),
+               "fixed_beta_free": ("fixed β, no rate limit", "#56B4E9", ":"),
+               "greedy": ("greedy", "#D55E00", "-."),
+               "best_fixed_beta": ("best fixed β", "#CC79A7", "--"),
+               "ideal_beta": ("ideal β", "#F0E442", ":"), "bc": ("BC", "#009E73", "-"),
+               "ppo": ("PPO", "#000000", "-"), "max_front": ("max front (ramp)", "#999999", "--"),
+               "ppo_scratch": ("PPO from scratch", "#882255", "-."),
+               "predictive": ("predictive (rate forecast)", "#44AA99", ":"),
                "bc_guarded": ("BC + guard", "#8c564b", "--"),
                "ppo_guarded": ("PPO + guard", "#393b79", "--"),
                "max_front_guarded": ("max front + guard", "#637939", ":"),
@@ -41,6 +46,22 @@ AGENT_STYLE = {"dp": ("DP", "C0", "-"),
 """Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
 under the env's rate limit, whatever it is (the evaluation figures' titles say which);
 ``fixed_beta_free`` never has one."""
+
+
+FIGURE_FORMATS = ("png", "pdf", "svg")
+"""What ``figure_format`` may be: PNG at 150 dpi, or vector PDF or SVG for a paper."""
+
+
+def check_format(figure_format: str) -> str:
+    """``figure_format`` if it is one of :data:`FIGURE_FORMATS`.
+
+    Raises:
+        ValueError: naming it and the formats there are.
+    """
+    if figure_format not in FIGURE_FORMATS:
+        raise ValueError(f"figure format: must be one of {', '.join(FIGURE_FORMATS)}, got "
+                         f"{figure_format!r}")
+    return figure_format
 
 
 LEDGER_SINKS = K.LEDGER_KEYS[2:]
@@ -75,8 +96,9 @@ def _forget_previous(out: Path) -> None:
     except (OSError, ValueError):
         return  # no manifest (first run) or an unreadable one: delete nothing
     for name in names if isinstance(names, list) else []:
-        # Only plain PNG names in this directory: a crafted manifest cannot reach elsewhere.
-        if isinstance(name, str) and name.endswith(".png") and Path(name).name == name:
+        # Only plain figure names in this directory: a crafted manifest cannot reach elsewhere.
+        if (isinstance(name, str) and Path(name).suffix[1:] in FIGURE_FORMATS
+                and Path(name).name == name):
             (out / name).unlink(missing_ok=True)
 
 
@@ -183,12 +205,13 @@ def ledger_bars(profile_entry: dict[str, Any], path: Path) -> None:
 
 
 def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
-                         out: Path) -> list[Path]:
-    """Every figure of ``regen reproduce``; returns the files written.
+                         out: Path, figure_format: str = "png") -> list[Path]:
+    """Every figure of ``regen reproduce``, in ``figure_format``; returns the files written.
 
     They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there
     are deleted.
     """
+    ext = check_format(figure_format)
     out.mkdir(parents=True, exist_ok=True)
     _forget_previous(out)
     written = []
@@ -196,13 +219,13 @@ def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, An
         name = entry["name"]
         for suffix, draw in (("pedal_torque", pedal_and_torque),
                              ("energy", recovered_energy), ("level_beta", level_and_beta)):
-            path = out / f"{name}_{suffix}.png"
+            path = out / f"{name}_{suffix}.{ext}"
             draw(f"{name} ({_setting(results)})", traces[name], path)
             written.append(path)
-        path = out / f"{name}_ledger.png"
+        path = out / f"{name}_ledger.{ext}"
         ledger_bars(entry, path)
         written.append(path)
-    path = out / "speed.png"
+    path = out / f"speed.{ext}"
     speeds(traces, path)
     written.append(path)
     return _remember(out, written)
@@ -234,7 +257,7 @@ def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
     names = list(families)
     width = 0.8 / max(len(agents), 1)
     fig, ax = plt.subplots(figsize=(min(11.0, 2.0 + 0.18 * len(names) * len(agents)), 4.2))
-    lowest = 100.0
+    lowest, highest = 100.0, 100.0
     for j, agent in enumerate(agents):
         label, colour, _ = AGENT_STYLE.get(agent, (agent, None, "-"))
         x = np.arange(len(names)) + (j - (len(agents) - 1) / 2) * width
@@ -243,8 +266,11 @@ def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
         ax.bar(x, mean, width, color=colour, label=label, alpha=0.8)
         ax.scatter(x, worst, marker="v", color="k", s=12, zorder=3)
         lowest = min(lowest, float(np.nanmin(worst)))
+        highest = max(highest, float(np.nanmax(mean)))
     ax.axhline(100, color="k", lw=1, ls=":")
-    ax.set_ylim(max(0.0, lowest - 2.0), 100.5)
+    # zoomed on the range the agents span (most are within a few % of the DP), and never
+    # cut at the top: fixed β without a rate limit beats a rate-limited DP
+    ax.set_ylim(max(0.0, lowest - 2.0), highest + 0.5 + 0.02 * (highest - lowest))
     ax.set_xticks(range(len(names)), names, rotation=25, fontsize=8)
     ax.set_ylabel("battery energy, % of DP\n(bar: mean, triangle: worst profile)")
     ax.set_title(f"by family, {_setting(results)}")
@@ -289,10 +315,11 @@ def trace_profiles(results: dict[str, Any], n: int) -> list[str]:
 
 
 def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
-    """Applied front level against time for DP, BC, PPO (guarded too) and fixed beta."""
+    """Applied front level against time of every agent run (the DP and fixed beta first)."""
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for agent in ("dp", "bc", "ppo", "ppo_guarded", "fixed_beta"):
-        if agent in traces:
+    first = [a for a in ("dp", "fixed_beta") if a in traces]
+    for agent in first + [a for a in traces if a not in first]:
+        if "level" in traces[agent]:
             label, colour, style = AGENT_STYLE.get(agent, (agent, None, "-"))
             ax.step(*_steps(traces[agent], "level"), where="post", color=colour, ls=style,
                     label=label)
@@ -304,28 +331,29 @@ def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
 
 
 def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
-                       out: Path, n_traces: int = 3) -> list[Path]:
-    """Figures of ``regen evaluate``; returns the files written.
+                       out: Path, n_traces: int = 3, figure_format: str = "png") -> list[Path]:
+    """Figures of ``regen evaluate``, in ``figure_format``; returns the files written.
 
     They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there
     are deleted.
     """
+    ext = check_format(figure_format)
     out.mkdir(parents=True, exist_ok=True)
     _forget_previous(out)
     written = []
     if all("dp" in p["agents"] for p in results["profiles"]):
-        path = out / "energy_pct_of_dp.png"
+        path = out / f"energy_pct_of_dp.{ext}"
         energy_per_profile(results, path)
         written.append(path)
     if results.get("families"):
-        path = out / "family_pct_of_dp.png"
+        path = out / f"family_pct_of_dp.{ext}"
         family_pct_of_dp(results, path)
         written.append(path)
-    path = out / "energy_kj.png"
+    path = out / f"energy_kj.{ext}"
     energy_kj_per_profile(results, path)
     written.append(path)
     for name in trace_profiles(results, n_traces):
-        path = out / f"{name}_levels.png"
+        path = out / f"{name}_levels.{ext}"
         level_traces(name, traces[name], path)
         written.append(path)
     return _remember(out, written)

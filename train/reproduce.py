@@ -80,14 +80,20 @@ def _energy_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float
 
 def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures: bool = True,
               log: Callable[[str], None] = print, backend: str = "local", workers: int = 1,
-              address: str | None = None) -> dict[str, Any]:
+              address: str | None = None, figure_format: str = "png") -> dict[str, Any]:
     """Run the reproduction; write results.json, traces.json and figures into out_dir.
 
     ``env``: the car and levels (the default config by default; its profile is replaced
     by the paper's scenarios). ``backend``, ``workers``, ``address``: where the D sweep's
     solves run (:func:`sensitivity`; the same results on every backend).
+    ``figure_format``: the figures', ``train.figures.FIGURE_FORMATS`` (png, pdf, svg).
     """
     from tqdm import tqdm
+
+    if figures:  # before the runs, not after them
+        from train.figures import check_format
+
+        check_format(figure_format)
 
     env = env or EnvConfig()
     max_level_step = env.max_level_step
@@ -111,7 +117,7 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
     if figures:
         from train.figures import reproduction_figures
 
-        reproduction_figures(results, traces, out)
+        reproduction_figures(results, traces, out, figure_format=figure_format)
     log(table2(entries, max_level_step))
     log(sensitivity_table(sens))
     log(ledger_table(entries))
