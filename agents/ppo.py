@@ -199,11 +199,14 @@ class KeepBest(BaseCallback):
     def __init__(self, split: SelectionSplit, coding: ActionCoding, every: int,
                  best: SelectionScore, best_state: dict | None,
                  log: Callable[[str], None] | None = None, min_gain: float = 0.0) -> None:
-        """Start from a known best (the BC policy's score and weights)."""
+        """Start from a known best (the BC policy's score and weights), also the start's."""
         super().__init__()
         self.split, self.coding, self.every = split, coding, every
         self.min_gain = min_gain
         self.best, self.best_state = best, best_state
+        self.start = best
+        """The starting policy's score, kept through resumes (a resumed run's own start is
+        the checkpoint's, which is no start at all)."""
         self.history: list[tuple[int, dict[str, Any]]] = []
         self._next = every
         self._log = log
@@ -217,13 +220,16 @@ class KeepBest(BaseCallback):
     def state(self) -> dict[str, Any]:
         """What a checkpoint keeps of this callback (history, best score and weights)."""
         return {"history": [[int(n), s] for n, s in self.history],
-                "best": self.best.to_dict(), "best_state": self.best_state}
+                "best": self.best.to_dict(), "best_state": self.best_state,
+                "start": self.start.to_dict()}
 
     def restore(self, state: dict[str, Any], num_timesteps: int) -> None:
         """Continue from a checkpoint's :meth:`state` at ``num_timesteps``."""
         self.history = [(int(n), s) for n, s in state["history"]]
         self.best = SelectionScore.from_dict(state["best"])
         self.best_state = state["best_state"]
+        if "start" in state:  # checkpoints before 2026-12-22 did not keep it
+            self.start = SelectionScore.from_dict(state["start"])
         self._next = (num_timesteps // self.every + 1) * self.every
 
     def evaluate(self) -> None:
@@ -361,7 +367,7 @@ def _finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConf
         keep.evaluate()  # the final policy, unless just evaluated
     save_checkpoint(model, ckpt_dir, keep.state())  # the resume point of a longer run
     assert keep.best_state is not None
-    report = {"start_validation_kj": start.mean_kj, "best_validation_kj": keep.best.mean_kj,
-              "start_validation": start.to_dict(), "best_validation": keep.best.to_dict(),
+    report = {"start_validation_kj": keep.start.mean_kj, "best_validation_kj": keep.best.mean_kj,
+              "start_validation": keep.start.to_dict(), "best_validation": keep.best.to_dict(),
               "history": keep.history, "timesteps": model.num_timesteps}
     return keep.best_state, report

@@ -464,3 +464,26 @@ def test_a_missing_optional_dependency_names_its_extra(tmp_path: Path, missing: 
     assert run.stderr.strip().splitlines()[-1] == (
         f"regen {command[0]}: error: needs {missing}: pip install 'regen-env[train]'")
     assert "Traceback" not in run.stderr
+
+
+def test_a_resumed_ppo_run_reports_the_start_of_the_run(tmp_path: Path) -> None:
+    # the start's score is the first run's: a resume used to score the checkpoint it
+    # resumed from as the "start" (`ppo_scratch: best 78.40 % (start 79.43 %)`)
+    from agents.network import PolicyConfig
+    from agents.ppo import PPOConfig, finetune
+    from agents.selection import SelectionSplit
+    from regen_env.config import EnvConfig
+
+    env = EnvConfig(n_levels=31)
+    split = SelectionSplit.draw(env, 2, 7)
+
+    def run(steps: int, resume: bool) -> dict:
+        cfg = PPOConfig(total_timesteps=steps, n_envs=8, n_steps=32, batch_size=64,
+                        n_epochs=1, eval_every=256, checkpoint_every=256, value_warmup_steps=0)
+        return finetune(None, env, PolicyConfig(), cfg, split, tmp_path, resume=resume,
+                        progress_bar=False)[1]
+
+    first, resumed = run(512, False), run(1024, True)
+    assert resumed["timesteps"] > first["timesteps"]
+    assert resumed["start_validation"] == first["start_validation"]
+    assert resumed["history"][:len(first["history"])] == first["history"]
