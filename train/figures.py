@@ -192,7 +192,7 @@ def ledger_bars(profile_entry: dict[str, Any], path: Path) -> None:
         bottom = 0.0
         for i, key in enumerate(LEDGER_SINKS):
             ax.bar(x, led[key], bottom=bottom, color=f"C{i}",
-                   label=key.removesuffix("_kj") if x == 0 else None)
+                   label=key.removesuffix("_kj").replace("_", " ") if x == 0 else None)
             bottom += led[key]
         ax.plot([x - 0.4, x + 0.4], [led["kinetic_kj"] + led["potential_kj"]] * 2, "k-",
                 lw=2, label="kinetic + potential given up" if x == 0 else None)
@@ -271,7 +271,8 @@ def family_pct_of_dp(results: dict[str, Any], path: Path) -> None:
     # zoomed on the range the agents span (most are within a few % of the DP), and never
     # cut at the top: fixed β without a rate limit beats a rate-limited DP
     ax.set_ylim(max(0.0, lowest - 2.0), highest + 0.5 + 0.02 * (highest - lowest))
-    ax.set_xticks(range(len(names)), names, rotation=25, fontsize=8)
+    ax.set_xticks(range(len(names)), [n.replace("_", " ") for n in names], rotation=25,
+                  fontsize=8)
     ax.set_ylabel("battery energy, % of DP\n(bar: mean, triangle: worst profile)")
     ax.set_title(f"by family, {_setting(results)}")
     ax.legend(fontsize=7, ncol=min(len(agents), 4), loc="upper center",
