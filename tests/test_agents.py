@@ -447,3 +447,17 @@ def test_summary_table_by_hand() -> None:
     # mean 13 kJ; 90 % and 85 % of DP; (26 - 26) / (30 - 26) = 0 % of the DP's gain; one
     # profile below fixed beta
     assert row == ["x", "13.00", "87.50", "85.00", "0.0", "1"]
+
+
+def test_summary_table_without_the_dp_has_no_nan() -> None:
+    # no DP run: no % of the DP and no DP gain; the cells say so instead of "nan"
+    from train.evaluate import summary_table
+    from train.reproduce import summarize
+
+    def agent(kj: float) -> dict:
+        return {"battery_kj": kj, "friction_kj": 0.0, "ledger": {}, "levels": [0]}
+
+    profiles = [{"name": "a", "agents": {"fixed_beta": agent(8.0), "x": agent(9.0)}}]
+    table = summary_table({"profiles": profiles, "summary": summarize(profiles)})
+    row = next(line.split() for line in table.splitlines() if line.split()[0] == "x")
+    assert row == ["x", "9.00", "-", "-", "-", "0"]

@@ -120,7 +120,7 @@ def cycle_total(profiles: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
 def cycle_table(total: dict[str, dict[str, float]]) -> str:
     """The whole-cycle totals, one row an agent."""
     rows = [["agent", "battery kJ (cycle)", "% of DP (cycle)"]]
-    rows += [[n, f"{t['battery_kj']:.2f}", f"{t.get('pct_of_dp', float('nan')):.2f}"]
+    rows += [[n, f"{t['battery_kj']:.2f}", _cell(t.get("pct_of_dp"), 2)]
              for n, t in total.items()]
     return format_table(rows)
 
@@ -168,12 +168,15 @@ def summary_table(results: dict[str, Any]) -> str:
     gain = _gain_captured(results)
     below = _below_fixed_beta(results)
     for name, s in summary.items():
-        rows.append([name, f"{s['battery_kj_mean']:.2f}",
-                     f"{s.get('pct_of_dp_mean', float('nan')):.2f}",
-                     f"{s.get('pct_of_dp_min', float('nan')):.2f}",
-                     f"{gain.get(name, float('nan')):.1f}",
+        rows.append([name, f"{s['battery_kj_mean']:.2f}", _cell(s.get("pct_of_dp_mean"), 2),
+                     _cell(s.get("pct_of_dp_min"), 2), _cell(gain.get(name), 1),
                      str(below[name]) if name in below else "-"])
     return format_table(rows)
+
+
+def _cell(value: float | None, digits: int) -> str:
+    """A table's number, or "-" where there is none (no DP run: no % of the DP)."""
+    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def _common_agents(profs: list[dict[str, Any]]) -> set[str]:
