@@ -26,6 +26,11 @@ import numpy as np
 RENDER_MODES = ("rgb_array", "human")
 """The render modes of the env (and None: no rendering)."""
 
+TORQUE_COLOURS = {"demand": "#CC79A7", "front_em": "#0072B2", "rear_em": "#009E73",
+                  "friction": "#D55E00"}
+"""Colours of the torques, the same in the frames and in ``train.figures`` (Okabe and Ito's
+colour-blind-safe palette)."""
+
 FRAME_SIZE_PX = (800, 600)
 """Width and height of an ``rgb_array`` frame [pixels] (8 x 6 in at 100 dpi)."""
 
@@ -111,21 +116,25 @@ class EpisodeRenderer:
         left = fig.subplots(4, 1, sharex=True)
         right = [left[0].twinx(), left[3].twinx()]
         # (axis, series, label, colour): the demand and the speed on the right-hand axes
+        c = TORQUE_COLOURS
         styles = ((left[0], "pedal_mm", "pedal [mm]", "k"),
-                  (right[0], "demand_knm", "demand [kN m]", "C3"),
-                  (left[1], "front_em_knm", "front EM", "C0"),
-                  (left[1], "rear_em_knm", "rear EM", "C2"),
-                  (left[1], "friction_knm", "friction", "C1"), (left[2], "beta", "β", "C0"),
-                  (left[3], "battery_kj", "stored [kJ]", "C2"),
+                  (right[0], "demand_knm", "demand [kN m]", c["demand"]),
+                  (left[1], "front_em_knm", "front EM", c["front_em"]),
+                  (left[1], "rear_em_knm", "rear EM", c["rear_em"]),
+                  (left[1], "friction_knm", "friction", c["friction"]),
+                  (left[2], "beta", "β", "#0072B2"),
+                  (left[3], "battery_kj", "stored [kJ]", "#E69F00"),
                   (right[1], "speed_mps", "speed [m/s]", "k"))
         for ax, key, label, colour in styles:
             (self._lines[key],) = ax.plot([], [], color=colour, label=label,
                                           drawstyle="steps-pre")
-        for ax, ylabel in zip([*left, *right], ("pedal [mm]", "torque [kN m]",
-                                                "front share β (ECE band shaded)",
-                                                "stored [kJ]", "demand [kN m]",
-                                                "speed [m/s]"), strict=True):
-            ax.set_ylabel(ylabel, fontsize=8)
+        # each axis' label in its line's colour: the twin axes share a panel
+        colours = ("k", "k", "#0072B2", "#E69F00", c["demand"], "k")
+        for ax, ylabel, colour in zip([*left, *right], ("pedal [mm]", "torque [kN m]",
+                                                        "β (ECE band)", "stored [kJ]",
+                                                        "demand [kN m]", "speed [m/s]"),
+                                      colours, strict=True):
+            ax.set_ylabel(ylabel, fontsize=8, color=colour)
             ax.tick_params(labelsize=7)
         for ax in left:
             ax.grid(alpha=0.3)

@@ -18,6 +18,7 @@ import numpy as np
 from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
+from regen_env.render import TORQUE_COLOURS
 from train.scoring import pct_of_dp
 
 matplotlib.use("Agg")
@@ -121,10 +122,14 @@ def pedal_and_torque(name: str, traces: dict[str, Any], path: Path) -> None:
     ax1.plot(_step_t(tr), [tr["pedal0_mm"][0], *tr["pedal_mm"]], "k-")
     ax1.set_ylabel("pedal stroke [mm]")
     ax1.set_title(f"{name}: pedal and DP torque split")
-    for key, label in (("demand_nm", "demand"), ("front_em_nm", "front EM"),
-                       ("front_friction_nm", "front friction"), ("rear_em_nm", "rear EM"),
-                       ("rear_friction_nm", "rear friction")):
-        ax2.step(*_steps(tr, key), where="post", label=label)
+    c = TORQUE_COLOURS  # the env's frames' colours; front solid, rear dashed
+    for key, label, colour, style in (
+            ("demand_nm", "demand", c["demand"], ":"),
+            ("front_em_nm", "front EM", c["front_em"], "-"),
+            ("front_friction_nm", "front friction", c["friction"], "-"),
+            ("rear_em_nm", "rear EM", c["rear_em"], "--"),
+            ("rear_friction_nm", "rear friction", c["friction"], "--")):
+        ax2.step(*_steps(tr, key), where="post", label=label, color=colour, ls=style)
     ax2.set_xlabel("time [s]")
     ax2.set_ylabel("wheel torque, interval mean [N m]")
     ax2.legend(fontsize=8)
