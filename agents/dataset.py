@@ -21,14 +21,13 @@ unreachable from the initial level. The regret of any action, max Q - Q, is what
 cost-sensitive BC weighs (``agents.policy``): it tells which actions are as good as the DP's
 (ties), not only which one the DP happened to pick.
 
-Off-path labels (``aug_obs``, ``aug_actions``; A rows, not transitions): the
-DP's decision table knows the optimal next level from *every* previous level, not only the
-plan's. For each stage, ``AUGMENT_PER_STAGE`` reachable previous levels are drawn, the
-stage's observation is given that level (the rest of the state barely depends on the split)
-and labelled with the table's decision. Behaviour cloning on them shows the policy states
-off the DP's path (the DAgger idea, with the labels for free; ``BCConfig.off_path_weight``
-says when BC uses them). ``aug_rows`` (A,) int64 is the transition (same episode and stage)
-whose ``q_kj`` row holds their action values.
+Off-path labels (``aug_obs``, ``aug_actions``; A rows, not transitions): the DP's decision table
+knows the optimal next level from *every* previous level, not only the plan's. For each stage,
+``AUGMENT_PER_STAGE`` reachable previous levels are drawn, the stage's observation is given that
+level (the rest of the state barely depends on the split) and labelled with the table's decision.
+Behaviour cloning on them shows the policy states off the DP's path (the DAgger idea, with the
+labels for free; ``BCConfig.off_path_weight`` says when BC uses them). ``aug_rows`` (A,) int64 is
+the transition (same episode and stage) whose ``q_kj`` row holds their action values.
 
 The header also records the seed of the episodes' profiles (``Demonstrations.profiles``), so
 BC can drive them again with its own policy and label the states it visits (true DAgger,
@@ -302,13 +301,15 @@ def load_dataset(path: str | os.PathLike) -> Demonstrations:
     """
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"dataset {p}: file not found")
+        raise ValueError(f"dataset {p}: " + ("a directory; regen train writes DIR/dataset.npz"
+                                              if p.is_dir() else "file not found"))
     try:
         with np.load(p, allow_pickle=False) as data:
             header = json.loads(str(data["header"]))
             arrays = {k: data[k] for k in ARRAY_KEYS}
     except Exception as exc:  # zip/format errors, missing arrays: not a complete dataset
-        raise ValueError(f"dataset {p}: not a readable regen dataset ({exc})") from exc
+        raise ValueError(f"dataset {p}: not a readable regen dataset, the .npz regen dataset "
+                         f"writes ({type(exc).__name__})") from exc
     if not isinstance(header, dict) or header.get("format") != "regen-demonstrations":
         raise ValueError(f"dataset {p}: not a regen demonstrations file")
     if header.get("version") != FORMAT_VERSION:
