@@ -64,5 +64,8 @@ def test_level_traces_draw_every_agent_run(drawn: dict) -> None:
 
 
 def test_no_two_agents_share_a_colour() -> None:
-    colours = [style[1].lower() for style in figures.AGENT_STYLE.values()]
+    # resolved, so that a cycle name ("C5") and the hex it stands for count as one colour
+    from matplotlib.colors import to_hex
+
+    colours = [to_hex(style[1]) for style in figures.AGENT_STYLE.values()]
     assert len(set(colours)) == len(colours)
