@@ -128,13 +128,13 @@ class EpisodeRenderer:
         for ax, key, label, colour in styles:
             (self._lines[key],) = ax.plot([], [], color=colour, label=label,
                                           drawstyle="steps-pre")
-        # each axis' label in its line's colour: the twin axes share a panel
-        colours = ("k", "k", "#0072B2", "#E69F00", c["demand"], "k")
-        for ax, ylabel, colour in zip([*left, *right], ("pedal [mm]", "torque [kN m]",
-                                                        "β (ECE band)", "stored [kJ]",
-                                                        "demand [kN m]", "speed [m/s]"),
-                                      colours, strict=True):
-            ax.set_ylabel(ylabel, fontsize=8, color=colour)
+        for ax, ylabel in zip([*left, *right], ("pedal [mm]", "torque [kN m]", "β (ECE band)",
+                                                "stored [kJ]", "demand [kN m]", "speed [m/s]"),
+                              strict=True):
+            # an axis of one line is labelled in its colour: the twin axes share a panel
+            lines = ax.get_lines()
+            ax.set_ylabel(ylabel, fontsize=8, color=lines[0].get_color() if len(lines) == 1
+                          else "k")
             ax.tick_params(labelsize=7)
         for ax in left:
             ax.grid(alpha=0.3)
