@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -43,6 +45,23 @@ def _family_results(pct: dict[str, tuple[float, float]]) -> dict:
     return {"families": {"f": {a: {"pct_of_dp_mean": m, "pct_of_dp_min": w}
                                for a, (m, w) in pct.items()}},
             "max_level_step": 3}
+
+
+def test_the_format_is_named_and_checked_without_matplotlib() -> None:
+    # The CLI's parser and the runs check a format before drawing anything; the one default
+    # they share is train.figure_format's, and none of them may need matplotlib for it.
+    code = ("import sys, argparse; sys.modules['matplotlib'] = None\n"
+            "from train.cli_options import figure_args\n"
+            "from train.evaluate import evaluate\n"
+            "from train.reproduce import reproduce\n"
+            "p = argparse.ArgumentParser(); figure_args(p)\n"
+            "assert p.parse_args([]).figure_format == 'png'\n"
+            "try:\n    reproduce('unused', figure_format='tiff')\n"
+            "except ValueError as exc:\n    print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 0, done.stderr
+    assert "figure format: must be one of png, pdf, svg, got 'tiff'" in done.stdout
 
 
 def test_the_family_chart_shows_an_agent_above_the_dp(drawn: dict) -> None:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from train.figure_format import DEFAULT_FIGURE_FORMAT, FIGURE_FORMATS
+
 
 def env_from_args(args: argparse.Namespace, base: Any = None) -> Any:
     """The env config of the command line: ``base`` (the defaults) with the options given."""
@@ -138,10 +140,11 @@ def given(**options: Any) -> dict[str, Any]:
 
 
 def figure_args(p: argparse.ArgumentParser) -> None:
-    """``--no-figures`` and ``--figure-format`` (train.figures.FIGURE_FORMATS checks it)."""
+    """``--no-figures`` and ``--figure-format`` (checked by train.figure_format)."""
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
-    p.add_argument("--figure-format", default="png", metavar="FORMAT",
-                   help="png (150 dpi, the default), or pdf or svg (vector, for a paper)")
+    p.add_argument("--figure-format", default=DEFAULT_FIGURE_FORMAT, metavar="FORMAT",
+                   help=f"{' or '.join(FIGURE_FORMATS)} (png: 150 dpi; pdf, svg: vector, for "
+                        f"a paper; default: {DEFAULT_FIGURE_FORMAT})")
 
 
 def env_args(p: argparse.ArgumentParser, where: str = "EnvConfig") -> None:

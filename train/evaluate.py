@@ -12,6 +12,7 @@ from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
 from regen_env.profiles.cycles import cycle_events
+from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format
 from train.scoring import (
     check_brakes,
     check_level_actions,
@@ -35,7 +36,8 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
              log: Callable[[str], None] = print,
              cycle: str | os.PathLike | None = None,
              extra_agents: Sequence[Any] = (), backend: str = "local", workers: int = 1,
-             address: str | None = None, figure_format: str = "png") -> dict[str, Any]:
+             address: str | None = None, figure_format: str = DEFAULT_FIGURE_FORMAT
+             ) -> dict[str, Any]:
     """Run the agents; write results.json, traces.json and figures.
 
     Args:
@@ -74,7 +76,6 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     check_unique("agents", names)
     check_out_dir(out_dir)
     if figures:  # before the runs, not after them
-        from train.figures import check_format
 
         check_format(figure_format)
     env = env or EnvConfig()
@@ -153,7 +154,7 @@ def evaluate_policy(policy: Any, profiles: str | os.PathLike, out_dir: str | os.
                     env: EnvConfig | None = None, name: str = "policy",
                     figures: bool = True, backend: str = "local", workers: int = 1,
                     address: str | None = None,
-                    figure_format: str = "png") -> dict[str, Any]:
+                    figure_format: str = DEFAULT_FIGURE_FORMAT) -> dict[str, Any]:
     """Score a policy of yours against the DP and the rules: ``results.json`` and figures.
 
     ``policy``: a callable ``obs -> level``, an object with SB3's ``predict`` (a trained

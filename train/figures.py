@@ -19,6 +19,7 @@ from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.render import TORQUE_COLOURS
+from train.figure_format import DEFAULT_FIGURE_FORMAT, FIGURE_FORMATS, check_format
 from train.scoring import pct_of_dp
 
 matplotlib.use("Agg")
@@ -47,22 +48,6 @@ AGENT_STYLE = {"dp": ("DP", "#0072B2", "-"),
 """Label, colour and line style of each agent, shared by every figure. ``fixed_beta`` runs
 under the env's rate limit, whatever it is (the evaluation figures' titles say which);
 ``fixed_beta_free`` never has one."""
-
-
-FIGURE_FORMATS = ("png", "pdf", "svg")
-"""What ``figure_format`` may be: PNG at 150 dpi, or vector PDF or SVG for a paper."""
-
-
-def check_format(figure_format: str) -> str:
-    """``figure_format`` if it is one of :data:`FIGURE_FORMATS`.
-
-    Raises:
-        ValueError: naming it and the formats there are.
-    """
-    if figure_format not in FIGURE_FORMATS:
-        raise ValueError(f"figure format: must be one of {', '.join(FIGURE_FORMATS)}, got "
-                         f"{figure_format!r}")
-    return figure_format
 
 
 LEDGER_SINKS = K.LEDGER_KEYS[2:]
@@ -210,7 +195,7 @@ def ledger_bars(profile_entry: dict[str, Any], path: Path) -> None:
 
 
 def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
-                         out: Path, figure_format: str = "png") -> list[Path]:
+                         out: Path, figure_format: str = DEFAULT_FIGURE_FORMAT) -> list[Path]:
     """Every figure of ``regen reproduce``, in ``figure_format``; returns the files written.
 
     They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there
@@ -337,7 +322,8 @@ def level_traces(name: str, traces: dict[str, Any], path: Path) -> None:
 
 
 def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]],
-                       out: Path, n_traces: int = 3, figure_format: str = "png") -> list[Path]:
+                       out: Path, n_traces: int = 3,
+                       figure_format: str = DEFAULT_FIGURE_FORMAT) -> list[Path]:
     """Figures of ``regen evaluate``, in ``figure_format``; returns the files written.
 
     They are listed in ``FIGURES_MANIFEST``, after the figures an earlier run listed there

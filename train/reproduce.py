@@ -23,6 +23,7 @@ from dp_expert.rollout import controller_plan, replay
 from regen_env.config import EnvConfig
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile
+from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format
 from train.scoring import evaluate_profile, format_table, summarize, write_json_atomic
 from train.tasks import rate_limited_envs
 
@@ -80,7 +81,8 @@ def _energy_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float
 
 def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures: bool = True,
               log: Callable[[str], None] = print, backend: str = "local", workers: int = 1,
-              address: str | None = None, figure_format: str = "png") -> dict[str, Any]:
+              address: str | None = None, figure_format: str = DEFAULT_FIGURE_FORMAT
+              ) -> dict[str, Any]:
     """Run the reproduction; write results.json, traces.json and figures into out_dir.
 
     ``env``: the car and levels (the default config by default; its profile is replaced
@@ -91,7 +93,6 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
     from tqdm import tqdm
 
     if figures:  # before the runs, not after them
-        from train.figures import check_format
 
         check_format(figure_format)
 
