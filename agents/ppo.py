@@ -37,7 +37,7 @@ from agents.ppo_config import PPOConfig
 from agents.selection import SelectionScore, SelectionSplit
 from regen_env.atomic import atomic_write_text
 from regen_env.config import EnvConfig
-from regen_env.mappings import json_differences
+from regen_env.mappings import refuse_other_settings
 from regen_env.sb3 import RegenBrakingSB3VecEnv
 
 
@@ -279,11 +279,7 @@ def check_run_settings(path: Path, settings: dict[str, Any], resume: bool) -> No
         ValueError: naming the file and every setting that differs.
     """
     if resume and path.exists():
-        differ = json_differences(json.loads(path.read_text()), settings)
-        if differ:
-            raise ValueError(f"{path}: the run was made with other settings "
-                             f"({', '.join(differ)}: theirs vs these); resume with the same "
-                             f"options, or use another --out")
+        refuse_other_settings(path, settings, "these", "resume with the same options")
         return
     atomic_write_text(path, json.dumps(settings, indent=1))
 

@@ -1,12 +1,14 @@
-"""Building a frozen dataclass from a JSON mapping, refusing what it does not know."""
+"""JSON settings: frozen dataclasses built from mappings; a run's recorded settings compared."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import numbers
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 
@@ -95,3 +97,24 @@ def json_differences(old: Any, new: Any, ignore: tuple[str, ...] = (), prefix: s
         return [d for k in sorted(set(old) | set(new)) if f"{prefix}{k}" not in ignore
                 for d in json_differences(old.get(k), new.get(k), ignore, f"{prefix}{k}.")]
     return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} vs {new!r}"]
+
+
+def refuse_other_settings(path: Path, settings: Any, whose: str, advice: str,
+                          ignore: tuple[str, ...] = ()) -> None:
+    """Refuse to resume the run whose settings ``path`` recorded if ``settings`` differ.
+
+    ``settings``: JSON values (compared after a JSON round trip, so tuples equal lists);
+    ``whose`` names them in the message ("this config's"), ``advice`` says what to do
+    instead; keys in ``ignore`` (dotted) change no result. A run that recorded nothing yet
+    (no file) may resume with any.
+
+    Raises:
+        ValueError: naming the file and every setting that differs, theirs first.
+    """
+    if not path.exists():
+        return
+    differ = json_differences(json.loads(path.read_text()), json.loads(json.dumps(settings)),
+                              ignore=ignore)
+    if differ:
+        raise ValueError(f"{path}: the run was made with other settings ({', '.join(differ)}: "
+                         f"theirs vs {whose}); {advice}, or use another --out")

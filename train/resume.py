@@ -7,12 +7,11 @@ before anything is written.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from regen_env.config import MODEL_FIELDS
-from regen_env.mappings import json_differences
+from regen_env.mappings import refuse_other_settings
 from regen_env.profiles import Profile
 
 
@@ -25,14 +24,8 @@ def check_same_config(path: Path, config: Any) -> None:
     Raises:
         ValueError: naming the file and every setting that differs.
     """
-    if not path.exists():
-        return
-    old, new = json.loads(path.read_text()), json.loads(json.dumps(config.to_dict()))
-    differ = json_differences(old, new, ignore=("workers",))
-    if differ:
-        raise ValueError(f"{path}: the run was made with other settings ({', '.join(differ)}: "
-                         f"theirs vs this config's); resume with the same config, or use "
-                         f"another --out")
+    refuse_other_settings(path, config.to_dict(), "this config's",
+                          "resume with the same config", ignore=("workers",))
 
 
 def check_resumed(demos: Any, ds_path: Path, config: Any, extra: list[Profile]) -> None:
