@@ -85,8 +85,11 @@ class EpisodeRenderer:
         fig = self._figure()
         s = {k: np.asarray(v) for k, v in self.series.items()}
         t = s["time_s"]
+        # a line of one point (the reset's) has no segment to draw: show its point
+        marker = "o" if t.size == 1 else "None"
         for key, line in self._lines.items():
             line.set_data(t, s[key])
+            line.set_marker(marker)
         if self._band is not None:
             self._band.remove()
         self._band = self._axes[2].fill_between(t, s["beta_lo"], s["beta_hi"], step="pre",

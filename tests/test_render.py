@@ -53,3 +53,22 @@ def test_render_mode_errors_are_named() -> None:
     raw = regen_env.env.RegenBrakingEnv(render_mode="rgb_array")
     with pytest.raises(gym.error.ResetNeeded):
         raw.render()
+
+
+def test_the_reset_frame_draws_its_one_point() -> None:
+    # The frame after reset() (one point per series) used to be empty axes.
+    from regen_env.render import EpisodeRenderer
+
+    renderer = EpisodeRenderer()
+    renderer.reset("one point")
+    blank = renderer.frame()
+    renderer.add(time_s=0.0, pedal_mm=30.0, demand_knm=1.0, front_em_knm=0.5,
+                 rear_em_knm=0.3, friction_knm=0.2, beta=0.6, beta_lo=0.4, beta_hi=0.8,
+                 speed_mps=20.0, battery_kj=0.0)
+    frame = renderer.frame()
+    beta_blue = np.array([0, 114, 178])  # the beta line's colour
+
+    def blue_pixels(img: np.ndarray) -> int:
+        return int((np.abs(img.astype(int) - beta_blue).sum(axis=2) < 30).sum())
+
+    assert blue_pixels(frame) > blue_pixels(blank) + 20
