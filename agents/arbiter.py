@@ -30,6 +30,9 @@ the pedal:
    front alone carries the present demand (:func:`all_front`): the policy decides where
    the model cannot tell the candidates apart (e.g. at rest), but a level above that one
    brakes no differently now and only takes longer to come down.
+5. Under a rate limit, while the pedal is in a hold, the hold planner
+   (:class:`agents.holds.HoldPlanner`) may move that level: the look-ahead is too short
+   for a long light hold, and the planner solves the DP on held pedals to the hold's end.
 
 What it guarantees, and what not: every decision reads the pedal only up to the present
 (tested). In the model's own terms, the applied level scores at least as well as the level
@@ -37,8 +40,10 @@ each base rule would apply, continued by that rule (the rollout algorithm's impr
 property; Bertsekas, Prop. 6.4.1). The real pedal follows none of the scenarios and the
 episode goes on past the horizon, so against real profiles "at least as good as the rules"
 is *measured*, not guaranteed (docs/generalisation.md): under D = 3 it lifts BC to
-``max_front`` on the held-out families and above ``predictive`` on the UDDS cycle; without
-a rate limit it is worse than BC (the scenarios are a cruder forecast than BC's).
+``max_front`` on the held-out families and above ``predictive`` on the UDDS cycle, and the
+hold planner lifts it above fixed beta on the light holds where ``max_front`` falls below
+(twelfth round); without a rate limit it is worse than BC (the scenarios are a cruder
+forecast than BC's).
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from agents.holds import HoldPlanner
 from dp_expert.baselines import FixedBeta
 from dp_expert.rollout import Decider, decider_plan
 from regen_env import kernel as K
@@ -159,6 +165,8 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         raise ValueError(f"horizon: must be an integer >= 1, got {horizon!r}")
     continuations = [policy, *(base_rules(model) if rules is None else rules)]
     demand_level = all_front(model)
+    plan_holds = None if model.max_level_step is None else HoldPlanner(model, profile,
+                                                                       TIE_SHARE)
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
@@ -166,7 +174,8 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         value = _values(model, profile, car, levels, continuations, horizon)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
         aim = min(wanted, int(demand_level(car.obs)[0]))
-        return int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
+        level = int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
+        return level if plan_holds is None else plan_holds(car, level)
 
     return decide
 

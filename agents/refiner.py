@@ -19,10 +19,11 @@ less than their best level; then it applies the level nearest the policy's among
 within that tolerance in either forecast. On a held pedal the two agree and are right; on
 a changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
 which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level.
-Once the pedal has been held for :data:`HOLD_S` (:class:`HoldDetector`), the held forecast
-alone judges, and it accepts only levels that also store at least fixed beta's level in
-it: on a long hold it is right (the rate forecast extrapolates tremor), and a 0.2 %
-tolerance per interval is more than fixed beta's whole gap to the DP on a light hold
+Once the pedal has been held for :data:`agents.holds.HOLD_S`
+(:class:`~agents.holds.HoldDetector`), the held forecast alone judges, and it accepts
+only levels that also store at least fixed beta's level in it: on a long hold it is right
+(the rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than
+fixed beta's whole gap to the DP on a light hold
 (docs/generalisation.md, fifth and seventh rounds).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
@@ -40,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.arbiter import BatchController, policy_level
+from agents.holds import HoldDetector
 from dp_expert.baselines import FixedBeta, hold_forecast, interval_energies, rate_forecast
 from dp_expert.rollout import Decider
 from regen_env import kernel as K
@@ -56,19 +58,6 @@ payload to 500 kg), where it costs BC 0.02 point of the mean or none. Not tuned 
 held-out families, but the second forecast was added after the held-out ``noisy`` family
 had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
 round)."""
-
-HOLD_S = 3.0
-"""How long the pedal must have stayed in a :data:`HOLD_BAND_MM` band, pressed, before the
-refiner also floors the level at fixed beta's [s]: longer than a training staircase's or
-press train's dwell (1-2.5 s, 1-3 s), so the floor meets holds the policy has no step to
-anticipate in. Chosen on the validation sets of :data:`TOLERANCE`, where it costs no mean
-(docs/generalisation.md, seventh round)."""
-HOLD_BAND_MM = 4.0
-"""Largest spread of the observed strokes over :data:`HOLD_S` that is still a hold [mm]:
-the default tremor (0.6 mm std, clipped at 3 std) stays inside it, a staircase step
-(5-12 mm) does not."""
-HOLD_MIN_MM = 1.0
-"""Smallest stroke of a hold [mm]: a pedal leaving rest is a press, not a hold."""
 
 TIE_J = 1.0
 """A forecast in which no level stores more than this [J] (the pedal at rest) tells the
@@ -132,30 +121,3 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
     within |= best <= TIE_J
     near = levels[within.any(axis=0)]
     return int(near[np.argmin(np.abs(near - wanted))])
-
-
-class HoldDetector:
-    """Whether the pedal is in a hold, from the strokes observed so far (one per interval).
-
-    A hold: over the last :data:`HOLD_S` (its observations, the present one included) every
-    stroke was at least :data:`HOLD_MIN_MM` and they spread over at most
-    :data:`HOLD_BAND_MM`. It reads only strokes already observed; a second call at the same
-    time replaces that time's stroke, an earlier time starts a new episode.
-    """
-
-    def __init__(self, interval_s: float) -> None:
-        """Remember the strokes of the last HOLD_S at this control interval."""
-        self._n = round(HOLD_S / interval_s) + 1
-        self._t_s: list[float] = []
-        self._strokes: list[float] = []
-
-    def __call__(self, t_s: float, stroke_mm: float) -> bool:
-        """Add the stroke [mm] observed at t_s [s]; True while the pedal is in a hold."""
-        if self._t_s and t_s <= self._t_s[-1]:
-            keep = 0 if t_s < self._t_s[-1] else len(self._t_s) - 1
-            self._t_s, self._strokes = self._t_s[:keep], self._strokes[:keep]
-        self._t_s = [*self._t_s[1 - self._n:], t_s]
-        self._strokes = [*self._strokes[1 - self._n:], stroke_mm]
-        recent = self._strokes
-        return (len(recent) == self._n and min(recent) >= HOLD_MIN_MM
-                and max(recent) - min(recent) <= HOLD_BAND_MM)

@@ -5,15 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.refiner import (
-    HOLD_BAND_MM,
-    HOLD_MIN_MM,
-    HOLD_S,
-    TOLERANCE,
-    HoldDetector,
-    refine,
-    refined_decider,
-)
+from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
+from agents.refiner import TOLERANCE, refine, refined_decider
 from dp_expert.baselines import FixedBeta, controller_plan, interval_energies, replay
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K

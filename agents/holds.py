@@ -1,0 +1,175 @@
+"""Holds of the pedal: detecting them, and planning through them with the DP on a held pedal.
+
+A light pedal held for many seconds is where causal agents fall below fixed beta under a
+rate limit (docs/generalisation.md, eleventh and twelfth rounds). Whether the rear motor
+alone, a split near fixed beta's, or the front alone stores most turns on the stroke
+to within a millimetre, and from a ramp the rate limit needs 10 or more intervals to reach
+another of those. A look-ahead of a few seconds cannot see that; a plan to the end of the
+hold can.
+
+:class:`HoldDetector` says when the pedal is in a hold, from the strokes observed so far.
+:class:`HoldPlanner` is used by the rollout arbiter (:mod:`agents.arbiter`) under a rate
+limit. While the pedal is in a hold, μ has not changed since the episode began, and the
+car is above :data:`MIN_SPEED_MPS`, it solves the DP (:class:`dp_expert.dp.DPSolver`) from
+the applied level on two *held profiles*. Each profile is built from the observation alone
+and holds for :data:`HORIZON_S`. One holds the mean of the hold's observed strokes and one
+their largest: the tremor's peaks are what the rear alone cannot carry. Each first level
+the rate limit allows is scored in each profile by the DP's value, its stage reward plus
+the optimal value after it (eq. 27-29). The planner keeps the arbiter's level where both
+profiles rate it best within a tie. Else it moves to the nearest level that both rate best.
+Where they disagree on every level, it moves to the nearest level of the best worst share,
+its value over each profile's best.
+
+*Guaranteed*: the planner reads the pedal only up to the present, the held profiles being
+built from observed strokes, speed and μ and from the car's grade, load and present steer
+angle; the arbiter's own level is kept outside holds. *Measured only*: everything against
+real profiles. The held profiles start from the preset's initial state of charge, not the
+car's, and the real pedal follows neither (docs/generalisation.md, twelfth round).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dp_expert.dp import DPSolver
+from regen_env import kernel as K
+from regen_env.levels import feasible_levels
+from regen_env.model import VehicleModel
+from regen_env.profiles import Profile
+from regen_env.state import Batch
+
+HOLD_S = 3.0
+"""How long the pedal must have stayed in a :data:`HOLD_BAND_MM` band, pressed, to be in a
+hold [s]: longer than a training staircase's or press train's dwell (1-2.5 s, 1-3 s), so
+a hold is not a step the policy learned to anticipate. Chosen for the refiner's fixed-beta
+floor on its validation sets, where it costs no mean (docs/generalisation.md, seventh
+round)."""
+HOLD_BAND_MM = 4.0
+"""Largest spread of the observed strokes over :data:`HOLD_S` that is still a hold [mm]:
+the default tremor (0.6 mm std, clipped at 3 std) stays inside it, a staircase step
+(5-12 mm) does not."""
+HOLD_MIN_MM = 1.0
+"""Smallest stroke of a hold [mm]: a pedal leaving rest is a press, not a hold."""
+
+HORIZON_S = 20.0
+"""How long the held profiles hold [s]: longer than most holds. With 10 and 40 s the
+held-out families read the same to 0.01 point (docs/generalisation.md, twelfth round)."""
+MIN_SPEED_MPS = 1.0
+"""Below this speed [m/s] the planner stands aside: a held profile must start above the
+stop speed, and the car stops within about a second anyway."""
+
+
+class HoldDetector:
+    """Whether the pedal is in a hold, from the strokes observed so far (one per interval).
+
+    A hold: over the last :data:`HOLD_S` (its observations, the present one included) every
+    stroke was at least :data:`HOLD_MIN_MM` and they spread over at most
+    :data:`HOLD_BAND_MM`. It reads only strokes already observed; a second call at the same
+    time replaces that time's stroke, an earlier time starts a new episode.
+    """
+
+    def __init__(self, interval_s: float) -> None:
+        """Remember the strokes of the last HOLD_S at this control interval."""
+        self._n = round(HOLD_S / interval_s) + 1
+        self._t_s: list[float] = []
+        self._strokes: list[float] = []
+
+    def __call__(self, t_s: float, stroke_mm: float) -> bool:
+        """Add the stroke [mm] observed at t_s [s]; True while the pedal is in a hold."""
+        if self._t_s and t_s <= self._t_s[-1]:
+            keep = 0 if t_s < self._t_s[-1] else len(self._t_s) - 1
+            self._t_s, self._strokes = self._t_s[:keep], self._strokes[:keep]
+        self._t_s = [*self._t_s[1 - self._n:], t_s]
+        self._strokes = [*self._strokes[1 - self._n:], stroke_mm]
+        recent = self._strokes
+        return (len(recent) == self._n and min(recent) >= HOLD_MIN_MM
+                and max(recent) - min(recent) <= HOLD_BAND_MM)
+
+    @property
+    def window_mm(self) -> np.ndarray:
+        """The strokes observed over the last :data:`HOLD_S` [mm], oldest first (a copy)."""
+        return np.array(self._strokes)
+
+
+class HoldPlanner:
+    """In a hold under a rate limit, the level the DP on held pedals rates best (module doc).
+
+    Args:
+        model: the vehicle model, with a rate limit.
+        profile: the profile the car drives (its grade, load and steering; its pedal is
+            read only through the observations).
+        tie_share: values within this share of a profile's best are a tie [-].
+
+    Raises:
+        ValueError: for a model without a rate limit (the DP there re-plans the whole grid
+            each interval; the forecast refiner, :mod:`agents.refiner`, is built for it).
+    """
+
+    def __init__(self, model: VehicleModel, profile: Profile, tie_share: float) -> None:
+        """One solver and one hold detector per episode."""
+        if model.max_level_step is None:
+            raise ValueError("the hold planner needs a model with a rate limit; without one "
+                             "use the forecast refiner (agents bc_refined, ppo_refined)")
+        self.model, self.profile, self.tie_share = model, profile, tie_share
+        self._solver = DPSolver(model)
+        self._in_hold = HoldDetector(model.preset.sim.control_interval_s)
+        self._mu_seen: list[float] = []  # (smallest, largest) mu observed this episode
+        self._t_last = -np.inf
+
+    def __call__(self, car: Batch, proposal: int) -> int:
+        """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold."""
+        obs = car.obs[0]
+        t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
+        if t < self._t_last or not self._mu_seen:
+            self._mu_seen = [mu, mu]  # a new episode
+        self._t_last = t
+        self._mu_seen = [min(self._mu_seen[0], mu), max(self._mu_seen[1], mu)]
+        held = self._in_hold(t, float(obs[K.OBS_PEDAL]))
+        if (not held or self._mu_seen[0] != self._mu_seen[1]
+                or float(obs[K.OBS_V]) < MIN_SPEED_MPS):
+            return proposal
+        applied = int(car.applied[0])
+        m = self.model
+        levels = np.flatnonzero(feasible_levels(applied, m.n_levels, m.max_level_step))
+        window = self._in_hold.window_mm
+        values = np.stack([self._values(obs, float(stroke), applied, levels)
+                           for stroke in (window.mean(), window.max())])
+        return hold_choice(levels, values, proposal, self.tie_share)
+
+    def _values(self, obs: np.ndarray, stroke_mm: float, applied: int,
+                levels: np.ndarray) -> np.ndarray:
+        """Each first level's DP value on the held profile of ``stroke_mm`` [J]. (L,)."""
+        p = self.profile
+        t = float(obs[K.OBS_T])
+        steer = None if p.steer_rad is None else np.full(2, np.interp(t, p.t_s, p.steer_rad))
+        held = Profile(name=f"{p.name} held", t_s=np.array([0.0, HORIZON_S]),
+                       pedal_mm=np.full(2, stroke_mm), v0_mps=float(obs[K.OBS_V]),
+                       mu=float(obs[K.OBS_MU]), grade_rad=p.grade_rad, load_kg=p.load_kg,
+                       steer_rad=steer)
+        result = self._solver.solve(held, initial_level=applied)
+        return result.stage_rewards_j[0, levels] + result.value_j[1, levels]
+
+
+def hold_choice(levels: np.ndarray, values: np.ndarray, proposal: int,
+                tie_share: float) -> int:
+    """The level the planner applies (module doc), from its candidates' values.
+
+    Args:
+        levels: the candidate levels, sorted. Shape: (L,).
+        values: each candidate's value in each held profile [J]. Shape: (P, L).
+        proposal: the arbiter's level.
+        tie_share: values within this share of a profile's best are a tie.
+
+    Returns:
+        The level nearest ``proposal`` among those every profile rates best (within the
+        tie), or, if there are none, among those of the best worst share.
+    """
+    best = values.max(axis=1, keepdims=True)
+    every_best = (values >= best - tie_share * np.abs(best)).all(axis=0)
+    if every_best.any():
+        pool = levels[every_best]
+    else:
+        # a profile that stores nothing rates every level alike
+        share = np.where(best > 0.0, values / np.where(best > 0.0, best, 1.0), 1.0).min(axis=0)
+        pool = levels[share >= share.max() - tie_share]
+    return int(pool[np.argmin(np.abs(pool - proposal))])

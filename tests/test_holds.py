@@ -1,0 +1,103 @@
+"""The hold planner (agents.holds): causal, by hand, and it lifts max_front above fixed beta."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import agents.holds as holds
+from agents.arbiter import TIE_SHARE, arbitrated_plan
+from agents.holds import HoldPlanner, hold_choice
+from dp_expert.baselines import FixedBeta, controller_plan, replay
+from dp_expert.rollout import decider_plan
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset
+from regen_env.profiles import Profile, load_profiles
+
+D3 = VehicleModel(get_preset("paper"), 225, 3)
+TOP = D3.n_levels - 1
+
+
+def _top(obs: np.ndarray) -> np.ndarray:
+    return np.full(np.atleast_2d(obs).shape[0], TOP, np.int64)
+
+
+def _kj(profile: Profile, plan: np.ndarray) -> float:
+    return float(replay(D3, profile, plan)[1].sum()) / 1e3
+
+
+def test_the_choice_by_hand() -> None:
+    levels = np.array([3, 4, 5, 6, 7])
+    # both profiles rate 6 and 7 best (7 within the tie): the one nearest the proposal
+    values = np.array([[90.0, 95.0, 99.0, 100.0, 100.0 - 1e-4],
+                       [80.0, 85.0, 98.0, 100.0, 100.0]])
+    assert hold_choice(levels, values, proposal=3, tie_share=1e-5) == 6
+    assert hold_choice(levels, values, proposal=7, tie_share=1e-5) == 7
+    # no level best in both: the best worst share (value over the profile's best)
+    split = np.array([[100.0, 99.0, 98.0, 97.0, 90.0],
+                      [90.0, 98.0, 99.0, 100.0, 100.0]])
+    # worst shares 0.90, 0.98, 0.98, 0.97, 0.90: 4 and 5 tie, 5 is nearer 7
+    assert hold_choice(levels, split, proposal=7, tie_share=1e-5) == 5
+    assert hold_choice(levels, split, proposal=3, tie_share=1e-5) == 4
+
+
+def test_a_model_without_a_rate_limit_is_refused() -> None:
+    free = VehicleModel(get_preset("paper"), 225, None)
+    hold = Profile("hold", np.array([0.0, 1.0, 10.0]), np.array([0.0, 15.0, 15.0]))
+    with pytest.raises(ValueError, match="hold planner needs a model with a rate limit"):
+        HoldPlanner(free, hold, TIE_SHARE)
+
+
+def _planner_calls(profile: Profile) -> list[tuple[int, int]]:
+    """(proposal, level) of every call of the planner while max_front drives ``profile``."""
+    planner = HoldPlanner(D3, profile, TIE_SHARE)
+    calls: list[tuple[int, int]] = []
+
+    def decide(car):  # noqa: ANN001, ANN202
+        proposal = min(int(car.applied[0]) + 3, TOP)
+        calls.append((proposal, planner(car, proposal)))
+        return calls[-1][1]
+
+    decider_plan(D3, profile, decide)
+    return calls
+
+
+def test_the_planner_stands_aside_outside_steady_holds() -> None:
+    # a press that never stays in a 4 mm band, and a hold on a road whose mu has changed
+    press = Profile("press", np.array([0.0, 12.0]), np.array([2.0, 62.0]), v0_mps=30.0)
+    assert all(p == level for p, level in _planner_calls(press))
+    t = np.array([0.0, 1.0, 2.0, 2.5, 20.0])
+    icy = Profile("icy", t, np.array([0.0, 14.0, 14.0, 14.0, 14.0]), v0_mps=25.0,
+                  mu_points=np.array([0.9, 0.9, 0.9, 0.5, 0.5]))
+    assert all(p == level for p, level in _planner_calls(icy))
+    same = Profile("same", t, icy.pedal_mm, v0_mps=25.0, mu=0.5)  # mu 0.5 throughout
+    assert any(p != level for p, level in _planner_calls(same))  # the premise: it acts
+
+
+def test_the_planner_never_reads_the_future_pedal() -> None:
+    # A light hold that goes on, and the same hold pressed harder from t = 9 s: the plans
+    # agree on every interval decided before 9 s.
+    t = np.array([0.0, 1.0, 9.0, 10.0, 20.0])
+    held = Profile("held", t, np.array([0.0, 14.0, 14.0, 14.0, 14.0]), v0_mps=28.0,
+                   grade_rad=-0.06)
+    pressed = Profile("pressed", t, np.array([0.0, 14.0, 14.0, 40.0, 40.0]), v0_mps=28.0,
+                      grade_rad=-0.06)
+    a, b = arbitrated_plan(D3, held, _top), arbitrated_plan(D3, pressed, _top)
+    decided_before = int(9.0 / D3.preset.sim.control_interval_s) + 1
+    np.testing.assert_array_equal(a[:decided_before], b[:decided_before])
+    assert not np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", ["descent_0", "low_mu_1"])
+def test_it_lifts_max_front_above_fixed_beta_on_a_light_hold(
+        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Long light holds of the held-out families (14 mm for 25 s on -0.065 rad; a hold on
+    # mu 0.1-0.3), where max_front, and the arbiter over it, store less than fixed beta.
+    profile = next(p for p in load_profiles("heldout") if p.name == name)
+    fixed = FixedBeta(D3)
+    floor = _kj(profile, controller_plan(D3, profile, lambda o: int(fixed.levels(o[None])[0])))
+    planned = _kj(profile, arbitrated_plan(D3, profile, _top))
+    monkeypatch.setattr(holds.HoldPlanner, "__call__", lambda self, car, proposal: proposal)
+    alone = _kj(profile, arbitrated_plan(D3, profile, _top))
+    assert alone < floor - 0.1  # the premise: without the planner it loses to fixed beta
+    assert planned > floor
