@@ -32,18 +32,20 @@ the pedal:
    brakes no differently now and only takes longer to come down.
 5. Under a rate limit, while the pedal is in a hold, the hold planner
    (:class:`agents.holds.HoldPlanner`) may move that level: the look-ahead is too short
-   for a long light hold, and the planner solves the DP on held pedals to the hold's end.
+   for a long light hold, and the planner solves the DP on held pedals
+   :data:`agents.holds.HORIZON_S` ahead.
 
 What it guarantees, and what not: every decision reads the pedal only up to the present
-(tested). In the model's own terms, the applied level scores at least as well as the level
-each base rule would apply, continued by that rule (the rollout algorithm's improvement
-property; Bertsekas, Prop. 6.4.1). The real pedal follows none of the scenarios and the
-episode goes on past the horizon, so against real profiles "at least as good as the rules"
-is *measured*, not guaranteed (docs/generalisation.md): under D = 3 it lifts BC to
-``max_front`` on the held-out families and above ``predictive`` on the UDDS cycle, and the
-hold planner lifts it above fixed beta on the light holds where ``max_front`` falls below
-(twelfth round); without a rate limit it is worse than BC (the scenarios are a cruder
-forecast than BC's).
+(tested). In the model's own terms, outside the hold planner's holds, the applied level
+scores at least as well as the level each base rule would apply, continued by that rule
+(the rollout algorithm's improvement property; Bertsekas, Prop. 6.4.1); in them, the level
+is the one the planner's held profiles rate best instead. The real pedal follows none of
+the scenarios and the episode goes on past the horizon, so against real profiles "at least
+as good as the rules" is *measured*, not guaranteed (docs/generalisation.md): under D = 3
+it lifts BC to ``max_front`` on the held-out families and above ``predictive`` on the UDDS
+cycle, and the hold planner lifts it above fixed beta on the light holds where
+``max_front`` falls below (twelfth round); without a rate limit it is worse than BC (the
+scenarios are a cruder forecast than BC's).
 """
 
 from __future__ import annotations

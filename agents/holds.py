@@ -4,21 +4,22 @@ A light pedal held for many seconds is where causal agents fall below fixed beta
 rate limit (docs/generalisation.md, eleventh and twelfth rounds). Whether the rear motor
 alone, a split near fixed beta's, or the front alone stores most turns on the stroke
 to within a millimetre, and from a ramp the rate limit needs 10 or more intervals to reach
-another of those. A look-ahead of a few seconds cannot see that; a plan to the end of the
-hold can.
+another of those. A look-ahead of a few seconds cannot see that; a plan over the next
+:data:`HORIZON_S` of the hold can.
 
 :class:`HoldDetector` says when the pedal is in a hold, from the strokes observed so far.
 :class:`HoldPlanner` is used by the rollout arbiter (:mod:`agents.arbiter`) under a rate
 limit. While the pedal is in a hold, μ has not changed since the episode began, and the
-car is above :data:`MIN_SPEED_MPS`, it solves the DP (:class:`dp_expert.dp.DPSolver`) from
-the applied level on two *held profiles*. Each profile is built from the observation alone
-and holds for :data:`HORIZON_S`. One holds the mean of the hold's observed strokes and one
-their largest: the tremor's peaks are what the rear alone cannot carry. Each first level
-the rate limit allows is scored in each profile by the DP's value, its stage reward plus
-the optimal value after it (eq. 27-29). The planner keeps the arbiter's level where both
-profiles rate it best within a tie. Else it moves to the nearest level that both rate best.
-Where they disagree on every level, it moves to the nearest level of the best worst share,
-its value over each profile's best.
+car's speed is between :data:`MIN_SPEED_MPS` and the profiles' largest initial speed
+(``regen_env.profiles.MAX_SPEED_MPS``; a car on a steep descent can pass it), it solves the
+DP (:class:`dp_expert.dp.DPSolver`) from the applied level on two *held profiles*. Each
+profile is built from the observation alone and holds for :data:`HORIZON_S`. One holds the
+mean of the hold's observed strokes and one their largest: the tremor's peaks are what the
+rear alone cannot carry. Each first level the rate limit allows is scored in each profile
+by the DP's value, its stage reward plus the optimal value after it (eq. 27-29). The
+planner keeps the arbiter's level where both profiles rate it best within a tie. Else it
+moves to the nearest level that both rate best. Where they disagree on every level, it
+moves to the nearest level of the best worst share, its value over each profile's best.
 
 *Guaranteed*: the planner reads the pedal only up to the present, the held profiles being
 built from observed strokes, speed and μ and from the car's grade, load and present steer
@@ -33,9 +34,10 @@ import numpy as np
 
 from dp_expert.dp import DPSolver
 from regen_env import kernel as K
+from regen_env.batched import present_value
 from regen_env.levels import feasible_levels
 from regen_env.model import VehicleModel
-from regen_env.profiles import Profile
+from regen_env.profiles import MAX_SPEED_MPS, Profile
 from regen_env.state import Batch
 
 HOLD_S = 3.0
@@ -53,7 +55,8 @@ HOLD_MIN_MM = 1.0
 
 HORIZON_S = 20.0
 """How long the held profiles hold [s]: longer than most holds. With 10 and 40 s the
-held-out families read the same to 0.01 point (docs/generalisation.md, twelfth round)."""
+held-out families read the same to 0.01 point (docs/generalisation.md, twelfth round). A
+held solve over it takes about 30 ms on one core of the project's machine."""
 MIN_SPEED_MPS = 1.0
 """Below this speed [m/s] the planner stands aside: a held profile must start above the
 stop speed, and the car stops within about a second anyway."""
@@ -126,7 +129,7 @@ class HoldPlanner:
         self._mu_seen = [min(self._mu_seen[0], mu), max(self._mu_seen[1], mu)]
         held = self._in_hold(t, float(obs[K.OBS_PEDAL]))
         if (not held or self._mu_seen[0] != self._mu_seen[1]
-                or float(obs[K.OBS_V]) < MIN_SPEED_MPS):
+                or not MIN_SPEED_MPS <= float(obs[K.OBS_V]) <= MAX_SPEED_MPS):
             return proposal
         applied = int(car.applied[0])
         m = self.model
@@ -141,7 +144,7 @@ class HoldPlanner:
         """Each first level's DP value on the held profile of ``stroke_mm`` [J]. (L,)."""
         p = self.profile
         t = float(obs[K.OBS_T])
-        steer = None if p.steer_rad is None else np.full(2, np.interp(t, p.t_s, p.steer_rad))
+        steer = None if p.steer_rad is None else np.full(2, present_value(p, p.steer_rad, t))
         held = Profile(name=f"{p.name} held", t_s=np.array([0.0, HORIZON_S]),
                        pedal_mm=np.full(2, stroke_mm), v0_mps=float(obs[K.OBS_V]),
                        mu=float(obs[K.OBS_MU]), grade_rad=p.grade_rad, load_kg=p.load_kg,

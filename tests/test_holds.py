@@ -10,9 +10,10 @@ from agents.arbiter import TIE_SHARE, arbitrated_plan
 from agents.holds import HoldPlanner, hold_choice
 from dp_expert.baselines import FixedBeta, controller_plan, replay
 from dp_expert.rollout import decider_plan
+from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
-from regen_env.profiles import Profile, load_profiles
+from regen_env.profiles import MAX_SPEED_MPS, Profile, load_profiles
 
 D3 = VehicleModel(get_preset("paper"), 225, 3)
 TOP = D3.n_levels - 1
@@ -86,6 +87,35 @@ def test_the_planner_never_reads_the_future_pedal() -> None:
     decided_before = int(9.0 / D3.preset.sim.control_interval_s) + 1
     np.testing.assert_array_equal(a[:decided_before], b[:decided_before])
     assert not np.array_equal(a, b)
+    # the premise: the planner moves levels before 9 s (the arbiter alone ramps on)
+    calls = _planner_calls(held)[:decided_before]
+    assert any(p != level for p, level in calls)
+
+
+def test_the_planner_stands_aside_faster_than_a_profile_may_start() -> None:
+    # A light hold down a steep descent from 59.5 m/s: the car passes the 60 m/s a held
+    # profile may start at (this raised a ValueError in the planner).
+    fast = Profile("fast", np.array([0.0, 1.0, 12.0]), np.array([0.0, 2.0, 2.0]),
+                   v0_mps=59.5, grade_rad=-0.3)
+    planner = HoldPlanner(D3, fast, TIE_SHARE)
+    speeds: list[float] = []
+
+    def decide(car):  # noqa: ANN001, ANN202
+        speeds.append(float(car.obs[0, K.OBS_V]))
+        proposal = min(int(car.applied[0]) + 3, TOP)
+        assert planner(car, proposal) == proposal or speeds[-1] <= MAX_SPEED_MPS
+        return proposal
+
+    decider_plan(D3, fast, decide)
+    assert max(speeds) > MAX_SPEED_MPS  # the premise
+
+
+def test_the_planner_holds_the_present_steer_angle() -> None:
+    # a hold in a curve: the held profiles carry the steering, and the planner acts
+    t = np.array([0.0, 1.0, 20.0])
+    curve = Profile("curve", t, np.array([0.0, 14.0, 14.0]), v0_mps=25.0, mu=0.5,
+                    grade_rad=-0.06, steer_rad=np.array([0.0, 0.03, 0.03]))
+    assert any(p != level for p, level in _planner_calls(curve))
 
 
 @pytest.mark.parametrize("name", ["descent_0", "low_mu_1"])

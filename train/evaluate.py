@@ -48,7 +48,7 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
         env: the env the agents run in (its profile is replaced by each profile in turn);
             the default config by default. ``fixed_beta_free`` runs it without a rate limit.
         figures: whether to draw the figures.
-        figure_format: theirs, ``train.figures.FIGURE_FORMATS`` (png, pdf, svg).
+        figure_format: theirs, ``train.figure_format.FIGURE_FORMATS`` (png, pdf, svg).
         log: where the tables go.
         cycle: instead of ``profiles_file``, ``"udds"``, ``"hwfet"`` (the ``cycles`` extra)
             or a drive-cycle CSV: its braking events
@@ -76,7 +76,6 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     check_unique("agents", names)
     check_out_dir(out_dir)
     if figures:  # before the runs, not after them
-
         check_format(figure_format)
     env = env or EnvConfig()
     check_level_actions(env)

@@ -88,12 +88,11 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
     ``env``: the car and levels (the default config by default; its profile is replaced
     by the paper's scenarios). ``backend``, ``workers``, ``address``: where the D sweep's
     solves run (:func:`sensitivity`; the same results on every backend).
-    ``figure_format``: the figures', ``train.figures.FIGURE_FORMATS`` (png, pdf, svg).
+    ``figure_format``: the figures', ``train.figure_format.FIGURE_FORMATS`` (png, pdf, svg).
     """
     from tqdm import tqdm
 
     if figures:  # before the runs, not after them
-
         check_format(figure_format)
 
     env = env or EnvConfig()
