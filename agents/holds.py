@@ -56,7 +56,7 @@ HOLD_MIN_MM = 1.0
 HORIZON_S = 20.0
 """How long the held profiles hold [s]: longer than most holds. With 10 and 40 s the
 held-out families read the same to 0.01 point (docs/generalisation.md, twelfth round). A
-held solve over it takes about 30 ms on one core of the project's machine."""
+held solve over it takes about 30 ms on the project's 2-core machine."""
 MIN_SPEED_MPS = 1.0
 """Below this speed [m/s] the planner stands aside: a held profile must start above the
 stop speed, and the car stops within about a second anyway."""

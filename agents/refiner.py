@@ -16,15 +16,15 @@ The refiner keeps the policy's level unless both forecasts of the coming interva
 held (:func:`~dp_expert.baselines.hold_forecast`) and extrapolated at its rate
 (:func:`~dp_expert.baselines.rate_forecast`), say it stores more than :data:`TOLERANCE`
 less than their best level; then it applies the level nearest the policy's among those
-within that tolerance in either forecast. On a held pedal the two agree and are right; on
-a changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
-which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level.
-Once the pedal has been held for :data:`agents.holds.HOLD_S`
-(:class:`~agents.holds.HoldDetector`), the held forecast alone judges, and it accepts
-only levels that also store at least fixed beta's level in it: on a long hold it is right
-(the rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than
-fixed beta's whole gap to the DP on a light hold
-(docs/generalisation.md, fifth and seventh rounds).
+within that tolerance in either forecast. On a held pedal the two agree and are right; on a
+changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
+which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level. Once
+the pedal has been held for :data:`agents.holds.HOLD_S`
+(:class:`~agents.holds.HoldDetector`), the held forecast alone judges, and it accepts only
+levels that also store at least fixed beta's level in it: on a long hold it is right (the
+rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
+beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
+rounds).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
