@@ -40,6 +40,13 @@ def test_the_choice_by_hand() -> None:
     # worst shares 0.90, 0.98, 0.98, 0.97, 0.90: 4 and 5 tie, 5 is nearer 7
     assert hold_choice(levels, split, proposal=7, tie_share=1e-5) == 5
     assert hold_choice(levels, split, proposal=3, tie_share=1e-5) == 4
+    # a profile that stores nothing rates every level alike: the other one decides
+    idle = np.array([[0.0, 0.0, 0.0, 0.0, 0.0], [90.0, 98.0, 99.0, 100.0, 100.0]])
+    assert hold_choice(levels, idle, proposal=3, tie_share=1e-5) == 6
+    losing = np.array([[0.0, -1.0, -2.0, -3.0, -4.0], [90.0, 98.0, 99.0, 100.0, 100.0]])
+    # no level best in both, and the first profile's best is 0 (its shares would be 0/0):
+    # they count as 1, so the second's decide
+    assert hold_choice(levels, losing, proposal=3, tie_share=1e-5) == 6
 
 
 def test_a_model_without_a_rate_limit_is_refused() -> None:
