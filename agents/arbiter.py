@@ -189,11 +189,8 @@ def policy_level(model: VehicleModel, profile: Profile, policy: BatchController,
     Raises:
         ValueError: for a level outside the model's levels, naming the time and profile.
     """
-    wanted = int(policy(car.obs)[0])
-    if not 0 <= wanted < model.n_levels:
-        raise ValueError(f"policy: level {wanted} at t = {float(car.obs[0, K.OBS_T]):.2f} s "
-                         f"of {profile.name!r} is outside [0, {model.n_levels - 1}]")
-    return wanted
+    return model.check_level(policy(car.obs)[0], f"policy at t = "
+                             f"{float(car.obs[0, K.OBS_T]):.2f} s of {profile.name!r}")
 
 
 def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,

@@ -142,10 +142,8 @@ def guarded_decisions(model: VehicleModel, profile: Profile, decide: Decider,
     lead_j = 0.0
     for k in range(plan.size):
         obs = car.obs[0]
-        intent = int(decide(car))
-        if not 0 <= intent < model.n_levels:
-            raise ValueError(f"{what}: level {intent} at t = {float(obs[K.OBS_T]):.2f} s "
-                             f"of {profile.name!r} is outside [0, {model.n_levels - 1}]")
+        intent = model.check_level(decide(car), f"{what} at t = {float(obs[K.OBS_T]):.2f} s "
+                                                f"of {profile.name!r}")
         lo, hi = feasible_range(int(car.applied[0]), model.n_levels,
                                 kernel_max_step(model.max_level_step))
         wanted, fallback = (min(max(x, lo), hi) for x in (intent, baseline(obs)))

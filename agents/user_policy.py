@@ -72,10 +72,7 @@ class UserPolicyAgent:
         if arr.size != 1 or arr.dtype.kind not in "iu" and not (
                 arr.dtype.kind == "f" and float(arr.reshape(-1)[0]).is_integer()):
             raise ValueError(f"{where}: must return one integer level, got {action!r}")
-        level = int(arr.reshape(-1)[0])
-        if not 0 <= level < env.n_levels:
-            raise ValueError(f"{where}: level {level} outside [0, {env.n_levels - 1}]")
-        return level
+        return env.model.check_level(int(arr.reshape(-1)[0]), where)
 
 
 def policy_agent(spec: str | Any, name: str = "policy") -> UserPolicyAgent:

@@ -172,8 +172,7 @@ class DPSolver:
                 or when no stage has a feasible level (cannot happen with a valid model).
         """
         n = self.model.n_levels  # <= regen_env.levels.MAX_LEVELS: fits the int16 decisions
-        if not 0 <= initial_level < n:
-            raise ValueError(f"initial_level: must be in [0, {n - 1}], got {initial_level!r}")
+        initial_level = self.model.check_level(initial_level, "initial_level")
         n_stages_ = n_stages(self.model, profile)
         reach = reachable(n_stages_, n, self.model.max_level_step, initial_level)
         plan = np.array(self.initial_guess(n_stages_, initial_level) if initial_plan is None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import gymnasium as gym
@@ -300,12 +299,7 @@ class RegenBrakingEnv(gym.Env):
             return int(action)
         if isinstance(action, np.ndarray) and action.size == 1:
             action = action.reshape(-1)[0]
-        if isinstance(action, bool | np.bool_) or not isinstance(action, numbers.Integral):
-            raise ValueError(f"action: must be an integer level, got {action!r}")
-        level = int(action)
-        if not 0 <= level < self.n_levels:
-            raise ValueError(f"action: level {level} outside [0, {self.n_levels - 1}]")
-        return level
+        return self.model.check_level(action, "action")
 
     def _info(self, out: list[float] | None) -> dict:
         """The info of the step just taken, or of the reset (``out`` None): the same keys.

@@ -40,10 +40,7 @@ def initial_level(model: VehicleModel, options: dict[str, Any]) -> int:
     """
     if "initial_level" not in options:
         return 0
-    try:
-        return model.check_level(options["initial_level"])
-    except ValueError as exc:
-        raise ValueError(f"options: initial_level {str(exc)[len('level: '):]}") from None
+    return model.check_level(options["initial_level"], "options: initial_level")
 
 
 def box_to_level(value: float, n_levels: int) -> int:

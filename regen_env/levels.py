@@ -8,11 +8,13 @@ greedy baseline, every action mask and the off-path labels all call it (through
 
 ``None`` means "no rate limit" in Python; the kernel's parameter rows carry it as -1
 (:func:`kernel_max_step`). :func:`check_levels` validates a grid (N, D) wherever one is
-built.
+built, :func:`check_level` one level wherever one comes in (an action, a reset's initial
+level, a policy's or a safeguard's choice).
 """
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -89,3 +91,26 @@ def check_levels(n_levels: Any, max_level_step: Any) -> None:
             max_level_step, (int, np.integer)) or max_level_step < 1):
         raise ValueError(f"max_level_step: must be an integer >= 1 or None, "
                          f"got {max_level_step!r}")
+
+
+def check_level(level: Any, n_levels: int, what: str) -> int:
+    """``level`` as an int, if it is an integer in ``[0, n_levels - 1]``.
+
+    Args:
+        level: the level (a Python or NumPy integer; a bool is refused).
+        n_levels: the grid's N.
+        what: what the level is, leading the message (``"action"``, ``"policy 'bc' at
+            t = 1.50 s of 'p'"``).
+
+    Raises:
+        ValueError: "<what>: must be an integer level in [0, N - 1], got ..." for a
+            non-integer, "<what>: level L outside [0, N - 1]" for one out of range.
+    """
+    if type(level) is int and 0 <= level < n_levels:  # the usual case, at every step
+        return level
+    if isinstance(level, bool | np.bool_) or not isinstance(level, numbers.Integral):
+        raise ValueError(f"{what}: must be an integer level in [0, {n_levels - 1}], "
+                         f"got {level!r} ({type(level).__name__})")
+    if not 0 <= int(level) < n_levels:
+        raise ValueError(f"{what}: level {level} outside [0, {n_levels - 1}]")
+    return int(level)

@@ -7,13 +7,11 @@ env and the DP all build one and call :meth:`VehicleModel.step`.
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
 from regen_env import batched
 from regen_env import kernel as K
-from regen_env.levels import check_levels, kernel_max_step
+from regen_env.levels import check_level, check_levels, kernel_max_step
 from regen_env.motor_map import EfficiencyMap, motor_efficiency_map
 from regen_env.params import Preset
 from regen_env.profiles import DrawnRows, Profile, RandomProfileConfig
@@ -222,21 +220,13 @@ class VehicleModel:
         self.observe(batch)
         return batch
 
-    def check_level(self, level: int) -> int:
+    def check_level(self, level: int, what: str = "level") -> int:
         """``level`` as an int, if it is one of this model's levels.
 
-        Raises:
-            ValueError: ("level: ...") for a non-integer, a bool, or a level outside
-                ``[0, n_levels - 1]``.
+        The one level check (:func:`regen_env.levels.check_level`), its message led by
+        ``what``.
         """
-        if type(level) is int and 0 <= level < self.n_levels:  # the usual case, at every load
-            return level
-        if isinstance(level, bool | np.bool_) or not isinstance(level, numbers.Integral):
-            raise ValueError(f"level: must be an integer in [0, {self.n_levels - 1}], "
-                             f"got {level!r} ({type(level).__name__})")
-        if not 0 <= level < self.n_levels:
-            raise ValueError(f"level: must be in [0, {self.n_levels - 1}], got {level!r}")
-        return int(level)
+        return check_level(level, self.n_levels, what)
 
     def step(self, batch: Batch, trace: SubstepTrace | None = None) -> None:
         """Advance every car of the batch by one control interval (commands in batch.command).

@@ -87,7 +87,7 @@ def test_arbiter_never_reads_the_future_pedal(model: VehicleModel) -> None:
 def test_bad_arguments_are_named() -> None:
     with pytest.raises(ValueError, match="horizon: must be an integer >= 1"):
         arbitrated_plan(D3, RAMP_HOLD, _const(0), horizon=0)
-    with pytest.raises(ValueError, match="policy: level 225 .* outside \\[0, 224\\]"):
+    with pytest.raises(ValueError, match=r"policy at t = .*: level 225 outside \[0, 224\]"):
         arbitrated_plan(D3, RAMP_HOLD, _const(225))
     assert HORIZON_INTERVALS >= 1
 

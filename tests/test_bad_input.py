@@ -17,6 +17,7 @@ import pytest
 import regen_env
 from regen_env.atomic import STALE_AFTER_S, atomic_write_text
 from regen_env.config import EnvConfig
+from regen_env.levels import check_level
 from train.cli import main
 
 
@@ -181,10 +182,13 @@ def test_debug_shows_the_traceback(files, tmp_path, capsys) -> None:
 
 
 ENV_ROWS = [
-    ({"initial_level": 2.5}, "initial_level must be an integer in [0, 224], got 2.5 (float)"),
-    ({"initial_level": True}, "initial_level must be an integer in [0, 224], got True (bool)"),
-    ({"initial_level": "3"}, "initial_level must be an integer in [0, 224], got '3' (str)"),
-    ({"initial_level": 225}, "initial_level must be in [0, 224], got 225"),
+    ({"initial_level": 2.5},
+     "initial_level: must be an integer level in [0, 224], got 2.5 (float)"),
+    ({"initial_level": True},
+     "initial_level: must be an integer level in [0, 224], got True (bool)"),
+    ({"initial_level": "3"},
+     "initial_level: must be an integer level in [0, 224], got '3' (str)"),
+    ({"initial_level": 225}, "initial_level: level 225 outside [0, 224]"),
     ({"profle": 2}, "unknown key(s) 'profle'; known: profile, initial_level"),
 ]
 
@@ -490,3 +494,22 @@ def test_a_resumed_ppo_run_reports_the_start_of_the_run(tmp_path: Path) -> None:
     assert resumed["timesteps"] > first["timesteps"]
     assert resumed["start_validation"] == first["start_validation"]
     assert resumed["history"][:len(first["history"])] == first["history"]
+
+
+# --- the one level check (regen_env.levels.check_level), behind every caller ----------------
+
+@pytest.mark.parametrize(("level", "message"), [
+    (225, "what: level 225 outside [0, 224]"), (-1, "what: level -1 outside [0, 224]"),
+    (np.int64(300), "what: level 300 outside [0, 224]"),
+    (True, "what: must be an integer level in [0, 224], got True (bool)"),
+    (np.bool_(False), "what: must be an integer level in [0, 224], got "),
+    (3.0, "what: must be an integer level in [0, 224], got 3.0 (float)")])
+def test_check_level_refuses_with_its_caller_named(level: object, message: str) -> None:
+    with pytest.raises(ValueError, match=_re(message)):
+        check_level(level, 225, "what")
+
+
+def test_check_level_accepts_python_and_numpy_integers_at_the_edges() -> None:
+    for level in (0, 224, np.int64(0), np.int32(224), np.uint8(7)):
+        out = check_level(level, 225, "what")
+        assert type(out) is int and out == int(level)

@@ -252,7 +252,8 @@ def test_scenario_ends_by_hand() -> None:
 def test_guard_rejects_bad_input_and_runs_under_a_rate_limit(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="loss_factor"):
         guarded_plan(FREE, LOSING[0], _max_front, loss_factor=0.9)
-    with pytest.raises(ValueError, match=r"controller: level 225 .*'low_mu'.*\[0, 224\]"):
+    with pytest.raises(ValueError,
+                       match=r"controller at t = .* of 'low_mu': level 225 outside \[0, 224\]"):
         guarded_plan(D3, LOSING[0], lambda obs: TOP + 1)
     from train.evaluate import evaluate
 

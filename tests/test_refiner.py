@@ -166,5 +166,5 @@ def test_bad_arguments_are_named() -> None:
     for bad in (-0.1, 1.0, "0.1"):
         with pytest.raises(ValueError, match="tolerance: must be a number in \\[0, 1\\)"):
             refined_decider(FREE, prof, _const(0), tolerance=bad)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="policy: level 225 .* outside \\[0, 224\\]"):
+    with pytest.raises(ValueError, match=r"policy at t = .*: level 225 outside \[0, 224\]"):
         decider_plan(FREE, prof, refined_decider(FREE, prof, _const(225)))

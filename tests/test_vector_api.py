@@ -147,7 +147,7 @@ def test_initial_level_option_as_sync_vector_env() -> None:
         same_vector_infos(r1[4], r2[4], f"step {step}")
         ends += int((r1[2] | r1[3]).sum())
     assert ends >= 1
-    with pytest.raises(ValueError, match=r"options: initial_level must be in \[0, 224\]"):
+    with pytest.raises(ValueError, match=r"options: initial_level: level 225 outside \[0, 224\]"):
         ours.reset(options={"initial_level": 225})
 
 
