@@ -24,12 +24,18 @@ the pedal has been held for :data:`agents.holds.HOLD_S`
 levels that also store at least fixed beta's level in it: on a long hold it is right (the
 rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
 beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
-rounds).
+rounds). After a *reversal* (:func:`reversal_peak`: the stroke rose over the interval
+before last and fell by more than :data:`REVERSAL_MM` over the last one, as a trembling
+foot does) the level is raised, where it is lower, to the lowest level within the tolerance
+on the pedal held at the stroke before the dip: a level too low for the pedal the driver
+comes back to has cost up to a quarter of an interval's energy, one too high 2-4 %
+(docs/generalisation.md, thirteenth round).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
-``1 - TOLERANCE`` of the best level's energy; in a hold, on the held pedal, and at least
-fixed beta's level's.
+``1 - TOLERANCE`` of the best level's energy (after a reversal, where it is raised, on the
+pedal held at the stroke before the dip instead); in a hold, on the held pedal, and at
+least fixed beta's level's.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -43,6 +49,7 @@ import numpy as np
 from agents.arbiter import BatchController, policy_level
 from agents.holds import HoldDetector
 from dp_expert.baselines import FixedBeta, hold_forecast, interval_energies, rate_forecast
+from dp_expert.greedy import Forecast
 from dp_expert.rollout import Decider
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -58,6 +65,13 @@ payload to 500 kg), where it costs BC 0.02 point of the mean or none. Not tuned 
 held-out families, but the second forecast was added after the held-out ``noisy`` family
 had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
 round)."""
+
+REVERSAL_MM = 2.0
+"""A fall of the stroke over the last interval, right after a rise, larger than this [mm] is
+a reversal (:func:`reversal_peak`): above the default tremor (0.6 mm std), so on the
+training families' validation sets the rule moves the mean by under 0.01 point. A release
+from a hold is none (the stroke did not rise into it), nor is an easing press (it fell in
+the interval before as well)."""
 
 TIE_J = 1.0
 """A forecast in which no level stores more than this [J] (the pedal at rest) tells the
@@ -97,7 +111,12 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
             return refine(levels, energy, wanted, tolerance, floor)
         _, rate = interval_energies(model, profile, car, rate_forecast)
-        return refine(levels, np.stack([held, rate]), wanted, tolerance)
+        level = refine(levels, np.stack([held, rate]), wanted, tolerance)
+        peak = reversal_peak(in_hold.window_mm)
+        if peak is None:
+            return level
+        _, back = interval_energies(model, profile, car, held_at(peak))
+        return max(level, int(levels[_accepted(back[None], tolerance)[0]].min()))
 
     return decide
 
@@ -114,10 +133,39 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
         floor_j: the energy a level must also store in each forecast to be accepted by it
             [J] (fixed beta's level's). Shape: (F,); None = no floor.
     """
-    best = energy.max(axis=1, keepdims=True)
-    within = energy >= best - tolerance * best
+    within = _accepted(energy, tolerance)
     if floor_j is not None:
-        within &= energy >= np.asarray(floor_j)[:, None]
-    within |= best <= TIE_J
+        within &= (energy >= np.asarray(floor_j)[:, None]) | _at_rest(energy)
     near = levels[within.any(axis=0)]
     return int(near[np.argmin(np.abs(near - wanted))])
+
+
+def reversal_peak(strokes_mm: np.ndarray) -> float | None:
+    """The stroke before a reversal, if the last three observed strokes make one [mm].
+
+    A reversal: the stroke rose from the third-last observation to the second-last and
+    fell from it to the last by more than :data:`REVERSAL_MM` (oldest first; None where
+    fewer than three are given or they make none).
+    """
+    if len(strokes_mm) < 3:
+        return None
+    before, peak, now = (float(x) for x in strokes_mm[-3:])
+    return peak if before < peak and peak - now > REVERSAL_MM else None
+
+
+def held_at(stroke_mm: float) -> Forecast:
+    """The pedal held at ``stroke_mm`` from the present on, a stroke already observed."""
+    def forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([float(obs[K.OBS_T]), t_end_s]), np.array([stroke_mm, stroke_mm])
+    return forecast
+
+
+def _at_rest(energy: np.ndarray) -> np.ndarray:
+    """Forecasts in which no level stores more than :data:`TIE_J`. Shape: (F, 1)."""
+    return energy.max(axis=1, keepdims=True) <= TIE_J
+
+
+def _accepted(energy: np.ndarray, tolerance: float) -> np.ndarray:
+    """Levels within ``tolerance`` of each forecast's best (every one at rest). (F, L)."""
+    best = energy.max(axis=1, keepdims=True)
+    return (energy >= best - tolerance * best) | _at_rest(energy)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
-from agents.refiner import TOLERANCE, refine, refined_decider
+from agents.refiner import REVERSAL_MM, TOLERANCE, held_at, refine, refined_decider, reversal_peak
 from dp_expert.baselines import FixedBeta, controller_plan, interval_energies, replay
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
@@ -147,6 +147,55 @@ def test_in_a_hold_the_refined_level_stores_at_least_fixed_betas() -> None:
     assert min(gap for t, gap in gaps if 0.5 <= t < 0.5 + HOLD_S) < 0.0  # the premise
 
 
+def test_reversal_peak_by_hand() -> None:
+    dip = REVERSAL_MM + 0.5
+    assert reversal_peak(np.array([10.0, 20.0, 20.0 - dip])) == 20.0  # rose, then fell
+    assert reversal_peak(np.array([5.0, 10.0, 20.0, 20.0 - dip])) == 20.0  # the last three
+    assert reversal_peak(np.array([10.0, 20.0, 20.0 - REVERSAL_MM + 0.5])) is None  # tremor
+    assert reversal_peak(np.array([25.0, 20.0, 20.0 - dip])) is None  # easing: it fell before
+    assert reversal_peak(np.array([20.0, 20.0, 20.0 - dip])) is None  # a hold, then a release
+    assert reversal_peak(np.array([20.0, 20.0 - dip])) is None  # too few observations
+    assert reversal_peak(np.array([])) is None
+
+
+# A trembling press: up to 26 mm, a 6 mm dip in the interval to 2.0 s, back up at 2.5 s.
+TREMBLE_T = np.array([0.0, 1.0, 1.5, 2.0, 2.5, 6.0])
+TREMBLE = Profile("tremble", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 27.0]),
+                  v0_mps=20.0)
+
+
+def test_after_a_reversal_the_level_is_at_least_the_peaks_lowest_accepted() -> None:
+    # A policy far below the pedal (level 30): at the observation after the dip (2.0 s) the
+    # refined level is at least the lowest level within the tolerance on the pedal held
+    # at the stroke before the dip; elsewhere the rule leaves the level alone.
+    decide = refined_decider(FREE, TREMBLE, _const(30))
+    car = FREE.new_batch(1, TREMBLE.t_s.size)
+    FREE.load(car, 0, TREMBLE, 0)
+    FREE.observe(car)
+    seen = []
+    for _ in range(8):
+        t = float(car.obs[0, K.OBS_T])
+        level = decide(car)
+        if abs(t - 2.0) < 1e-9:
+            levels, energy = interval_energies(FREE, TREMBLE, car, held_at(26.0))
+            lowest = levels[energy >= (1 - TOLERANCE) * energy.max()].min()
+            assert level >= lowest > 30  # the premise: the policy's level is below it
+            plain = refine(*_forecasts(car), 30)
+            assert plain < lowest  # the premise: the forecasts alone keep it lower
+        seen.append(t)
+        car.command[0] = level
+        FREE.step(car)
+    assert any(abs(t - 2.0) < 1e-9 for t in seen)
+
+
+def _forecasts(car) -> tuple[np.ndarray, np.ndarray]:
+    from dp_expert.baselines import hold_forecast, rate_forecast
+
+    levels, held = interval_energies(FREE, TREMBLE, car, hold_forecast)
+    _, rate = interval_energies(FREE, TREMBLE, car, rate_forecast)
+    return levels, np.stack([held, rate])
+
+
 def test_refiner_never_reads_the_future_pedal() -> None:
     # Two drivers do the same for 2 s, then one releases and the other presses on: the
     # decisions up to t = 2 s (stages 0..4) must agree, and the later pedal does matter.
@@ -157,6 +206,15 @@ def test_refiner_never_reads_the_future_pedal() -> None:
     plan_b = decider_plan(FREE, b, refined_decider(FREE, b, _const(0)))
     np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
     assert not np.array_equal(plan_a, plan_b)
+    # the same across a reversal: the trembling press, then released or pressed on at 2.5 s
+    c = Profile("released", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 0.0]),
+                v0_mps=20.0)
+    d = Profile("pressed", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 60.0]),
+                v0_mps=20.0)
+    plan_c = decider_plan(FREE, c, refined_decider(FREE, c, _const(30)))
+    plan_d = decider_plan(FREE, d, refined_decider(FREE, d, _const(30)))
+    np.testing.assert_array_equal(plan_c[:6], plan_d[:6])
+    assert not np.array_equal(plan_c, plan_d)
 
 
 def test_bad_arguments_are_named() -> None:
