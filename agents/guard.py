@@ -104,7 +104,7 @@ def guarded_plan(model: VehicleModel, profile: Profile, controller: Controller,
 
     :func:`guarded_decisions` for a policy that reads the observation only.
     """
-    return guarded_decisions(model, profile, lambda car: int(controller(car.obs[0])),
+    return guarded_decisions(model, profile, lambda car: controller(car.obs[0]),
                              initial_level, loss_factor, what="controller")
 
 

@@ -24,12 +24,14 @@ the pedal has been held for :data:`agents.holds.HOLD_S`
 levels that also store at least fixed beta's level in it: on a long hold it is right (the
 rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
 beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
-rounds). After a *reversal* (:func:`reversal_peak`: the stroke rose over the interval
-before last and fell by more than :data:`REVERSAL_MM` over the last one, as a trembling
-foot does) the level is raised, where it is lower, to the lowest level within the tolerance
-on the pedal held at the stroke before the dip: a level too low for the pedal the driver
-comes back to has cost up to a quarter of an interval's energy, one too high 2-4 %
-(docs/generalisation.md, thirteenth round).
+rounds). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke rose over
+the interval before last and fell by more than :data:`REVERSAL_MM` over the last one, as a
+trembling foot does) the level is raised, where it is lower, to the lowest level within
+the tolerance on the pedal held at the stroke before the dip: a level too low for the
+pedal the driver comes back to has cost up to a quarter of an interval's energy, one too
+high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
+that follows an upward tremor step counts as a reversal too; there the raised level costs
+the 2-4 %.
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
@@ -69,9 +71,9 @@ round)."""
 REVERSAL_MM = 2.0
 """A fall of the stroke over the last interval, right after a rise, larger than this [mm] is
 a reversal (:func:`reversal_peak`): above the default tremor (0.6 mm std), so on the
-training families' validation sets the rule moves the mean by under 0.01 point. A release
-from a hold is none (the stroke did not rise into it), nor is an easing press (it fell in
-the interval before as well)."""
+training families' validation sets the rule moves the mean by under 0.01 point. On a
+steady pedal a release from a hold is none (the stroke did not rise into it), nor is an
+easing press (it fell in the interval before as well); with tremor, either can be."""
 
 TIE_J = 1.0
 """A forecast in which no level stores more than this [J] (the pedal at rest) tells the
@@ -145,7 +147,9 @@ def reversal_peak(strokes_mm: np.ndarray) -> float | None:
 
     A reversal: the stroke rose from the third-last observation to the second-last and
     fell from it to the last by more than :data:`REVERSAL_MM` (oldest first; None where
-    fewer than three are given or they make none).
+    fewer than three are given or they make none). The refiner passes the hold detector's
+    window, which holds three observations or more for a control interval under 1.5 s
+    (:data:`agents.holds.HOLD_S` / 2); at longer intervals the rule never applies.
     """
     if len(strokes_mm) < 3:
         return None

@@ -168,7 +168,8 @@ class DPSolver:
         """Optimal rate-feasible level sequence for the profile.
 
         Raises:
-            ValueError: for a profile the env rejects, an initial level outside [0, N - 1],
+            ValueError: for a profile the env rejects, an initial level that is not an
+                integer in [0, N - 1] (:func:`regen_env.levels.check_level`),
                 or when no stage has a feasible level (cannot happen with a valid model).
         """
         n = self.model.n_levels  # <= regen_env.levels.MAX_LEVELS: fits the int16 decisions

@@ -502,7 +502,7 @@ def test_a_resumed_ppo_run_reports_the_start_of_the_run(tmp_path: Path) -> None:
     (225, "what: level 225 outside [0, 224]"), (-1, "what: level -1 outside [0, 224]"),
     (np.int64(300), "what: level 300 outside [0, 224]"),
     (True, "what: must be an integer level in [0, 224], got True (bool)"),
-    (np.bool_(False), "what: must be an integer level in [0, 224], got "),
+    (np.bool_(False), "what: must be an integer level in [0, 224], got np.False_ (bool)"),
     (3.0, "what: must be an integer level in [0, 224], got 3.0 (float)")])
 def test_check_level_refuses_with_its_caller_named(level: object, message: str) -> None:
     with pytest.raises(ValueError, match=_re(message)):

@@ -152,6 +152,7 @@ def test_reversal_peak_by_hand() -> None:
     assert reversal_peak(np.array([10.0, 20.0, 20.0 - dip])) == 20.0  # rose, then fell
     assert reversal_peak(np.array([5.0, 10.0, 20.0, 20.0 - dip])) == 20.0  # the last three
     assert reversal_peak(np.array([10.0, 20.0, 20.0 - REVERSAL_MM + 0.5])) is None  # tremor
+    assert reversal_peak(np.array([10.0, 20.0, 20.0 - REVERSAL_MM])) is None  # more than 2 mm
     assert reversal_peak(np.array([25.0, 20.0, 20.0 - dip])) is None  # easing: it fell before
     assert reversal_peak(np.array([20.0, 20.0, 20.0 - dip])) is None  # a hold, then a release
     assert reversal_peak(np.array([20.0, 20.0 - dip])) is None  # too few observations
@@ -182,6 +183,8 @@ def test_after_a_reversal_the_level_is_at_least_the_peaks_lowest_accepted() -> N
             assert level >= lowest > 30  # the premise: the policy's level is below it
             plain = refine(*_forecasts(car), 30)
             assert plain < lowest  # the premise: the forecasts alone keep it lower
+        elif t < 2.0:
+            assert level == refine(*_forecasts(car), 30)  # no reversal yet: the plain rule
         seen.append(t)
         car.command[0] = level
         FREE.step(car)
@@ -206,14 +209,14 @@ def test_refiner_never_reads_the_future_pedal() -> None:
     plan_b = decider_plan(FREE, b, refined_decider(FREE, b, _const(0)))
     np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
     assert not np.array_equal(plan_a, plan_b)
-    # the same across a reversal: the trembling press, then released or pressed on at 2.5 s
-    c = Profile("released", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 0.0]),
-                v0_mps=20.0)
-    d = Profile("pressed", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 60.0]),
-                v0_mps=20.0)
+    # the same across a reversal (at 2.0 s): the pedal comes back, or is released, in the
+    # very interval the reversal's decision applies to (2.0-2.5 s)
+    c = Profile("back", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 27.0]), v0_mps=20.0)
+    d = Profile("off", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 2.0, 0.0]), v0_mps=20.0)
     plan_c = decider_plan(FREE, c, refined_decider(FREE, c, _const(30)))
     plan_d = decider_plan(FREE, d, refined_decider(FREE, d, _const(30)))
-    np.testing.assert_array_equal(plan_c[:6], plan_d[:6])
+    np.testing.assert_array_equal(plan_c[:5], plan_d[:5])  # decided at t <= 2.0 s
+    assert plan_c[4] > 30  # the premise: the reversal raised the policy's level there
     assert not np.array_equal(plan_c, plan_d)
 
 
