@@ -230,7 +230,9 @@ class RegenBrakingVectorEnv(VectorEnv):
             raise ValueError(f"actions: expected {self.num_envs} integer levels, got "
                              f"shape {arr.shape} dtype {arr.dtype}")
         if arr.min() < 0 or arr.max() >= self.n_levels:
-            raise ValueError(f"actions: levels must lie in [0, {self.n_levels - 1}]")
+            bad = int(np.flatnonzero((arr < 0) | (arr >= self.n_levels))[0])
+            raise ValueError(f"actions: sub-env {bad}: level {int(arr[bad])} outside "
+                             f"[0, {self.n_levels - 1}]")
         return arr
 
     def advance(self, levels: np.ndarray,

@@ -160,3 +160,15 @@ def test_sb3_adapter_passes_its_options_once() -> None:
     venv.set_options([{"profile": 1}, {"profile": 3}])
     with pytest.raises(ValueError, match="set_options: the batched env takes one options"):
         venv.reset()
+
+
+@pytest.mark.parametrize(("actions", "message"), [
+    (np.array([3, 225, -1]), r"actions: sub-env 1: level 225 outside \[0, 224\]"),
+    (np.array([-2, 0, 5]), r"actions: sub-env 0: level -2 outside \[0, 224\]"),
+    (np.array([3.0, 1.0, 2.0]), r"actions: expected 3 integer levels, got shape \(3,\) dtype"),
+    (np.array([3, 1]), r"actions: expected 3 integer levels, got shape \(2,\)")])
+def test_bad_actions_are_refused_naming_the_sub_env(actions: np.ndarray, message: str) -> None:
+    venv = _native(3)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        venv.step(actions)
