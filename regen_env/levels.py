@@ -99,7 +99,7 @@ def check_level(level: Any, n_levels: int, what: str) -> int:
     Args:
         level: the level (a Python or NumPy integer; a bool is refused).
         n_levels: the grid's N.
-        what: what the level is, leading the message (``"action"``, ``"policy 'bc' at
+        what: what the level is, leading the message (``"action"``, ``"policy at
             t = 1.50 s of 'p'"``).
 
     Raises:

@@ -152,7 +152,7 @@ class VehicleModel:
         K.start_row(batch.state[b], batch.params[b], self.base_row, batch.profile[b],
                     profile.t_s, profile.pedal_mm, steer, mu_pts, conditions[0])
         batch.out[b] = 0.0
-        batch.applied[b] = self.check_level(level)
+        batch.applied[b] = self.check_level(level, "initial level")
 
     def load_drawn(self, batch: Batch, rows: np.ndarray, drawn: DrawnRows) -> None:
         """Put car ``rows[j]`` at the start of ``drawn``'s row j, at level 0 (one compiled call).
@@ -220,7 +220,7 @@ class VehicleModel:
         self.observe(batch)
         return batch
 
-    def check_level(self, level: int, what: str = "level") -> int:
+    def check_level(self, level: int, what: str) -> int:
         """``level`` as an int, if it is one of this model's levels.
 
         The one level check (:func:`regen_env.levels.check_level`), its message led by
