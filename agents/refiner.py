@@ -50,8 +50,13 @@ import numpy as np
 
 from agents.arbiter import BatchController, policy_level
 from agents.holds import HoldDetector
-from dp_expert.baselines import FixedBeta, hold_forecast, interval_energies, rate_forecast
-from dp_expert.greedy import Forecast
+from dp_expert.baselines import (
+    FixedBeta,
+    held_at,
+    hold_forecast,
+    interval_energies,
+    rate_forecast,
+)
 from dp_expert.rollout import Decider
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -155,13 +160,6 @@ def reversal_peak(strokes_mm: np.ndarray) -> float | None:
         return None
     before, peak, now = (float(x) for x in strokes_mm[-3:])
     return peak if before < peak and peak - now > REVERSAL_MM else None
-
-
-def held_at(stroke_mm: float) -> Forecast:
-    """The pedal held at ``stroke_mm`` from the present on, a stroke already observed."""
-    def forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
-        return np.array([float(obs[K.OBS_T]), t_end_s]), np.array([stroke_mm, stroke_mm])
-    return forecast
 
 
 def _at_rest(energy: np.ndarray) -> np.ndarray:

@@ -29,6 +29,7 @@ import numpy as np
 from dp_expert.greedy import (
     Forecast,
     greedy_plan,
+    held_at,
     hold_forecast,
     interval_energies,
     predictive_plan,
@@ -110,5 +111,5 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
 
 
 __all__ = ["BETA_SWEEP", "DEFAULT_FIXED_BETA", "FixedBeta", "Forecast", "IdealBeta",
-           "best_fixed_beta", "controller_plan", "greedy_plan", "hold_forecast",
+           "best_fixed_beta", "controller_plan", "greedy_plan", "held_at", "hold_forecast",
            "interval_energies", "n_stages", "predictive_plan", "rate_forecast", "replay"]

@@ -41,8 +41,18 @@ def rate_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarr
 
 def hold_forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The pedal held at its present stroke until ``t_end_s`` (the observation's own)."""
-    t_s, x_mm = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL])
-    return np.array([t_s, t_end_s]), np.array([x_mm, x_mm])
+    return held_at(float(obs[K.OBS_PEDAL]))(obs, t_end_s)
+
+
+def held_at(stroke_mm: float) -> Forecast:
+    """The pedal held at ``stroke_mm``, a stroke already observed, until ``t_end_s``.
+
+    :func:`hold_forecast` holds the present one; the forecast refiner holds the stroke
+    before a tremor's dip (:func:`agents.refiner.reversal_peak`).
+    """
+    def forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([float(obs[K.OBS_T]), t_end_s]), np.array([stroke_mm, stroke_mm])
+    return forecast
 
 
 def interval_energies(model: VehicleModel, profile: Profile, car: Batch,

@@ -125,7 +125,7 @@ class EpisodeRenderer:
                   (left[1], "front_em_knm", "front EM", c["front_em"]),
                   (left[1], "rear_em_knm", "rear EM", c["rear_em"]),
                   (left[1], "friction_knm", "friction", c["friction"]),
-                  (left[2], "beta", "β", "#0072B2"),
+                  (left[2], "beta", "β", c["front_em"]),  # the front's share
                   (left[3], "battery_kj", "stored [kJ]", "#E69F00"),
                   (right[1], "speed_mps", "speed [m/s]", "k"))
         for ax, key, label, colour in styles:

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
-from agents.refiner import REVERSAL_MM, TOLERANCE, held_at, refine, refined_decider, reversal_peak
-from dp_expert.baselines import FixedBeta, controller_plan, interval_energies, replay
+from agents.refiner import REVERSAL_MM, TOLERANCE, refine, refined_decider, reversal_peak
+from dp_expert.baselines import FixedBeta, controller_plan, held_at, interval_energies, replay
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
