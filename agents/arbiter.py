@@ -15,7 +15,12 @@ the pedal:
 2. The *scenarios* are pedal futures built from the observation only (so the arbiter
    never reads the future pedal): held, continued at its present rate, released to 0 in
    :data:`RELEASE_S`, pressed :data:`PRESS_MM` further in :data:`PRESS_S` and held
-   (:func:`scenario_strokes`), over :data:`HORIZON_INTERVALS` control intervals.
+   (:func:`scenario_strokes`), over :data:`HORIZON_INTERVALS` control intervals, on the
+   road's present μ. Where μ is below one observed earlier in the episode (an ice patch),
+   each pedal future is also a scenario on that earlier μ: the grip coming back
+   (:class:`agents.holds.GripMemory`). On the patch every level brakes alike, and without
+   it the arbiter followed score gaps of 10⁻⁴ down a ramp it then lacked when the grip
+   returned (docs/generalisation.md, fourteenth round).
 3. Each candidate is simulated for one interval and then *continued* by each base rule
    (the policy itself, ``max_front``, fixed beta, the front alone carrying the present
    demand; :func:`base_rules`) for the rest of the horizon, on each scenario, all in one
@@ -54,7 +59,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from agents.holds import HoldPlanner
+from agents.holds import GripMemory, HoldPlanner
 from dp_expert.baselines import FixedBeta
 from dp_expert.rollout import Decider, decider_plan
 from regen_env import kernel as K
@@ -170,10 +175,16 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
     plan_holds = None if model.max_level_step is None else HoldPlanner(model, profile,
                                                                        TIE_SHARE)
 
+    grip = GripMemory()
+
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
         levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
-        value = _values(model, profile, car, levels, continuations, horizon)
+        grip(car.obs[0])
+        roads = [None] if grip.returned is None else [None, grip.returned]
+        shares = np.concatenate([_shares(model, profile, car, levels, continuations, horizon, mu)
+                                 for mu in roads])
+        value = shares.mean(axis=0).max(axis=0)  # (module doc, step 3)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
         aim = min(wanted, int(demand_level(car.obs)[0]))
         level = int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
@@ -203,9 +214,14 @@ def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,
     return np.unique(np.r_[feasible[::FREE_LEVEL_STRIDE], feasible[-1], own, wanted])
 
 
-def _values(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarray,
-            continuations: Sequence[BatchController], horizon: int) -> np.ndarray:
-    """Each candidate's score (module doc, step 3): its best continuation's mean share. (L,)."""
+def _shares(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarray,
+            continuations: Sequence[BatchController], horizon: int,
+            mu: float | None = None) -> np.ndarray:
+    """Each candidate's share in each scenario under each continuation (module doc, step 3).
+
+    On the road's present mu, or ``mu`` from the present on. Shape: (N_SCENARIOS,
+    continuations, L).
+    """
     dt = model.preset.sim.control_interval_s
     obs = car.obs[0]
     t_pts = float(obs[K.OBS_T]) + dt * np.linspace(0.0, horizon, 4 * horizon + 1)
@@ -214,7 +230,7 @@ def _values(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarra
     rows = N_SCENARIOS * n_cont * n_lev  # order: scenario, continuation, level
     pedal = (t_pts, np.repeat(strokes, n_cont * n_lev, axis=0))
     fork = model.fork(profile, np.repeat(car.state, rows, axis=0),
-                      np.full(rows, car.applied[0]), pedal)
+                      np.full(rows, car.applied[0]), pedal, mu)
     fork.command[:] = np.tile(levels, N_SCENARIOS * n_cont)
     energy = np.zeros(rows)
     who = np.tile(np.repeat(np.arange(n_cont), n_lev), N_SCENARIOS)
@@ -227,5 +243,4 @@ def _values(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarra
         energy += fork.out[:, K.O_BATT]
     per = energy.reshape(N_SCENARIOS, n_cont, n_lev)
     best = per.max(axis=(1, 2), keepdims=True)
-    share = np.where(best > TIE_J, per / np.maximum(best, TIE_J), 1.0)
-    return share.mean(axis=0).max(axis=0)
+    return np.where(best > TIE_J, per / np.maximum(best, TIE_J), 1.0)

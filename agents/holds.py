@@ -94,6 +94,38 @@ class HoldDetector:
         return np.array(self._strokes)
 
 
+class GripMemory:
+    """The road's μ observed so far this episode (``OBS_MU``, one observation per interval).
+
+    An ice patch ends: where the present μ is below one observed earlier in the episode,
+    the safeguards also forecast the grip coming back (:attr:`returned`), as causal a
+    scenario as the held pedal. An earlier time than the last starts a new episode.
+    """
+
+    def __init__(self) -> None:
+        """Nothing observed yet."""
+        self._t_last = -np.inf
+        self.lowest = self.highest = self.present = np.nan
+
+    def __call__(self, obs: np.ndarray) -> None:
+        """Add the μ of one car's observation (N_OBS,)."""
+        t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
+        if t < self._t_last or np.isnan(self.present):
+            self.lowest = self.highest = mu  # a new episode
+        self._t_last = t
+        self.lowest, self.highest, self.present = min(self.lowest, mu), max(self.highest, mu), mu
+
+    @property
+    def changed(self) -> bool:
+        """Whether μ has taken more than one value this episode."""
+        return bool(self.lowest != self.highest)
+
+    @property
+    def returned(self) -> float | None:
+        """The largest μ observed this episode where it is above the present one, else None."""
+        return float(self.highest) if self.highest > self.present else None
+
+
 class HoldPlanner:
     """In a hold under a rate limit, the level the DP on held pedals rates best (module doc).
 
@@ -116,19 +148,14 @@ class HoldPlanner:
         self.model, self.profile, self.tie_share = model, profile, tie_share
         self._solver = DPSolver(model)
         self._in_hold = HoldDetector(model.preset.sim.control_interval_s)
-        self._mu_seen: list[float] = []  # (smallest, largest) mu observed this episode
-        self._t_last = -np.inf
+        self._grip = GripMemory()
 
     def __call__(self, car: Batch, proposal: int) -> int:
         """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold."""
         obs = car.obs[0]
-        t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
-        if t < self._t_last or not self._mu_seen:
-            self._mu_seen = [mu, mu]  # a new episode
-        self._t_last = t
-        self._mu_seen = [min(self._mu_seen[0], mu), max(self._mu_seen[1], mu)]
-        held = self._in_hold(t, float(obs[K.OBS_PEDAL]))
-        if (not held or self._mu_seen[0] != self._mu_seen[1]
+        self._grip(obs)
+        held = self._in_hold(float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]))
+        if (not held or self._grip.changed
                 or not MIN_SPEED_MPS <= float(obs[K.OBS_V]) <= MAX_SPEED_MPS):
             return proposal
         applied = int(car.applied[0])

@@ -31,7 +31,11 @@ the tolerance on the pedal held at the stroke before the dip: a level too low fo
 pedal the driver comes back to has cost up to a quarter of an interval's energy, one too
 high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
 that follows an upward tremor step counts as a reversal too; there the raised level costs
-the 2-4 %.
+the 2-4 %. On a road whose μ is below one observed earlier in the episode (an ice patch:
+:class:`~agents.holds.GripMemory`), where every level brakes alike, the level is chosen
+among those also within the tolerance on the pedal held with that earlier grip, wherever
+any is: when the patch ends within the interval, a level fit for the ice cost up to a
+fifth of the interval's energy (docs/generalisation.md, fourteenth round).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
@@ -49,7 +53,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.arbiter import BatchController, policy_level
-from agents.holds import HoldDetector
+from agents.holds import GripMemory, HoldDetector
 from dp_expert.baselines import (
     FixedBeta,
     held_at,
@@ -109,16 +113,22 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
     fixed = FixedBeta(model)
     in_hold = HoldDetector(model.preset.sim.control_interval_s)
+    grip = GripMemory()
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
         levels, held = interval_energies(model, profile, car, hold_forecast)
+        grip(car.obs[0])
+        prefer = None
+        if grip.returned is not None:  # on a patch of less grip: ready for it to end
+            _, back = interval_energies(model, profile, car, hold_forecast, grip.returned)
+            prefer = _accepted(back[None], tolerance)[0]
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
             energy = held[None]  # in a hold: the held forecast alone, floored at fixed beta
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
-            return refine(levels, energy, wanted, tolerance, floor)
+            return refine(levels, energy, wanted, tolerance, floor, prefer)
         _, rate = interval_energies(model, profile, car, rate_forecast)
-        level = refine(levels, np.stack([held, rate]), wanted, tolerance)
+        level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
         peak = reversal_peak(in_hold.window_mm)
         if peak is None:
             return level
@@ -129,7 +139,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
 
 def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
-           tolerance: float = TOLERANCE, floor_j: np.ndarray | None = None) -> int:
+           tolerance: float = TOLERANCE, floor_j: np.ndarray | None = None,
+           prefer: np.ndarray | None = None) -> int:
     """The level nearest ``wanted`` among those within ``tolerance`` in some forecast.
 
     Args:
@@ -139,11 +150,16 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
         tolerance: share of a forecast's best energy that may be given up.
         floor_j: the energy a level must also store in each forecast to be accepted by it
             [J] (fixed beta's level's). Shape: (F,); None = no floor.
+        prefer: levels to choose among first, where any of them is accepted (those within
+            the tolerance if the grip comes back). Shape: (L,) bool; None = no preference.
     """
     within = _accepted(energy, tolerance)
     if floor_j is not None:
         within &= (energy >= np.asarray(floor_j)[:, None]) | _at_rest(energy)
-    near = levels[within.any(axis=0)]
+    accepted = within.any(axis=0)
+    if prefer is not None and (accepted & prefer).any():
+        accepted &= prefer
+    near = levels[accepted]
     return int(near[np.argmin(np.abs(near - wanted))])
 
 

@@ -56,12 +56,14 @@ def held_at(stroke_mm: float) -> Forecast:
 
 
 def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
-                      forecast: Forecast | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      forecast: Forecast | None = None,
+                      mu: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Car 0's rate-feasible levels and each one's battery energy [J] in the coming interval.
 
     One batched kernel call (:meth:`~regen_env.model.VehicleModel.branch`), on the true
     pedal of ``profile``, or with ``forecast`` on the pedal it forecasts from the car's
-    observation (causal). Shapes: (L,), (L,).
+    observation (causal), on the road's present mu or, with ``mu`` (and a forecast), that
+    one. Shapes: (L,), (L,).
     """
     levels = np.flatnonzero(feasible_levels(int(car.applied[0]), model.n_levels,
                                             model.max_level_step))
@@ -70,7 +72,8 @@ def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
         t_s = float(car.obs[0, K.OBS_T])
         dt = model.preset.sim.control_interval_s
         pedal = forecast(car.obs[0], min(t_s + dt, float(profile.t_s[-1])))
-    energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal)
+    energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal,
+                             mu)
     return levels, energy
 
 

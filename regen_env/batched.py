@@ -41,6 +41,7 @@ from regen_env.layout import (
     P_NPTS,
 )
 from regen_env.profiles import Profile
+from regen_env.profiles.profile import MAX_MU, check_real
 from regen_env.schedule import CHUNK_ROWS, claim, padded_row, workers
 from regen_env.state import Batch
 
@@ -201,12 +202,19 @@ def branch(states: np.ndarray, index: np.ndarray, levels: np.ndarray, params: np
 
 # --- hypothetical pedals ------------------------------------------------------------------
 def pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndarray,
-               m: int) -> None:
+               m: int, mu: float | None = None) -> None:
     """Give the first ``m`` rows a hypothetical pedal: breakpoints t_pts (P,), x_pts (m, P).
 
-    The steering and the road's mu are held at the true profile's at t_pts[0] (the
-    present): a forecast knows the road it is on, not the road ahead.
+    The steering is held at the true profile's at t_pts[0] (the present), and so is the
+    road's mu unless ``mu`` gives another, held from the present on: a forecast knows the
+    road it is on, not the road ahead, and ``mu`` is a scenario of its own (e.g. the grip
+    observed before an ice patch, :class:`agents.holds.GripMemory`).
+
+    Raises:
+        ValueError: for a ``mu`` outside a profile's range, 0 < mu <= MAX_MU.
     """
+    if mu is not None and not 0.0 < check_real("pedal_into", "mu", mu) <= MAX_MU:
+        raise ValueError(f"pedal_into: mu must satisfy 0 < mu <= {MAX_MU}, got {mu}")
     p = t_pts.size
     batch.profile[:m, 0, :] = t_pts[-1]  # the padding repeats the last point, as load does
     batch.profile[:m, 1, :] = x_pts[:, -1:]
@@ -214,8 +222,9 @@ def pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndar
     batch.profile[:m, 1, :p] = x_pts
     batch.profile[:m, 2, :] = 0.0 if profile.steer_rad is None else present_value(
         profile, profile.steer_rad, float(t_pts[0]))
-    if profile.mu_points is not None:
+    if mu is None and profile.mu_points is not None:
         mu = present_value(profile, profile.mu_points, float(t_pts[0]))
+    if mu is not None:
         batch.profile[:m, 3, :] = mu
         batch.params[:m, P_MU] = batch.params[:m, P_MU_MAX] = mu
         batch.params[:m, P_MU_VARIES] = 0.0

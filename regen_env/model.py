@@ -195,7 +195,7 @@ class VehicleModel:
             arr[where] = arr[first]
 
     def fork(self, profile: Profile, states: np.ndarray, applied: np.ndarray,
-             pedal: tuple[np.ndarray, np.ndarray]) -> Batch:
+             pedal: tuple[np.ndarray, np.ndarray], mu: float | None = None) -> Batch:
         """A batch of copies of cars mid-``profile``, each on a hypothetical pedal, to step.
 
         Like :meth:`branch`, but the batch is returned for the caller to step as often as it
@@ -209,12 +209,15 @@ class VehicleModel:
             applied: the applied level of each row. Shape: (B,).
             pedal: breakpoints t_s (P,) and stroke (P,) or (B, P) from the present on;
                 the profile ends at t_s[-1].
+            mu: the road's mu from the present on (None: the profile's at ``pedal[0][0]``;
+                :func:`regen_env.batched.pedal_into`).
         """
         states = np.asarray(states, np.float64)
         n, n_pts = states.shape[0], pedal[0].size
         batch = self.new_batch(n, max(profile.t_s.size, n_pts))
         self.load_copies(batch, np.arange(n), profile)
-        batched.pedal_into(batch, profile, pedal[0], np.broadcast_to(pedal[1], (n, n_pts)), n)
+        batched.pedal_into(batch, profile, pedal[0], np.broadcast_to(pedal[1], (n, n_pts)), n,
+                           mu)
         batch.state[:] = states
         batch.applied[:] = batch.command[:] = np.asarray(applied, np.int64)
         self.observe(batch)
@@ -257,7 +260,7 @@ class VehicleModel:
         return SubstepTrace(np.zeros((size, capacity, K.N_TRACE)), np.zeros(size, np.int64))
 
     def branch(self, profile: Profile, states: np.ndarray, levels: np.ndarray,
-               pedal: tuple[np.ndarray, np.ndarray] | None = None
+               pedal: tuple[np.ndarray, np.ndarray] | None = None, mu: float | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
         """One control interval from each of many states, each with its own applied level.
 
@@ -275,12 +278,20 @@ class VehicleModel:
             levels: the applied level of each row. Shape: (B,).
             pedal: instead of the profile's pedal, breakpoints (t_s (P,), stroke (P,) or
                 (B, P)) for the interval, the steering held at its value at t_s[0].
+            mu: with ``pedal``, the road's mu over the interval (None: the profile's at
+                t_s[0]; :func:`regen_env.batched.pedal_into`).
 
         Returns:
             (battery energy of the interval [J], shape (B,); the states after it, (B, N_STATE)).
+
+        Raises:
+            ValueError: for a ``mu`` without a ``pedal``, or one that is not a number > 0.
         """
+        if mu is not None and pedal is None:
+            raise ValueError("branch: mu replaces the road of a hypothetical pedal; give the "
+                             "pedal too")
         states = np.asarray(states, np.float64)
-        energy, after, _ = self._branch(profile, states, None, levels, pedal, keep=True)
+        energy, after, _ = self._branch(profile, states, None, levels, pedal, keep=True, mu=mu)
         assert after is not None
         return energy, after
 
@@ -306,10 +317,11 @@ class VehicleModel:
 
     def _branch(self, profile: Profile, states: np.ndarray, index: np.ndarray | None,
                 levels: np.ndarray, pedal: tuple[np.ndarray, np.ndarray] | None,
-                keep: bool) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+                keep: bool, mu: float | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         levels = np.ascontiguousarray(levels, np.int64)
         if pedal is not None:
-            return self._branch_on_pedal(profile, states, levels, pedal, keep)
+            return self._branch_on_pedal(profile, states, levels, pedal, keep, mu)
         n_rows = levels.size
         index = np.arange(n_rows) if index is None else np.ascontiguousarray(index, np.int64)
         states = np.ascontiguousarray(states, np.float64)
@@ -320,7 +332,7 @@ class VehicleModel:
         return energy, after if keep else None, peak
 
     def _branch_on_pedal(self, profile: Profile, states: np.ndarray, levels: np.ndarray,
-                         pedal: tuple[np.ndarray, np.ndarray], keep: bool
+                         pedal: tuple[np.ndarray, np.ndarray], keep: bool, mu: float | None
                          ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
         """:meth:`_branch` on hypothetical pedals: a batch of cars, each its own pedal."""
         n_rows = levels.size
@@ -333,7 +345,7 @@ class VehicleModel:
             rows = slice(start, min(start + BRANCH_CHUNK, n_rows))
             m = rows.stop - rows.start
             strokes = np.broadcast_to(pedal[1], (n_rows, pedal[0].size))[rows]
-            batched.pedal_into(batch, profile, pedal[0], strokes, m)
+            batched.pedal_into(batch, profile, pedal[0], strokes, m, mu)
             batch.state[:m] = states[rows]
             batch.state[m:, K.S_DONE] = 1.0  # unused rows of the last chunk stay as they are
             batch.applied[:m] = levels[rows]

@@ -1,0 +1,158 @@
+"""The safeguards on a road whose grip comes back (agents.holds.GripMemory).
+
+On an ice patch every level brakes alike, so the refiner kept the policy's level and the
+arbiter followed score gaps of 1e-4 down; when the grip came back, the level was too low
+for the interval (no rate limit) or for many (D = 3). Both now also forecast the grip
+observed before the patch. Hand values of the memory, the forecast on another mu against a
+profile of that mu, bad values, constructed patches where the safeguards lost, and
+causality: what lies ahead on the road does not change a decision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.arbiter import arbitrated_plan
+from agents.holds import GripMemory
+from agents.refiner import refined_decider
+from dp_expert.baselines import FixedBeta, controller_plan, replay
+from dp_expert.rollout import decider_plan
+from regen_env import kernel as K
+from regen_env.model import VehicleModel
+from regen_env.params import get_preset
+from regen_env.profiles import Profile
+
+FREE = VehicleModel(get_preset("paper"), 225, None)
+D3 = VehicleModel(get_preset("paper"), 225, 3)
+T = np.round(np.arange(0.0, 10.51, 0.1), 10)
+DRY, ICE = 0.86, 0.13
+
+
+def _patch(t0: float, t1: float) -> np.ndarray:
+    return np.where((T >= t0) & (T < t1), ICE, DRY)
+
+
+def _const(level: int):
+    def control(obs: np.ndarray) -> np.ndarray:
+        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
+    return control
+
+
+def _kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
+    return float(replay(model, profile, plan)[1].sum()) / 1e3
+
+
+def _obs(t: float, mu: float) -> np.ndarray:
+    obs = np.zeros(K.N_OBS, np.float32)
+    obs[K.OBS_T], obs[K.OBS_MU] = t, mu
+    return obs
+
+
+# A press to 44 mm over 4 s, the last 2.4 s of it on ice; the grip returns at 4.7 s, in the
+# middle of the interval decided at 4.5 s (as in the seed-8888 draw's random_8888_28).
+PRESS = np.clip((T - 0.8) * 11.5, 0.0, 44.0)
+PRESS_ON_ICE = Profile("press_on_ice", T[:76], PRESS[:76], v0_mps=22.0,
+                       mu_points=_patch(2.3, 4.7)[:76])
+# A light hold on a descent with 2.8 s of ice in it (as the seed-7777 draw's random_7777_93).
+HOLD = np.clip((T - 0.5) * 16.0, 0.0, 16.0)
+HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, load_kg=100.0,
+                      mu_points=np.where((T >= 5.36) & (T < 8.14), 0.12, 0.96))
+
+
+def test_grip_memory_by_hand() -> None:
+    grip = GripMemory()
+    grip(_obs(0.0, 0.9))
+    assert not grip.changed and grip.returned is None
+    grip(_obs(0.5, 0.2))  # onto ice
+    assert grip.changed and grip.returned == pytest.approx(0.9)
+    grip(_obs(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
+    assert grip.returned == pytest.approx(0.9)
+    grip(_obs(1.5, 0.9))  # back: nothing to come back to
+    assert grip.returned is None and grip.changed
+    grip(_obs(1.5, 0.9))  # the same time again: the same episode
+    assert grip.changed
+    grip(_obs(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
+    assert not grip.changed and grip.returned is None
+    grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
+    assert grip.returned is None
+
+
+def test_a_forecast_on_another_mu_is_a_profile_of_that_mu_bit_for_bit() -> None:
+    car = FREE.new_batch(1, PRESS_ON_ICE.t_s.size)
+    FREE.load(car, 0, PRESS_ON_ICE, 0)
+    for _ in range(6):  # to 3.0 s: on the ice
+        car.command[0] = 224
+        FREE.step(car)
+    now = float(car.state[0, K.S_T])
+    pedal = (np.array([now, now + 0.5]), np.array([30.0, 33.0]))
+    levels = np.arange(0, 225, 16)
+    states = np.repeat(car.state, levels.size, axis=0)
+    dry_road = Profile("dry", T[:76], PRESS[:76], v0_mps=22.0, mu=DRY)
+    on_dry, after = FREE.branch(PRESS_ON_ICE, states, levels, pedal, mu=DRY)
+    expected, expected_after = FREE.branch(dry_road, states, levels, pedal)
+    np.testing.assert_array_equal(on_dry, expected)
+    np.testing.assert_array_equal(after, expected_after)
+    on_ice, _ = FREE.branch(PRESS_ON_ICE, states, levels, pedal)
+    assert on_dry.max() > 2.0 * on_ice.max()  # the premise: the grip is what binds there
+
+
+@pytest.mark.parametrize(("mu", "match"), [
+    (0.0, r"mu must satisfy 0 < mu <= 1.5, got 0.0"),
+    (1.6, r"mu must satisfy 0 < mu <= 1.5, got 1.6"),
+    (float("nan"), "mu must be finite"),
+    (True, "mu must be a real number, got bool"),
+    ("0.9", "mu must be a real number, got str"),
+])
+def test_a_bad_mu_is_named(mu: object, match: str) -> None:
+    states = np.zeros((1, K.N_STATE))
+    pedal = (np.array([0.0, 0.5]), np.array([10.0, 10.0]))
+    with pytest.raises(ValueError, match=match):
+        FREE.branch(PRESS_ON_ICE, states, np.zeros(1, np.int64), pedal, mu=mu)  # type: ignore[arg-type]
+
+
+def test_a_mu_without_a_pedal_is_refused() -> None:
+    with pytest.raises(ValueError, match="mu replaces the road of a hypothetical pedal"):
+        FREE.branch(PRESS_ON_ICE, np.zeros((1, K.N_STATE)), np.zeros(1, np.int64), mu=0.5)
+
+
+def test_the_refiner_is_ready_when_the_grip_comes_back() -> None:
+    # Level 116 all along: on the ice every level brakes alike, so both present forecasts
+    # accept it. Ready for the dry road's grip instead, the refiner takes a level within the
+    # tolerance there, and the interval in which the grip returns stores what max_front's
+    # does (held at 116 it gave up 12 kJ there, below fixed beta).
+    fixed = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, FixedBeta(FREE)))
+    top = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 224))
+    bare = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 116))
+    plan = decider_plan(FREE, PRESS_ON_ICE, refined_decider(FREE, PRESS_ON_ICE, _const(116)))
+    assert bare < fixed - 20.0  # the premise: alone, the policy loses
+    assert _kj(FREE, PRESS_ON_ICE, plan) >= top
+    assert plan[9] > 200  # decided at 4.5 s, on the ice, for the interval the grip returns in
+    assert plan[3] == 116  # on the dry road before the patch, the policy's own level
+
+
+def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
+    # max_front's own level arbitrated: on the ice the candidates' scores differed by 1e-4,
+    # and the arbiter stepped down to level 31 and stayed there, 16 kJ below max_front
+    # alone, until the grip came back. With the grip's return among the scenarios, it ramps on.
+    top_plan = controller_plan(D3, HOLD_ON_ICE, lambda obs: 224)
+    plan = arbitrated_plan(D3, HOLD_ON_ICE, _const(224))
+    assert _kj(D3, HOLD_ON_ICE, plan) >= _kj(D3, HOLD_ON_ICE, top_plan) - 1e-6
+    assert np.all(np.diff(plan) >= 0)
+
+
+@pytest.mark.parametrize("setting", ["refiner", "arbiter"])
+def test_the_road_ahead_does_not_change_a_decision(setting: str) -> None:
+    # Two roads alike up to 4.7 s: on one the ice ends there, on the other at 8 s. Every
+    # decision taken up to 4.5 s reads the same road, so it must be the same.
+    long_ice = Profile("long_ice", T[:76], PRESS[:76], v0_mps=22.0,
+                       mu_points=_patch(2.3, 8.0)[:76])
+    plans = []
+    for prof in (PRESS_ON_ICE, long_ice):
+        if setting == "refiner":
+            plans.append(decider_plan(FREE, prof, refined_decider(FREE, prof, _const(116))))
+        else:
+            plans.append(arbitrated_plan(D3, prof, _const(30)))
+    np.testing.assert_array_equal(plans[0][:10], plans[1][:10])
+    if setting == "refiner":
+        assert not np.array_equal(plans[0], plans[1])  # the later road does matter
