@@ -181,7 +181,7 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         wanted = policy_level(model, profile, policy, car)
         levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
         grip(car.obs[0])
-        roads = [None] if grip.returned is None else [None, grip.returned]
+        roads = [None] if grip.earlier_grip is None else [None, grip.earlier_grip]
         shares = np.concatenate([_shares(model, profile, car, levels, continuations, horizon, mu)
                                  for mu in roads])
         value = shares.mean(axis=0).max(axis=0)  # (module doc, step 3)

@@ -95,24 +95,31 @@ class HoldDetector:
 
 
 class GripMemory:
-    """The road's μ observed so far this episode (``OBS_MU``, one observation per interval).
+    """The road's μ [-] observed so far this episode (``OBS_MU``, one observation per interval).
 
-    An ice patch ends: where the present μ is below one observed earlier in the episode,
-    the safeguards also forecast the grip coming back (:attr:`returned`), as causal a
-    scenario as the held pedal. An earlier time than the last starts a new episode.
+    When an ice patch ends, the grip comes back. So where the present μ is below one
+    observed earlier in the episode, the safeguards also forecast that earlier grip
+    (:attr:`earlier_grip`), a scenario built from observations only, as the held pedal is.
+    An earlier time than the last starts a new episode.
+
+    Attributes:
+        lowest, highest: the smallest and largest μ observed this episode (NaN before
+            the first observation).
+        present: the μ of the last observation.
     """
 
     def __init__(self) -> None:
         """Nothing observed yet."""
         self._t_last = -np.inf
+        self._seen = False
         self.lowest = self.highest = self.present = np.nan
 
     def __call__(self, obs: np.ndarray) -> None:
         """Add the μ of one car's observation (N_OBS,)."""
         t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
-        if t < self._t_last or np.isnan(self.present):
+        if t < self._t_last or not self._seen:
             self.lowest = self.highest = mu  # a new episode
-        self._t_last = t
+        self._t_last, self._seen = t, True
         self.lowest, self.highest, self.present = min(self.lowest, mu), max(self.highest, mu), mu
 
     @property
@@ -121,7 +128,7 @@ class GripMemory:
         return bool(self.lowest != self.highest)
 
     @property
-    def returned(self) -> float | None:
+    def earlier_grip(self) -> float | None:
         """The largest μ observed this episode where it is above the present one, else None."""
         return float(self.highest) if self.highest > self.present else None
 

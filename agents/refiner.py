@@ -120,9 +120,10 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         levels, held = interval_energies(model, profile, car, hold_forecast)
         grip(car.obs[0])
         prefer = None
-        if grip.returned is not None:  # on a patch of less grip: ready for it to end
-            _, back = interval_energies(model, profile, car, hold_forecast, grip.returned)
-            prefer = _accepted(back[None], tolerance)[0]
+        if grip.earlier_grip is not None:  # on a patch of less grip: ready for it to end
+            _, on_grip = interval_energies(model, profile, car, hold_forecast,
+                                           grip.earlier_grip)
+            prefer = _accepted(on_grip[None], tolerance)[0]
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
             energy = held[None]  # in a hold: the held forecast alone, floored at fixed beta
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]

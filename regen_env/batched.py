@@ -211,7 +211,8 @@ def pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndar
     observed before an ice patch, :class:`agents.holds.GripMemory`).
 
     Raises:
-        ValueError: for a ``mu`` outside a profile's range, 0 < mu <= MAX_MU.
+        ValueError: for a ``mu`` outside a profile's range: not a finite real number, or
+            not 0 < mu <= MAX_MU.
     """
     if mu is not None and not 0.0 < check_real("pedal_into", "mu", mu) <= MAX_MU:
         raise ValueError(f"pedal_into: mu must satisfy 0 < mu <= {MAX_MU}, got {mu}")

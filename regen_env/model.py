@@ -211,6 +211,10 @@ class VehicleModel:
                 the profile ends at t_s[-1].
             mu: the road's mu from the present on (None: the profile's at ``pedal[0][0]``;
                 :func:`regen_env.batched.pedal_into`).
+
+        Raises:
+            ValueError: for a ``mu`` outside a profile's range (not a finite real number
+                with 0 < mu <= ``MAX_MU``).
         """
         states = np.asarray(states, np.float64)
         n, n_pts = states.shape[0], pedal[0].size
@@ -285,7 +289,8 @@ class VehicleModel:
             (battery energy of the interval [J], shape (B,); the states after it, (B, N_STATE)).
 
         Raises:
-            ValueError: for a ``mu`` without a ``pedal``, or one that is not a number > 0.
+            ValueError: for a ``mu`` without a ``pedal``, or one outside a profile's range
+                (not a finite real number with 0 < mu <= ``MAX_MU``).
         """
         if mu is not None and pedal is None:
             raise ValueError("branch: mu replaces the road of a hypothetical pedal; give the "

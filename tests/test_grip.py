@@ -15,8 +15,15 @@ import pytest
 
 from agents.arbiter import arbitrated_plan
 from agents.holds import GripMemory
-from agents.refiner import refined_decider
-from dp_expert.baselines import FixedBeta, controller_plan, replay
+from agents.refiner import TOLERANCE, refined_decider
+from dp_expert.baselines import (
+    FixedBeta,
+    controller_plan,
+    hold_forecast,
+    interval_energies,
+    rate_forecast,
+    replay,
+)
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -63,19 +70,19 @@ HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, loa
 def test_grip_memory_by_hand() -> None:
     grip = GripMemory()
     grip(_obs(0.0, 0.9))
-    assert not grip.changed and grip.returned is None
+    assert not grip.changed and grip.earlier_grip is None
     grip(_obs(0.5, 0.2))  # onto ice
-    assert grip.changed and grip.returned == pytest.approx(0.9)
+    assert grip.changed and grip.earlier_grip == pytest.approx(0.9)
     grip(_obs(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
-    assert grip.returned == pytest.approx(0.9)
+    assert grip.earlier_grip == pytest.approx(0.9)
     grip(_obs(1.5, 0.9))  # back: nothing to come back to
-    assert grip.returned is None and grip.changed
+    assert grip.earlier_grip is None and grip.changed
     grip(_obs(1.5, 0.9))  # the same time again: the same episode
     assert grip.changed
     grip(_obs(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
-    assert not grip.changed and grip.returned is None
+    assert not grip.changed and grip.earlier_grip is None
     grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
-    assert grip.returned is None
+    assert grip.earlier_grip is None
 
 
 def test_a_forecast_on_another_mu_is_a_profile_of_that_mu_bit_for_bit() -> None:
@@ -117,18 +124,28 @@ def test_a_mu_without_a_pedal_is_refused() -> None:
 
 
 def test_the_refiner_is_ready_when_the_grip_comes_back() -> None:
-    # Level 116 all along: on the ice every level brakes alike, so both present forecasts
-    # accept it. Ready for the dry road's grip instead, the refiner takes a level within the
-    # tolerance there, and the interval in which the grip returns stores what max_front's
-    # does (held at 116 it gave up 12 kJ there, below fixed beta).
+    # Level 116 all along. At 4.5 s, on the ice, both present forecasts accept 116 (every
+    # level brakes alike there), yet in that interval the grip returns and 116 stores
+    # 10 kJ less than the top level: the refiner without the grip's forecast kept 116 and
+    # ended below fixed beta. Ready for the dry road's grip, it takes a level within the
+    # tolerance there, and the episode stores at least what max_front's does.
     fixed = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, FixedBeta(FREE)))
     top = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 224))
-    bare = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 116))
     plan = decider_plan(FREE, PRESS_ON_ICE, refined_decider(FREE, PRESS_ON_ICE, _const(116)))
-    assert bare < fixed - 20.0  # the premise: alone, the policy loses
-    assert _kj(FREE, PRESS_ON_ICE, plan) >= top
-    assert plan[9] > 200  # decided at 4.5 s, on the ice, for the interval the grip returns in
+    car = FREE.new_batch(1, PRESS_ON_ICE.t_s.size)
+    FREE.load(car, 0, PRESS_ON_ICE, 0)
+    for level in plan[:9]:  # to the decision at 4.5 s
+        car.command[0] = level
+        FREE.step(car)
+    assert car.obs[0, K.OBS_MU] == pytest.approx(ICE)
+    for forecast in (hold_forecast, rate_forecast):  # the premise: the old rule keeps 116
+        levels, energy = interval_energies(FREE, PRESS_ON_ICE, car, forecast)
+        assert energy[116] >= (1.0 - TOLERANCE) * energy.max()
+    levels, true_j = interval_energies(FREE, PRESS_ON_ICE, car)
+    assert true_j[116] < true_j[224] - 10e3
+    assert plan[9] > 200  # decided at 4.5 s, for the interval the grip returns in
     assert plan[3] == 116  # on the dry road before the patch, the policy's own level
+    assert _kj(FREE, PRESS_ON_ICE, plan) >= max(top, fixed)
 
 
 def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
@@ -141,18 +158,19 @@ def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
     assert np.all(np.diff(plan) >= 0)
 
 
-@pytest.mark.parametrize("setting", ["refiner", "arbiter"])
-def test_the_road_ahead_does_not_change_a_decision(setting: str) -> None:
-    # Two roads alike up to 4.7 s: on one the ice ends there, on the other at 8 s. Every
-    # decision taken up to 4.5 s reads the same road, so it must be the same.
-    long_ice = Profile("long_ice", T[:76], PRESS[:76], v0_mps=22.0,
-                       mu_points=_patch(2.3, 8.0)[:76])
-    plans = []
-    for prof in (PRESS_ON_ICE, long_ice):
-        if setting == "refiner":
-            plans.append(decider_plan(FREE, prof, refined_decider(FREE, prof, _const(116))))
-        else:
-            plans.append(arbitrated_plan(D3, prof, _const(30)))
-    np.testing.assert_array_equal(plans[0][:10], plans[1][:10])
-    if setting == "refiner":
-        assert not np.array_equal(plans[0], plans[1])  # the later road does matter
+def test_the_road_ahead_does_not_change_a_decision() -> None:
+    # Two roads alike up to 2.1 s: one stays dry, on the other ice begins at 2.1 s, inside
+    # the interval decided at 2.0 s. The decisions taken up to 2.0 s (stages 0..4) read the
+    # same road, so they must be the same: a forecast on the interval's coming road would
+    # see the ice and, with every level alike there, keep the policy's 116 (a fork that
+    # reads mu at its pedal's end fails here). The arbiter's forecasts are forks on the same
+    # pedal_into (tests/test_road_mu.py: a forecast holds the road the car is on); its
+    # early decisions ramp alike on either road, so they could not tell.
+    dry = Profile("dry", T[:76], PRESS[:76], v0_mps=22.0, mu_points=np.full(76, DRY))
+    ice_ahead = Profile("ice_ahead", T[:76], PRESS[:76], v0_mps=22.0,
+                        mu_points=np.where(T >= 2.1, ICE, DRY)[:76])
+    plans = [decider_plan(FREE, prof, refined_decider(FREE, prof, _const(116)))
+             for prof in (dry, ice_ahead)]
+    np.testing.assert_array_equal(plans[0][:5], plans[1][:5])
+    assert plans[0][4] != 116  # the premise: on the dry road the refiner moves the policy
+    assert not np.array_equal(plans[0], plans[1])  # the later road does matter

@@ -108,7 +108,7 @@ def test_a_forecast_holds_the_road_the_car_is_on():
     model = model_for({}, None)
     ep = run_episode(model, [ice()], commands=TOP, max_steps=5)  # at 2.5 s: dry, ice ahead
     now = float(ep.state[-1, 0, K.S_T])
-    pedal = (np.array([now, now + 8.0]), np.array([30.0, 30.0]))
+    pedal = (np.array([now, now + 3.0]), np.array([30.0, 30.0]))  # it ends on the patch
     batch = model.fork(ice(), ep.state[-1], ep.applied[-1], pedal)
     assert batch.params[0, K.P_MU] == MU_DRY and batch.params[0, K.P_MU_VARIES] == 0.0
     for _ in range(8):
