@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from safeguard_helpers import const_policy, plan_kj
 
 from agents.arbiter import (
     HORIZON_INTERVALS,
@@ -11,7 +12,7 @@ from agents.arbiter import (
     arbitrated_plan,
     scenario_strokes,
 )
-from dp_expert.baselines import controller_plan, predictive_plan, replay
+from dp_expert.baselines import controller_plan, predictive_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
@@ -19,16 +20,6 @@ from regen_env.profiles import Profile
 
 D3 = VehicleModel(get_preset("paper"), 225, 3)
 FREE = VehicleModel(get_preset("paper"), 225, None)
-
-
-def _const(level: int):
-    def control(obs: np.ndarray) -> np.ndarray:
-        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
-    return control
-
-
-def _kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
-    return float(replay(model, profile, plan)[1].sum()) / 1e3
 
 
 RAMP_HOLD = Profile("ramp_hold", np.array([0.0, 1.0, 6.0]), np.array([0.0, 30.0, 30.0]),
@@ -52,20 +43,20 @@ def test_scenarios_by_hand() -> None:
 def test_arbiter_lifts_a_policy_that_never_ramps_to_max_front() -> None:
     # All-rear under D = 3 on a firm press: the front motor idles. Arbitrated, the levels
     # ramp as max_front's do, and the energy is max_front's.
-    bare = _kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: 0))
-    ramp = _kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: D3.n_levels - 1))
-    plan = arbitrated_plan(D3, RAMP_HOLD, _const(0))
+    bare = plan_kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: 0))
+    ramp = plan_kj(D3, RAMP_HOLD, controller_plan(D3, RAMP_HOLD, lambda obs: D3.n_levels - 1))
+    plan = arbitrated_plan(D3, RAMP_HOLD, const_policy(0))
     assert bare < ramp - 5.0  # the premise: alone, the policy loses
-    assert _kj(D3, RAMP_HOLD, plan) >= ramp - 1e-6
+    assert plan_kj(D3, RAMP_HOLD, plan) >= ramp - 1e-6
     assert np.all(np.diff(plan[:8]) > 0)  # it ramps
 
 
 def test_arbiter_keeps_max_front_from_ramping_into_a_short_light_brake() -> None:
     # On a 1 s light brake the front motor at a few levels works at a poor efficiency:
     # predictive (greedy on the forecast pedal) keeps level 0; max_front does not.
-    ramp = _kj(D3, SHORT_LIGHT, controller_plan(D3, SHORT_LIGHT, lambda obs: D3.n_levels - 1))
-    pred = _kj(D3, SHORT_LIGHT, predictive_plan(D3, SHORT_LIGHT))
-    arbitrated = _kj(D3, SHORT_LIGHT, arbitrated_plan(D3, SHORT_LIGHT, _const(224)))
+    ramp = plan_kj(D3, SHORT_LIGHT, controller_plan(D3, SHORT_LIGHT, lambda obs: D3.n_levels - 1))
+    pred = plan_kj(D3, SHORT_LIGHT, predictive_plan(D3, SHORT_LIGHT))
+    arbitrated = plan_kj(D3, SHORT_LIGHT, arbitrated_plan(D3, SHORT_LIGHT, const_policy(224)))
     assert ramp < pred  # the premise
     assert arbitrated >= pred - 1e-6
 
@@ -77,7 +68,7 @@ def test_arbiter_never_reads_the_future_pedal(model: VehicleModel) -> None:
     t = np.array([0.0, 1.0, 2.0, 4.0])
     a = Profile("eases", t, np.array([0.0, 20.0, 20.0, 0.0]), v0_mps=25.0)
     b = Profile("presses", t, np.array([0.0, 20.0, 20.0, 60.0]), v0_mps=25.0)
-    policy = _const(model.n_levels // 2)
+    policy = const_policy(model.n_levels // 2)
     plan_a, plan_b = arbitrated_plan(model, a, policy), arbitrated_plan(model, b, policy)
     np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
     if model is FREE:  # (under D = 3 both ramp on: nothing to tell apart)
@@ -86,9 +77,9 @@ def test_arbiter_never_reads_the_future_pedal(model: VehicleModel) -> None:
 
 def test_bad_arguments_are_named() -> None:
     with pytest.raises(ValueError, match="horizon: must be an integer >= 1"):
-        arbitrated_plan(D3, RAMP_HOLD, _const(0), horizon=0)
+        arbitrated_plan(D3, RAMP_HOLD, const_policy(0), horizon=0)
     with pytest.raises(ValueError, match=r"policy at t = .*: level 225 outside \[0, 224\]"):
-        arbitrated_plan(D3, RAMP_HOLD, _const(225))
+        arbitrated_plan(D3, RAMP_HOLD, const_policy(225))
     assert HORIZON_INTERVALS >= 1
 
 

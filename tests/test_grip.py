@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from safeguard_helpers import const_policy, plan_kj
 
 from agents.arbiter import arbitrated_plan
 from agents.holds import GripMemory
@@ -22,7 +23,6 @@ from dp_expert.baselines import (
     hold_forecast,
     interval_energies,
     rate_forecast,
-    replay,
 )
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
@@ -38,16 +38,6 @@ DRY, ICE = 0.86, 0.13
 
 def _patch(t0: float, t1: float) -> np.ndarray:
     return np.where((T >= t0) & (T < t1), ICE, DRY)
-
-
-def _const(level: int):
-    def control(obs: np.ndarray) -> np.ndarray:
-        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
-    return control
-
-
-def _kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
-    return float(replay(model, profile, plan)[1].sum()) / 1e3
 
 
 def _obs(t: float, mu: float) -> np.ndarray:
@@ -129,9 +119,9 @@ def test_the_refiner_is_ready_when_the_grip_comes_back() -> None:
     # 10 kJ less than the top level: the refiner without the grip's forecast kept 116 and
     # ended below fixed beta. Ready for the dry road's grip, it takes a level within the
     # tolerance there, and the episode stores at least what max_front's does.
-    fixed = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, FixedBeta(FREE)))
-    top = _kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 224))
-    plan = decider_plan(FREE, PRESS_ON_ICE, refined_decider(FREE, PRESS_ON_ICE, _const(116)))
+    fixed = plan_kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, FixedBeta(FREE)))
+    top = plan_kj(FREE, PRESS_ON_ICE, controller_plan(FREE, PRESS_ON_ICE, lambda obs: 224))
+    plan = decider_plan(FREE, PRESS_ON_ICE, refined_decider(FREE, PRESS_ON_ICE, const_policy(116)))
     car = FREE.new_batch(1, PRESS_ON_ICE.t_s.size)
     FREE.load(car, 0, PRESS_ON_ICE, 0)
     for level in plan[:9]:  # to the decision at 4.5 s
@@ -145,7 +135,7 @@ def test_the_refiner_is_ready_when_the_grip_comes_back() -> None:
     assert true_j[116] < true_j[224] - 10e3
     assert plan[9] > 200  # decided at 4.5 s, for the interval the grip returns in
     assert plan[3] == 116  # on the dry road before the patch, the policy's own level
-    assert _kj(FREE, PRESS_ON_ICE, plan) >= max(top, fixed)
+    assert plan_kj(FREE, PRESS_ON_ICE, plan) >= max(top, fixed)
 
 
 def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
@@ -153,8 +143,8 @@ def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
     # and the arbiter stepped down to level 31 and stayed there, 16 kJ below max_front
     # alone, until the grip came back. With the grip's return among the scenarios, it ramps on.
     top_plan = controller_plan(D3, HOLD_ON_ICE, lambda obs: 224)
-    plan = arbitrated_plan(D3, HOLD_ON_ICE, _const(224))
-    assert _kj(D3, HOLD_ON_ICE, plan) >= _kj(D3, HOLD_ON_ICE, top_plan) - 1e-6
+    plan = arbitrated_plan(D3, HOLD_ON_ICE, const_policy(224))
+    assert plan_kj(D3, HOLD_ON_ICE, plan) >= plan_kj(D3, HOLD_ON_ICE, top_plan) - 1e-6
     assert np.all(np.diff(plan) >= 0)
 
 
@@ -169,7 +159,7 @@ def test_the_road_ahead_does_not_change_a_decision() -> None:
     dry = Profile("dry", T[:76], PRESS[:76], v0_mps=22.0, mu_points=np.full(76, DRY))
     ice_ahead = Profile("ice_ahead", T[:76], PRESS[:76], v0_mps=22.0,
                         mu_points=np.where(T >= 2.1, ICE, DRY)[:76])
-    plans = [decider_plan(FREE, prof, refined_decider(FREE, prof, _const(116)))
+    plans = [decider_plan(FREE, prof, refined_decider(FREE, prof, const_policy(116)))
              for prof in (dry, ice_ahead)]
     np.testing.assert_array_equal(plans[0][:5], plans[1][:5])
     assert plans[0][4] != 116  # the premise: on the dry road the refiner moves the policy

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from safeguard_helpers import const_policy, plan_kj
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import REVERSAL_MM, TOLERANCE, refine, refined_decider, reversal_peak
-from dp_expert.baselines import FixedBeta, controller_plan, held_at, interval_energies, replay
+from dp_expert.baselines import FixedBeta, controller_plan, held_at, interval_energies
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -16,16 +17,6 @@ from regen_env.profiles import Profile
 
 FREE = VehicleModel(get_preset("paper"), 225, None)
 D3 = VehicleModel(get_preset("paper"), 225, 3)
-
-
-def _const(level: int):
-    def control(obs: np.ndarray) -> np.ndarray:
-        return np.full(np.atleast_2d(obs).shape[0], level, np.int64)
-    return control
-
-
-def _kj(profile: Profile, plan: np.ndarray) -> float:
-    return float(replay(FREE, profile, plan)[1].sum()) / 1e3
 
 
 def test_refine_by_hand() -> None:
@@ -86,11 +77,11 @@ def test_refiner_lifts_a_losing_policy_above_fixed_beta_on_a_held_pedal(
     # refiner moves every decision to within TOLERANCE of the interval's best, and the
     # episode ends above fixed beta (which, reading the present demand, is at 0 in the first
     # interval too).
-    fixed = _kj(profile, controller_plan(FREE, profile, FixedBeta(FREE)))
-    bare = _kj(profile, controller_plan(FREE, profile, lambda obs: 0))
-    plan = decider_plan(FREE, profile, refined_decider(FREE, profile, _const(0)))
+    fixed = plan_kj(FREE, profile, controller_plan(FREE, profile, FixedBeta(FREE)))
+    bare = plan_kj(FREE, profile, controller_plan(FREE, profile, lambda obs: 0))
+    plan = decider_plan(FREE, profile, refined_decider(FREE, profile, const_policy(0)))
     assert bare < fixed - 3.0  # the premise: alone, the policy loses
-    assert _kj(profile, plan) >= fixed
+    assert plan_kj(FREE, profile, plan) >= fixed
     assert np.all(plan[1:] > 0)  # the front motor works once the pedal is pressed
 
 
@@ -101,7 +92,7 @@ def test_refined_levels_are_within_the_tolerance_on_a_forecast() -> None:
 
     prof = Profile("press", np.array([0.0, 2.0, 6.0]), np.array([0.0, 40.0, 25.0]),
                    v0_mps=25.0)
-    decide = refined_decider(FREE, prof, _const(224))
+    decide = refined_decider(FREE, prof, const_policy(224))
     car = FREE.new_batch(1, prof.t_s.size)
     FREE.load(car, 0, prof, 0)
     FREE.observe(car)
@@ -129,7 +120,7 @@ def test_in_a_hold_the_refined_level_stores_at_least_fixed_betas() -> None:
 
     prof = Profile("light_hold", np.array([0.0, 0.3, 15.0]), np.array([0.0, 13.5, 13.5]),
                    v0_mps=15.0, grade_rad=-0.06)
-    decide = refined_decider(FREE, prof, _const(47))
+    decide = refined_decider(FREE, prof, const_policy(47))
     car = FREE.new_batch(1, prof.t_s.size)
     FREE.load(car, 0, prof, 0)
     FREE.observe(car)
@@ -169,7 +160,7 @@ def test_after_a_reversal_the_level_is_at_least_the_peaks_lowest_accepted() -> N
     # A policy far below the pedal (level 30): at the observation after the dip (2.0 s) the
     # refined level is at least the lowest level within the tolerance on the pedal held
     # at the stroke before the dip; elsewhere the rule leaves the level alone.
-    decide = refined_decider(FREE, TREMBLE, _const(30))
+    decide = refined_decider(FREE, TREMBLE, const_policy(30))
     car = FREE.new_batch(1, TREMBLE.t_s.size)
     FREE.load(car, 0, TREMBLE, 0)
     FREE.observe(car)
@@ -205,16 +196,16 @@ def test_refiner_never_reads_the_future_pedal() -> None:
     t = np.array([0.0, 1.0, 2.0, 4.0])
     a = Profile("eases", t, np.array([0.0, 20.0, 20.0, 0.0]), v0_mps=25.0)
     b = Profile("presses", t, np.array([0.0, 20.0, 20.0, 60.0]), v0_mps=25.0)
-    plan_a = decider_plan(FREE, a, refined_decider(FREE, a, _const(0)))
-    plan_b = decider_plan(FREE, b, refined_decider(FREE, b, _const(0)))
+    plan_a = decider_plan(FREE, a, refined_decider(FREE, a, const_policy(0)))
+    plan_b = decider_plan(FREE, b, refined_decider(FREE, b, const_policy(0)))
     np.testing.assert_array_equal(plan_a[:5], plan_b[:5])
     assert not np.array_equal(plan_a, plan_b)
     # the same across a reversal (at 2.0 s): the pedal comes back, or is released, in the
     # very interval the reversal's decision applies to (2.0-2.5 s)
     c = Profile("back", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 27.0, 27.0]), v0_mps=20.0)
     d = Profile("off", TREMBLE_T, np.array([0.0, 20.0, 26.0, 20.0, 2.0, 0.0]), v0_mps=20.0)
-    plan_c = decider_plan(FREE, c, refined_decider(FREE, c, _const(30)))
-    plan_d = decider_plan(FREE, d, refined_decider(FREE, d, _const(30)))
+    plan_c = decider_plan(FREE, c, refined_decider(FREE, c, const_policy(30)))
+    plan_d = decider_plan(FREE, d, refined_decider(FREE, d, const_policy(30)))
     np.testing.assert_array_equal(plan_c[:5], plan_d[:5])  # decided at t <= 2.0 s
     assert plan_c[4] > 30  # the premise: the reversal raised the policy's level there
     assert not np.array_equal(plan_c, plan_d)
@@ -223,9 +214,9 @@ def test_refiner_never_reads_the_future_pedal() -> None:
 def test_bad_arguments_are_named() -> None:
     prof = Profile("p", np.array([0.0, 2.0]), np.array([0.0, 30.0]), v0_mps=20.0)
     with pytest.raises(ValueError, match="without a rate limit.*max_level_step=3"):
-        refined_decider(D3, prof, _const(0))
+        refined_decider(D3, prof, const_policy(0))
     for bad in (-0.1, 1.0, "0.1"):
         with pytest.raises(ValueError, match="tolerance: must be a number in \\[0, 1\\)"):
-            refined_decider(FREE, prof, _const(0), tolerance=bad)  # type: ignore[arg-type]
+            refined_decider(FREE, prof, const_policy(0), tolerance=bad)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"policy at t = .*: level 225 outside \[0, 224\]"):
-        decider_plan(FREE, prof, refined_decider(FREE, prof, _const(225)))
+        decider_plan(FREE, prof, refined_decider(FREE, prof, const_policy(225)))
