@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from safeguard_helpers import plan_kj
 
 import agents.guard as guard
 from agents.base import GuardedAgent, make_agent, run_episode
 from agents.guard import PEDAL_ENDS_MM, _safe_choice, guarded_plan, scenario_ends_mm
-from dp_expert.baselines import FixedBeta, controller_plan, replay
+from dp_expert.baselines import FixedBeta, controller_plan
 from dp_expert.rollout import decider_plan, replay_outputs
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
@@ -50,15 +51,11 @@ def _all_rear(obs: np.ndarray) -> int:
     return 0
 
 
-def _battery_kj(plan: np.ndarray, profile: Profile) -> float:
-    return float(replay(FREE, profile, plan)[1].sum()) / 1e3
-
-
 @pytest.mark.parametrize("profile", LOSING, ids=lambda p: p.name)
 def test_guard_keeps_a_losing_controller_at_or_above_fixed_beta(profile: Profile) -> None:
-    fixed = _battery_kj(controller_plan(FREE, profile, FixedBeta(FREE)), profile)
-    bare = _battery_kj(controller_plan(FREE, profile, _max_front), profile)
-    guarded = _battery_kj(guarded_plan(FREE, profile, _max_front), profile)
+    fixed = plan_kj(FREE, profile, controller_plan(FREE, profile, FixedBeta(FREE)))
+    bare = plan_kj(FREE, profile, controller_plan(FREE, profile, _max_front))
+    guarded = plan_kj(FREE, profile, guarded_plan(FREE, profile, _max_front))
     assert bare < fixed  # the premise: unguarded, max_front loses here
     assert guarded >= fixed
     assert guarded > bare
@@ -70,8 +67,8 @@ def test_guard_lets_safe_choices_through() -> None:
     profile = random_profiles(1, 7)[0]
     bare = controller_plan(FREE, profile, _max_front)
     np.testing.assert_array_equal(guarded_plan(FREE, profile, _max_front), bare)
-    assert _battery_kj(bare, profile) > _battery_kj(
-        controller_plan(FREE, profile, FixedBeta(FREE)), profile) + 10.0
+    assert plan_kj(FREE, profile, bare) > plan_kj(
+        FREE, profile, controller_plan(FREE, profile, FixedBeta(FREE))) + 10.0
 
 
 @pytest.mark.parametrize("model", [FREE, D3], ids=["no_limit", "D3"])
@@ -168,9 +165,9 @@ def test_the_guard_does_not_read_where_the_profile_ends() -> None:
 
 
 def test_exits_let_a_paying_ramp_through(monkeypatch: pytest.MonkeyPatch) -> None:
-    fixed = _kj(D3, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)), LIGHT_HOLD)
-    ramp = _kj(D3, controller_plan(D3, LIGHT_HOLD, _max_front), LIGHT_HOLD)
-    guarded = _kj(D3, guarded_plan(D3, LIGHT_HOLD, _max_front), LIGHT_HOLD)
+    fixed = plan_kj(D3, LIGHT_HOLD, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)))
+    ramp = plan_kj(D3, LIGHT_HOLD, controller_plan(D3, LIGHT_HOLD, _max_front))
+    guarded = plan_kj(D3, LIGHT_HOLD, guarded_plan(D3, LIGHT_HOLD, _max_front))
     assert fixed + 3.0 < ramp  # the premise
     assert fixed + 3.0 < guarded <= ramp
     monkeypatch.setattr(guard, "EXIT_INTERVALS", (0,))  # return at once: no ramp is safe
@@ -187,14 +184,10 @@ def test_the_guard_runs_the_arbiter_under_a_rate_limit() -> None:
     def top(obs: np.ndarray) -> np.ndarray:
         return np.full(obs.shape[0], TOP, np.int64)
 
-    fixed = _kj(D3, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)), LIGHT_HOLD)
+    fixed = plan_kj(D3, LIGHT_HOLD, controller_plan(D3, LIGHT_HOLD, FixedBeta(D3)))
     guarded = guarded_decisions(D3, LIGHT_HOLD, arbiter_decider(D3, LIGHT_HOLD, top))
-    assert _kj(D3, guarded, LIGHT_HOLD) >= fixed
+    assert plan_kj(D3, LIGHT_HOLD, guarded) >= fixed
     assert np.all(np.abs(np.diff(np.r_[0, guarded])) <= 3)  # the rate limit holds
-
-
-def _kj(model: VehicleModel, plan: np.ndarray, profile: Profile) -> float:
-    return float(replay(model, profile, plan)[1].sum()) / 1e3
 
 
 def test_guard_never_reads_the_future_pedal() -> None:

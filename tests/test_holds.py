@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from safeguard_helpers import const_policy, plan_kj
 
 import agents.holds as holds
 from agents.arbiter import TIE_SHARE, arbitrated_plan
 from agents.holds import HoldPlanner, hold_choice
-from dp_expert.baselines import FixedBeta, controller_plan, replay
+from dp_expert.baselines import FixedBeta, controller_plan
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -19,12 +20,7 @@ D3 = VehicleModel(get_preset("paper"), 225, 3)
 TOP = D3.n_levels - 1
 
 
-def _top(obs: np.ndarray) -> np.ndarray:
-    return np.full(np.atleast_2d(obs).shape[0], TOP, np.int64)
-
-
-def _kj(profile: Profile, plan: np.ndarray) -> float:
-    return float(replay(D3, profile, plan)[1].sum()) / 1e3
+_top = const_policy(TOP)
 
 
 def test_the_choice_by_hand() -> None:
@@ -132,9 +128,10 @@ def test_it_lifts_max_front_above_fixed_beta_on_a_light_hold(
     # mu 0.1-0.3), where max_front, and the arbiter over it, store less than fixed beta.
     profile = next(p for p in load_profiles("heldout") if p.name == name)
     fixed = FixedBeta(D3)
-    floor = _kj(profile, controller_plan(D3, profile, lambda o: int(fixed.levels(o[None])[0])))
-    planned = _kj(profile, arbitrated_plan(D3, profile, _top))
+    floor = plan_kj(D3, profile,
+                    controller_plan(D3, profile, lambda o: int(fixed.levels(o[None])[0])))
+    planned = plan_kj(D3, profile, arbitrated_plan(D3, profile, _top))
     monkeypatch.setattr(holds.HoldPlanner, "__call__", lambda self, car, proposal: proposal)
-    alone = _kj(profile, arbitrated_plan(D3, profile, _top))
+    alone = plan_kj(D3, profile, arbitrated_plan(D3, profile, _top))
     assert alone < floor - 0.1  # the premise: without the planner it loses to fixed beta
     assert planned > floor
