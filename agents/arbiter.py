@@ -12,13 +12,17 @@ the pedal:
 1. The *candidates* are the levels the rate limit allows from the applied one (all
    :math:`2D + 1` of them), or, without a limit, every :data:`FREE_LEVEL_STRIDE`-th level
    plus each base rule's and the policy's own choice.
-2. The *scenarios* are pedal futures built from the observation only (so the arbiter
+2. The *scenarios* are pedal futures built from the observations only (so the arbiter
    never reads the future pedal): held, continued at its present rate, released to 0 in
    :data:`RELEASE_S`, pressed :data:`PRESS_MM` further in :data:`PRESS_S` and held
    (:func:`scenario_strokes`), over :data:`HORIZON_INTERVALS` control intervals, on the
-   road's present μ. Where μ is below one observed earlier in the episode (an ice patch),
+   road's present μ. Where the stroke is more than :data:`PRESS_MM` below the deepest
+   observed this episode (after a release), the press goes back to that depth: a 20 mm
+   press after a release to 0 rated the ramp of the levels too dear, and the arbiter
+   stopped ramping where the driver then pressed 30-40 mm (docs/generalisation.md,
+   fifteenth round). Where μ is below one observed earlier in the episode (an ice patch),
    each pedal future is also a scenario on that earlier μ: the grip coming back
-   (:class:`agents.holds.GripMemory`). On the patch every level brakes alike, and without
+   (:class:`agents.holds.EpisodeMemory`). On the patch every level brakes alike, and without
    it the arbiter followed score gaps of 10⁻⁴ down a ramp it then lacked when the grip
    returned (docs/generalisation.md, fourteenth round).
 3. Each candidate is simulated for one interval and then *continued* by each base rule
@@ -59,7 +63,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from agents.holds import GripMemory, HoldPlanner
+from agents.holds import EpisodeMemory, HoldPlanner
 from dp_expert.baselines import FixedBeta
 from dp_expert.rollout import Decider, decider_plan
 from regen_env import kernel as K
@@ -100,18 +104,21 @@ N_SCENARIOS = 4
 """held, rate, release, press (:func:`scenario_strokes`)."""
 
 
-def scenario_strokes(obs: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+def scenario_strokes(obs: np.ndarray, t_s: np.ndarray, peak_mm: float = 0.0) -> np.ndarray:
     """The pedal strokes of the scenarios at times ``t_s`` from the present [mm].
 
-    Built from the observation only (``OBS_T``, ``OBS_PEDAL``, ``OBS_PEDAL_RATE``), clamped
-    to the stroke. Shape: (N_SCENARIOS, t_s.size).
+    Built from the observation (``OBS_T``, ``OBS_PEDAL``, ``OBS_PEDAL_RATE``) and
+    ``peak_mm``, the deepest stroke observed this episode
+    (:attr:`agents.holds.EpisodeMemory.peak_mm`): the press goes :data:`PRESS_MM` further,
+    or back to ``peak_mm`` where that is deeper. Clamped to the stroke. Shape:
+    (N_SCENARIOS, t_s.size).
     """
     t0, x, rate = float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]), float(obs[K.OBS_PEDAL_RATE])
     tau = np.asarray(t_s, np.float64) - t0
     held = np.full_like(tau, x)
     extrapolated = x + rate * tau
     released = x * np.clip(1.0 - tau / RELEASE_S, 0.0, 1.0)
-    pressed = x + PRESS_MM * np.clip(tau / PRESS_S, 0.0, 1.0)
+    pressed = x + max(PRESS_MM, peak_mm - x) * np.clip(tau / PRESS_S, 0.0, 1.0)
     return np.clip(np.stack([held, extrapolated, released, pressed]), 0.0, MAX_STROKE_MM)
 
 
@@ -175,15 +182,15 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
     plan_holds = None if model.max_level_step is None else HoldPlanner(model, profile,
                                                                        TIE_SHARE)
 
-    grip = GripMemory()
+    seen = EpisodeMemory()
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
         levels = _candidates(model, car.obs, int(car.applied[0]), wanted, continuations)
-        grip(car.obs[0])
-        roads = [None] if grip.earlier_grip is None else [None, grip.earlier_grip]
-        shares = np.concatenate([_shares(model, profile, car, levels, continuations, horizon, mu)
-                                 for mu in roads])
+        seen(car.obs[0])
+        roads = [None] if seen.earlier_grip is None else [None, seen.earlier_grip]
+        shares = np.concatenate([_shares(model, profile, car, levels, continuations, horizon,
+                                         mu, seen.peak_mm) for mu in roads])
         value = shares.mean(axis=0).max(axis=0)  # (module doc, step 3)
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
         aim = min(wanted, int(demand_level(car.obs)[0]))
@@ -216,16 +223,17 @@ def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,
 
 def _shares(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarray,
             continuations: Sequence[BatchController], horizon: int,
-            mu: float | None = None) -> np.ndarray:
+            mu: float | None = None, peak_mm: float = 0.0) -> np.ndarray:
     """Each candidate's share in each scenario under each continuation (module doc, step 3).
 
-    On the road's present mu, or ``mu`` from the present on. Shape: (N_SCENARIOS,
+    On the road's present mu, or ``mu`` from the present on; ``peak_mm``: the deepest
+    stroke observed this episode (:func:`scenario_strokes`). Shape: (N_SCENARIOS,
     continuations, L).
     """
     dt = model.preset.sim.control_interval_s
     obs = car.obs[0]
     t_pts = float(obs[K.OBS_T]) + dt * np.linspace(0.0, horizon, 4 * horizon + 1)
-    strokes = scenario_strokes(obs, t_pts)
+    strokes = scenario_strokes(obs, t_pts, peak_mm)
     n_lev, n_cont = levels.size, len(continuations)
     rows = N_SCENARIOS * n_cont * n_lev  # order: scenario, continuation, level
     pedal = (t_pts, np.repeat(strokes, n_cont * n_lev, axis=0))

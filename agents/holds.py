@@ -94,18 +94,24 @@ class HoldDetector:
         return np.array(self._strokes)
 
 
-class GripMemory:
-    """The road's μ [-] observed so far this episode (``OBS_MU``, one observation per interval).
+class EpisodeMemory:
+    """What one car has observed so far this episode: the road's μ and the deepest stroke.
 
-    When an ice patch ends, the grip comes back. So where the present μ is below one
-    observed earlier in the episode, the safeguards also forecast that earlier grip
-    (:attr:`earlier_grip`), a scenario built from observations only, as the held pedal is.
-    An earlier time than the last starts a new episode.
+    One observation per interval (``OBS_MU``, ``OBS_PEDAL``); an earlier time than the last
+    starts a new episode. Two things the driver and the road come back to, which the
+    safeguards forecast from observations only, as they do the held pedal:
+
+    - when an ice patch ends, the grip comes back: where the present μ is below one observed
+      earlier, they also forecast that earlier grip (:attr:`earlier_grip`);
+    - after a release, the driver presses again, as deep as before as often as not: the
+      arbiter's press scenario goes back to :attr:`peak_mm` where that is deeper than its
+      usual press (:func:`agents.arbiter.scenario_strokes`).
 
     Attributes:
-        lowest, highest: the smallest and largest μ observed this episode (NaN before
+        lowest, highest: the smallest and largest μ observed this episode [-] (NaN before
             the first observation).
-        present: the μ of the last observation.
+        present: the μ of the last observation [-].
+        peak_mm: the largest stroke observed this episode [mm] (0 before the first).
     """
 
     def __init__(self) -> None:
@@ -113,14 +119,17 @@ class GripMemory:
         self._t_last = -np.inf
         self._seen = False
         self.lowest = self.highest = self.present = np.nan
+        self.peak_mm = 0.0
 
     def __call__(self, obs: np.ndarray) -> None:
-        """Add the μ of one car's observation (N_OBS,)."""
+        """Add one car's observation (N_OBS,)."""
         t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
-        if t < self._t_last or not self._seen:
-            self.lowest = self.highest = mu  # a new episode
+        if t < self._t_last or not self._seen:  # a new episode
+            self.lowest = self.highest = mu
+            self.peak_mm = 0.0
         self._t_last, self._seen = t, True
         self.lowest, self.highest, self.present = min(self.lowest, mu), max(self.highest, mu), mu
+        self.peak_mm = max(self.peak_mm, float(obs[K.OBS_PEDAL]))
 
     @property
     def changed(self) -> bool:
@@ -155,7 +164,7 @@ class HoldPlanner:
         self.model, self.profile, self.tie_share = model, profile, tie_share
         self._solver = DPSolver(model)
         self._in_hold = HoldDetector(model.preset.sim.control_interval_s)
-        self._grip = GripMemory()
+        self._grip = EpisodeMemory()
 
     def __call__(self, car: Batch, proposal: int) -> int:
         """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold."""

@@ -32,7 +32,7 @@ pedal the driver comes back to has cost up to a quarter of an interval's energy,
 high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
 that follows an upward tremor step counts as a reversal too; there the raised level costs
 the 2-4 %. On a road whose μ is below one observed earlier in the episode (an ice patch:
-:class:`~agents.holds.GripMemory`), where every level brakes alike, the level is chosen
+:class:`~agents.holds.EpisodeMemory`), where every level brakes alike, the level is chosen
 among those also within the tolerance on the pedal held with that earlier grip, wherever
 any is: when the patch ends within the interval, a level fit for the ice cost up to a
 fifth of the interval's energy (docs/generalisation.md, fourteenth round).
@@ -53,7 +53,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.arbiter import BatchController, policy_level
-from agents.holds import GripMemory, HoldDetector
+from agents.holds import EpisodeMemory, HoldDetector
 from dp_expert.baselines import (
     FixedBeta,
     held_at,
@@ -113,7 +113,7 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
     fixed = FixedBeta(model)
     in_hold = HoldDetector(model.preset.sim.control_interval_s)
-    grip = GripMemory()
+    grip = EpisodeMemory()
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)

@@ -208,7 +208,7 @@ def pedal_into(batch: Batch, profile: Profile, t_pts: np.ndarray, x_pts: np.ndar
     The steering is held at the true profile's at t_pts[0] (the present), and so is the
     road's mu unless ``mu`` gives another, held from the present on: a forecast knows the
     road it is on, not the road ahead, and ``mu`` is a scenario of its own (e.g. the grip
-    observed before an ice patch, :class:`agents.holds.GripMemory`).
+    observed before an ice patch, :class:`agents.holds.EpisodeMemory`).
 
     Raises:
         ValueError: for a ``mu`` outside a profile's range: not a finite real number, or

@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 from safeguard_helpers import const_policy, plan_kj
 
+import agents.arbiter as arbiter
 from agents.arbiter import (
     HORIZON_INTERVALS,
     PRESS_MM,
     arbitrated_plan,
     scenario_strokes,
 )
+from agents.holds import EpisodeMemory
 from dp_expert.baselines import controller_plan, predictive_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -38,6 +40,51 @@ def test_scenarios_by_hand() -> None:
     np.testing.assert_allclose(press, [30.0, 30.0 + PRESS_MM / 2, 30.0 + PRESS_MM, 50.0])
     obs[K.OBS_PEDAL] = 75.0
     assert scenario_strokes(obs, np.array([2.0, 5.0]))[3, -1] == 80.0  # the stroke's end
+    # after a release from 42 mm the press goes back there; within PRESS_MM of it, as usual
+    obs[K.OBS_PEDAL] = 4.0
+    np.testing.assert_allclose(scenario_strokes(obs, np.array([2.0, 2.5, 5.0]), 42.0)[3],
+                               [4.0, 23.0, 42.0])
+    obs[K.OBS_PEDAL] = 30.0
+    np.testing.assert_allclose(scenario_strokes(obs, np.array([2.0, 5.0]), 42.0)[3],
+                               [30.0, 30.0 + PRESS_MM])
+    assert np.array_equal(scenario_strokes(obs, np.array([2.0, 5.0]), 42.0)[:3],
+                          scenario_strokes(obs, np.array([2.0, 5.0]))[:3])
+
+
+def test_the_deepest_stroke_by_hand() -> None:
+    def obs(t_s: float, pedal_mm: float) -> np.ndarray:
+        o = np.zeros(K.N_OBS)
+        o[[K.OBS_T, K.OBS_PEDAL, K.OBS_MU]] = t_s, pedal_mm, 0.9
+        return o
+
+    seen = EpisodeMemory()
+    assert seen.peak_mm == 0.0
+    for t_s, pedal_mm, peak_mm in [(0.0, 5.0, 5.0), (0.5, 30.0, 30.0), (1.0, 0.0, 30.0),
+                                   (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
+        seen(obs(t_s, pedal_mm))
+        assert seen.peak_mm == peak_mm
+
+
+# A 30 mm press held for 8.5 s, released to rest for 1.5 s, then pressed to 42 mm (as the
+# seed-5151 draw's random_5151_37 and the seed-7777 draw's random_7777_56).
+RELEASE_AND_PRESS = Profile("release_and_press", np.array([0.0, 1.5, 10.0, 10.5, 12.0, 13.5, 15.0]),
+                            np.array([0.0, 30.0, 30.0, 0.0, 0.0, 42.0, 42.0]), v0_mps=35.0,
+                            grade_rad=-0.047, mu=0.41)
+
+
+def test_after_a_release_the_arbiter_ramps_for_the_stroke_that_comes_back(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # At rest after the release, a press of PRESS_MM rates the levels reached by then as
+    # high enough, and the arbiter over a policy that never ramps stopped ramping; the
+    # driver then pressed deeper, as before. The press back to the deepest stroke rates
+    # the ramp as max_front does.
+    profile, policy = RELEASE_AND_PRESS, const_policy(0)
+    ramp = plan_kj(D3, profile, controller_plan(D3, profile, lambda obs: D3.n_levels - 1))
+    assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) >= ramp - 1e-6
+    usual = arbiter.scenario_strokes
+    monkeypatch.setattr(arbiter, "scenario_strokes",
+                        lambda obs, t_s, peak_mm=0.0: usual(obs, t_s))
+    assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) < ramp - 1.0  # premise
 
 
 def test_arbiter_lifts_a_policy_that_never_ramps_to_max_front() -> None:

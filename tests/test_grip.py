@@ -1,4 +1,4 @@
-"""The safeguards on a road whose grip comes back (agents.holds.GripMemory).
+"""The safeguards on a road whose grip comes back (agents.holds.EpisodeMemory).
 
 On an ice patch every level brakes alike, so the refiner kept the policy's level and the
 arbiter followed score gaps of 1e-4 down; when the grip came back, the level was too low
@@ -15,7 +15,7 @@ import pytest
 from safeguard_helpers import const_policy, plan_kj
 
 from agents.arbiter import arbitrated_plan
-from agents.holds import GripMemory
+from agents.holds import EpisodeMemory
 from agents.refiner import TOLERANCE, refined_decider
 from dp_expert.baselines import (
     FixedBeta,
@@ -58,7 +58,7 @@ HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, loa
 
 
 def test_grip_memory_by_hand() -> None:
-    grip = GripMemory()
+    grip = EpisodeMemory()
     grip(_obs(0.0, 0.9))
     assert not grip.changed and grip.earlier_grip is None
     grip(_obs(0.5, 0.2))  # onto ice
