@@ -17,14 +17,15 @@ the pedal:
    :data:`RELEASE_S`, pressed :data:`PRESS_MM` further in :data:`PRESS_S` and held
    (:func:`scenario_strokes`), over :data:`HORIZON_INTERVALS` control intervals, on the
    road's present μ. Where the stroke is more than :data:`PRESS_MM` below the deepest
-   observed this episode (after a release), the press goes back to that depth: a 20 mm
-   press after a release to 0 rated the ramp of the levels too dear, and the arbiter
-   stopped ramping where the driver then pressed 30-40 mm (docs/generalisation.md,
-   fifteenth round). Where μ is below one observed earlier in the episode (an ice patch),
-   each pedal future is also a scenario on that earlier μ: the grip coming back
-   (:class:`agents.holds.EpisodeMemory`). On the patch every level brakes alike, and without
-   it the arbiter followed score gaps of 10⁻⁴ down a ramp it then lacked when the grip
-   returned (docs/generalisation.md, fourteenth round).
+   observed this episode (after a release, or easing off a deep press), the press goes
+   back to that depth: a 20 mm press after a release to 0 rated the ramp of the levels
+   too dear, and the arbiter stopped ramping where the driver then pressed to 31 and
+   42 mm (docs/generalisation.md, fifteenth round). Where μ is below one observed
+   earlier in the episode (an ice patch), each pedal future is also a scenario on that
+   earlier μ: the grip coming back (:class:`agents.holds.EpisodeMemory`). On the patch
+   every level brakes alike, and without it the arbiter followed score gaps of 10⁻⁴
+   down a ramp it then lacked when the grip returned (docs/generalisation.md,
+   fourteenth round).
 3. Each candidate is simulated for one interval and then *continued* by each base rule
    (the policy itself, ``max_front``, fixed beta, the front alone carrying the present
    demand; :func:`base_rules`) for the rest of the horizon, on each scenario, all in one
@@ -83,10 +84,11 @@ RELEASE_S = 1.0
 """Time the release scenario takes to lift the foot to 0 [s]."""
 
 PRESS_MM = 20.0
-"""How much further the press scenario pushes the pedal [mm] (in :data:`PRESS_S`)."""
+"""The least the press scenario pushes the pedal further [mm]: it goes back to the
+deepest stroke of the episode where that is deeper (:func:`scenario_strokes`)."""
 
 PRESS_S = 1.0
-"""Time the press scenario takes for :data:`PRESS_MM` [s]."""
+"""Time the press scenario takes to reach its stroke [s]."""
 
 TIE_J = 1.0
 """A scenario in which no candidate stores more than this [J] tells them nothing apart
@@ -223,7 +225,7 @@ def _candidates(model: VehicleModel, obs: np.ndarray, applied: int, wanted: int,
 
 def _shares(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarray,
             continuations: Sequence[BatchController], horizon: int,
-            mu: float | None = None, peak_mm: float = 0.0) -> np.ndarray:
+            mu: float | None, peak_mm: float) -> np.ndarray:
     """Each candidate's share in each scenario under each continuation (module doc, step 3).
 
     On the road's present mu, or ``mu`` from the present on; ``peak_mm``: the deepest

@@ -103,9 +103,10 @@ class EpisodeMemory:
 
     - when an ice patch ends, the grip comes back: where the present μ is below one observed
       earlier, they also forecast that earlier grip (:attr:`earlier_grip`);
-    - after a release, the driver presses again, as deep as before as often as not: the
-      arbiter's press scenario goes back to :attr:`peak_mm` where that is deeper than its
-      usual press (:func:`agents.arbiter.scenario_strokes`).
+    - after a release, the driver may press again as deep as before, or deeper (the
+      held-out draws' worst ``noisy`` profiles did; docs/generalisation.md, fifteenth
+      round): the arbiter's press scenario goes back to :attr:`peak_mm` where that is
+      deeper than its usual press (:func:`agents.arbiter.scenario_strokes`).
 
     Attributes:
         lowest, highest: the smallest and largest μ observed this episode [-] (NaN before

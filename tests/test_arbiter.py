@@ -13,7 +13,6 @@ from agents.arbiter import (
     arbitrated_plan,
     scenario_strokes,
 )
-from agents.holds import EpisodeMemory
 from dp_expert.baselines import controller_plan, predictive_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
@@ -51,20 +50,6 @@ def test_scenarios_by_hand() -> None:
                           scenario_strokes(obs, np.array([2.0, 5.0]))[:3])
 
 
-def test_the_deepest_stroke_by_hand() -> None:
-    def obs(t_s: float, pedal_mm: float) -> np.ndarray:
-        o = np.zeros(K.N_OBS)
-        o[[K.OBS_T, K.OBS_PEDAL, K.OBS_MU]] = t_s, pedal_mm, 0.9
-        return o
-
-    seen = EpisodeMemory()
-    assert seen.peak_mm == 0.0
-    for t_s, pedal_mm, peak_mm in [(0.0, 5.0, 5.0), (0.5, 30.0, 30.0), (1.0, 0.0, 30.0),
-                                   (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
-        seen(obs(t_s, pedal_mm))
-        assert seen.peak_mm == peak_mm
-
-
 # A 30 mm press held for 8.5 s, released to rest for 1.5 s, then pressed to 42 mm (as the
 # seed-5151 draw's random_5151_37 and the seed-7777 draw's random_7777_56).
 RELEASE_AND_PRESS = Profile("release_and_press", np.array([0.0, 1.5, 10.0, 10.5, 12.0, 13.5, 15.0]),
@@ -80,11 +65,11 @@ def test_after_a_release_the_arbiter_ramps_for_the_stroke_that_comes_back(
     # the ramp as max_front does.
     profile, policy = RELEASE_AND_PRESS, const_policy(0)
     ramp = plan_kj(D3, profile, controller_plan(D3, profile, lambda obs: D3.n_levels - 1))
-    assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) >= ramp - 1e-6
     usual = arbiter.scenario_strokes
-    monkeypatch.setattr(arbiter, "scenario_strokes",
-                        lambda obs, t_s, peak_mm=0.0: usual(obs, t_s))
-    assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) < ramp - 1.0  # premise
+    with monkeypatch.context() as patched:  # the premise: a press of PRESS_MM alone loses
+        patched.setattr(arbiter, "scenario_strokes", lambda obs, t_s, peak_mm: usual(obs, t_s))
+        assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) < ramp - 1.0
+    assert plan_kj(D3, profile, arbitrated_plan(D3, profile, policy)) >= ramp - 1e-6
 
 
 def test_arbiter_lifts_a_policy_that_never_ramps_to_max_front() -> None:

@@ -5,7 +5,8 @@ arbiter followed score gaps of 1e-4 down; when the grip came back, the level was
 for the interval (no rate limit) or for many (D = 3). Both now also forecast the grip
 observed before the patch. Hand values of the memory, the forecast on another mu against a
 profile of that mu, bad values, constructed patches where the safeguards lost, and
-causality: what lies ahead on the road does not change a decision.
+causality: what lies ahead on the road does not change a decision. The memory's other
+half, the deepest stroke (which the arbiter's press scenario goes back to), by hand.
 """
 
 from __future__ import annotations
@@ -73,6 +74,21 @@ def test_grip_memory_by_hand() -> None:
     assert not grip.changed and grip.earlier_grip is None
     grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
     assert grip.earlier_grip is None
+
+
+def test_the_deepest_stroke_by_hand() -> None:
+    # the arbiter's press scenario goes back to it (agents.arbiter.scenario_strokes)
+    def obs(t_s: float, pedal_mm: float) -> np.ndarray:
+        o = np.zeros(K.N_OBS)
+        o[[K.OBS_T, K.OBS_PEDAL, K.OBS_MU]] = t_s, pedal_mm, 0.9
+        return o
+
+    seen = EpisodeMemory()
+    assert seen.peak_mm == 0.0
+    for t_s, pedal_mm, peak_mm in [(0.0, 5.0, 5.0), (0.5, 30.0, 30.0), (1.0, 0.0, 30.0),
+                                   (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
+        seen(obs(t_s, pedal_mm))
+        assert seen.peak_mm == peak_mm
 
 
 def test_a_forecast_on_another_mu_is_a_profile_of_that_mu_bit_for_bit() -> None:
