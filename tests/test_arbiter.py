@@ -61,7 +61,7 @@ def test_after_a_release_the_arbiter_ramps_for_the_stroke_that_comes_back(
         monkeypatch: pytest.MonkeyPatch) -> None:
     # At rest after the release, a press of PRESS_MM rates the levels reached by then as
     # high enough, and the arbiter over a policy that never ramps stopped ramping; the
-    # driver then pressed deeper, as before. The press back to the deepest stroke rates
+    # driver then pressed deeper than before. The press back to the deepest stroke rates
     # the ramp as max_front does.
     profile, policy = RELEASE_AND_PRESS, const_policy(0)
     ramp = plan_kj(D3, profile, controller_plan(D3, profile, lambda obs: D3.n_levels - 1))
