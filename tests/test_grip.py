@@ -41,9 +41,9 @@ def _patch(t0: float, t1: float) -> np.ndarray:
     return np.where((T >= t0) & (T < t1), ICE, DRY)
 
 
-def _obs(t: float, mu: float) -> np.ndarray:
+def _obs(t: float, mu: float, pedal_mm: float = 0.0) -> np.ndarray:
     obs = np.zeros(K.N_OBS, np.float32)
-    obs[K.OBS_T], obs[K.OBS_MU] = t, mu
+    obs[K.OBS_T], obs[K.OBS_MU], obs[K.OBS_PEDAL] = t, mu, pedal_mm
     return obs
 
 
@@ -78,16 +78,11 @@ def test_grip_memory_by_hand() -> None:
 
 def test_the_deepest_stroke_by_hand() -> None:
     # the arbiter's press scenario goes back to it (agents.arbiter.scenario_strokes)
-    def obs(t_s: float, pedal_mm: float) -> np.ndarray:
-        o = np.zeros(K.N_OBS)
-        o[[K.OBS_T, K.OBS_PEDAL, K.OBS_MU]] = t_s, pedal_mm, 0.9
-        return o
-
     seen = EpisodeMemory()
     assert seen.peak_mm == 0.0
     for t_s, pedal_mm, peak_mm in [(0.0, 5.0, 5.0), (0.5, 30.0, 30.0), (1.0, 0.0, 30.0),
                                    (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
-        seen(obs(t_s, pedal_mm))
+        seen(_obs(t_s, 0.9, pedal_mm))
         assert seen.peak_mm == peak_mm
 
 
