@@ -48,8 +48,8 @@ REFINED = ("bc_refined", "ppo_refined")
 """A learned agent behind the forecast refiner (:mod:`agents.refiner`): its level, unless both
 forecasts of the coming interval's pedal (held, and extrapolated at its rate) say it stores
 over 0.2 % less than their best; then the level nearest it among those within 0.2 % of the
-best in either (in a hold, and after a tremor's reversal, with the floors of
-:mod:`agents.refiner`). Without a rate limit only."""
+best in either (in a hold judged on the hold's tremor forecasts instead, and after a
+tremor's reversal, with the floors of :mod:`agents.refiner`). Without a rate limit only."""
 AGENT_NAMES = PLANNERS + CONTROLLERS + LEARNED + GUARDED + ROLLOUT + REFINED
 """Every agent name ``regen evaluate`` accepts."""
 

@@ -20,11 +20,15 @@ within that tolerance in either forecast. On a held pedal the two agree and are 
 changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
 which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level. Once
 the pedal has been held for :data:`agents.holds.HOLD_S`
-(:class:`~agents.holds.HoldDetector`), the held forecast alone judges, and it accepts only
-levels that also store at least fixed beta's level in it: on a long hold it is right (the
-rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
+(:class:`~agents.holds.HoldDetector`), the hold's *tremor forecasts* alone judge
+(:func:`tremor_energy`: the pedal moving over the interval from its present stroke to each
+stroke observed in the hold, their mean energy), and they accept only levels that also
+store at least fixed beta's level in them: on a long hold they are right (the rate
+forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
 beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
-rounds). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke rose over
+rounds). On a pedal held still they are the held forecast; with tremor, the held pedal
+alone rated levels that lost a few tenths of a percent an interval once the foot moved
+(sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke rose over
 the interval before last and fell by more than :data:`REVERSAL_MM` over the last one, as a
 trembling foot does) the level is raised, where it is lower, to the lowest level within
 the tolerance on the pedal held at the stroke before the dip: a level too low for the
@@ -40,8 +44,8 @@ fifth of the interval's energy (docs/generalisation.md, fourteenth round).
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
 ``1 - TOLERANCE`` of the best level's energy (after a reversal, where it is raised, on the
-pedal held at the stroke before the dip instead); in a hold, on the held pedal, and at
-least fixed beta's level's.
+pedal held at the stroke before the dip instead); in a hold, on the mean of the tremor
+forecasts, and at least fixed beta's level's there.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -59,6 +63,7 @@ from dp_expert.baselines import (
     held_at,
     hold_forecast,
     interval_energies,
+    ramp_energies,
     rate_forecast,
 )
 from dp_expert.rollout import Decider
@@ -125,7 +130,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
                                            grip.earlier_grip)
             prefer = _accepted(on_grip[None], tolerance)[0]
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
-            energy = held[None]  # in a hold: the held forecast alone, floored at fixed beta
+            # in a hold: the tremor forecasts alone, floored at fixed beta
+            energy = tremor_energy(model, profile, car, in_hold.window_mm)[None]
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
             return refine(levels, energy, wanted, tolerance, floor, prefer)
         _, rate = interval_energies(model, profile, car, rate_forecast)
@@ -162,6 +168,20 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
         accepted &= prefer
     near = levels[accepted]
     return int(near[np.argmin(np.abs(near - wanted))])
+
+
+def tremor_energy(model: VehicleModel, profile: Profile, car: Batch,
+                  window_mm: np.ndarray) -> np.ndarray:
+    """Each level's mean energy over the hold's tremor forecasts [J]. Shape: (L,).
+
+    One forecast per stroke observed in the hold's window (the present one included, so
+    the held pedal is one of them): the pedal moving from its present stroke to that one
+    over the interval (:func:`~dp_expert.baselines.ramp_to`), each stroke weighted by how
+    often it was observed. On a pedal held still every forecast is the held one.
+    """
+    strokes, count = np.unique(np.asarray(window_mm, np.float64), return_counts=True)
+    _, energy = ramp_energies(model, profile, car, strokes)
+    return np.asarray(count @ energy / count.sum())
 
 
 def reversal_peak(strokes_mm: np.ndarray) -> float | None:

@@ -33,6 +33,8 @@ from dp_expert.greedy import (
     hold_forecast,
     interval_energies,
     predictive_plan,
+    ramp_energies,
+    ramp_to,
     rate_forecast,
 )
 from dp_expert.rollout import controller_plan, n_stages, replay
@@ -112,4 +114,5 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
 
 __all__ = ["BETA_SWEEP", "DEFAULT_FIXED_BETA", "FixedBeta", "Forecast", "IdealBeta",
            "best_fixed_beta", "controller_plan", "greedy_plan", "held_at", "hold_forecast",
-           "interval_energies", "n_stages", "predictive_plan", "rate_forecast", "replay"]
+           "interval_energies", "n_stages", "predictive_plan", "ramp_energies", "ramp_to",
+           "rate_forecast", "replay"]

@@ -55,6 +55,47 @@ def held_at(stroke_mm: float) -> Forecast:
     return forecast
 
 
+def ramp_to(stroke_mm: float) -> Forecast:
+    """The pedal moving at a constant rate from its present stroke to ``stroke_mm``.
+
+    It reaches ``stroke_mm``, a stroke already observed, at ``t_end_s``: the forecast
+    refiner's tremor forecasts in a hold (:func:`ramp_energies`).
+    """
+    def forecast(obs: np.ndarray, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([float(obs[K.OBS_T]), t_end_s]),
+                np.array([float(obs[K.OBS_PEDAL]), stroke_mm]))
+    return forecast
+
+
+def ramp_energies(model: VehicleModel, profile: Profile, car: Batch,
+                  strokes_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Car 0's rate-feasible levels and their energies [J] on each pedal of :func:`ramp_to`.
+
+    The same numbers as one :func:`interval_energies` call per stroke, in one batched
+    kernel call. Shapes: (L,), (S, L) for S strokes.
+    """
+    strokes = np.asarray(strokes_mm, np.float64).ravel()
+    levels = _levels(model, car)
+    t_pts = np.array([float(car.obs[0, K.OBS_T]), _forecast_end(model, profile, car)])
+    x_pts = np.column_stack([np.full(strokes.size, float(car.obs[0, K.OBS_PEDAL])), strokes])
+    energy, _ = model.branch(profile, np.repeat(car.state, strokes.size * levels.size, axis=0),
+                             np.tile(levels, strokes.size),
+                             (t_pts, np.repeat(x_pts, levels.size, axis=0)))
+    return levels, energy.reshape(strokes.size, levels.size)
+
+
+def _levels(model: VehicleModel, car: Batch) -> np.ndarray:
+    """Car 0's rate-feasible levels, sorted."""
+    return np.flatnonzero(feasible_levels(int(car.applied[0]), model.n_levels,
+                                          model.max_level_step))
+
+
+def _forecast_end(model: VehicleModel, profile: Profile, car: Batch) -> float:
+    """Where a forecast of car 0's coming interval ends [s] (at the profile's end at most)."""
+    t_s = float(car.obs[0, K.OBS_T])
+    return min(t_s + model.preset.sim.control_interval_s, float(profile.t_s[-1]))
+
+
 def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
                       forecast: Forecast | None = None,
                       mu: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -65,13 +106,10 @@ def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
     observation (causal), on the road's present mu or, with ``mu`` (and a forecast), that
     one. Shapes: (L,), (L,).
     """
-    levels = np.flatnonzero(feasible_levels(int(car.applied[0]), model.n_levels,
-                                            model.max_level_step))
+    levels = _levels(model, car)
     pedal = None
     if forecast is not None:
-        t_s = float(car.obs[0, K.OBS_T])
-        dt = model.preset.sim.control_interval_s
-        pedal = forecast(car.obs[0], min(t_s + dt, float(profile.t_s[-1])))
+        pedal = forecast(car.obs[0], _forecast_end(model, profile, car))
     energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal,
                              mu)
     return levels, energy

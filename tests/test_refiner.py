@@ -7,13 +7,29 @@ import pytest
 from safeguard_helpers import const_policy, plan_kj
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
-from agents.refiner import REVERSAL_MM, TOLERANCE, refine, refined_decider, reversal_peak
-from dp_expert.baselines import FixedBeta, controller_plan, held_at, interval_energies
-from dp_expert.rollout import decider_plan
+from agents.refiner import (
+    REVERSAL_MM,
+    TOLERANCE,
+    refine,
+    refined_decider,
+    reversal_peak,
+    tremor_energy,
+)
+from dp_expert.baselines import (
+    FixedBeta,
+    controller_plan,
+    held_at,
+    hold_forecast,
+    interval_energies,
+    ramp_energies,
+    ramp_to,
+)
+from dp_expert.rollout import decider_plan, n_stages
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
-from regen_env.profiles import Profile
+from regen_env.profiles import HELDOUT_FAMILIES_FILE, Profile
+from regen_env.profiles.files import load_profiles
 
 FREE = VehicleModel(get_preset("paper"), 225, None)
 D3 = VehicleModel(get_preset("paper"), 225, 3)
@@ -136,6 +152,85 @@ def test_in_a_hold_the_refined_level_stores_at_least_fixed_betas() -> None:
     held = [gap for t, gap in gaps if t >= 0.5 + HOLD_S]  # pressed from 0.5 s on
     assert len(held) >= 20 and min(held) >= 0.0
     assert min(gap for t, gap in gaps if 0.5 <= t < 0.5 + HOLD_S) < 0.0  # the premise
+
+
+def test_ramp_energies_are_one_interval_energies_call_per_stroke() -> None:
+    prof = Profile("press", np.array([0.0, 2.0, 6.0]), np.array([0.0, 40.0, 25.0]),
+                   v0_mps=25.0)
+    car = FREE.new_batch(1, prof.t_s.size)
+    FREE.load(car, 0, prof, 0)
+    FREE.observe(car)
+    for _ in range(3):  # to 1.5 s: pressed 30 mm, rising
+        car.command[0] = 60
+        FREE.step(car)
+    strokes = np.array([20.0, float(car.obs[0, K.OBS_PEDAL]), 45.0])
+    levels, energy = ramp_energies(FREE, prof, car, strokes)
+    assert energy.shape == (3, levels.size) and levels.size == FREE.n_levels
+    for row, stroke in zip(energy, strokes, strict=True):
+        _, one = interval_energies(FREE, prof, car, ramp_to(float(stroke)))
+        np.testing.assert_allclose(row, one, rtol=1e-12, atol=1e-9)
+    _, held = interval_energies(FREE, prof, car, hold_forecast)  # to itself: the held pedal
+    np.testing.assert_allclose(energy[1], held, rtol=1e-12, atol=1e-9)
+    assert energy[2].max() > energy[1].max() > energy[0].max()  # a deeper pedal stores more
+
+
+def test_tremor_energy_weights_each_observed_stroke_by_its_count() -> None:
+    prof = Profile("hold", np.array([0.0, 0.3, 8.0]), np.array([0.0, 14.0, 14.0]),
+                   v0_mps=20.0)
+    car = FREE.new_batch(1, prof.t_s.size)
+    FREE.load(car, 0, prof, 0)
+    FREE.observe(car)
+    car.command[0] = 40
+    FREE.step(car)
+    _, each = ramp_energies(FREE, prof, car, np.array([12.0, 14.0, 15.5]))
+    window = np.array([14.0, 12.0, 14.0, 15.5, 14.0, 12.0, 14.0])  # 2 x 12, 4 x 14, 1 x 15.5
+    np.testing.assert_allclose(tremor_energy(FREE, prof, car, window),
+                               (2 * each[0] + 4 * each[1] + each[2]) / 7, rtol=1e-12)
+    np.testing.assert_allclose(tremor_energy(FREE, prof, car, np.full(7, 14.0)), each[1],
+                               rtol=1e-12)  # a pedal held still: the held forecast
+
+
+DESCENT_0 = next(p for p in load_profiles(HELDOUT_FAMILIES_FILE) if p.name == "descent_0")
+
+
+def test_in_a_trembling_hold_the_refined_level_stores_at_least_fixed_betas_on_the_tremor(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The held-out descent_0: a 13-15 mm hold on a descent, trembling by about 1 mm, where
+    # fixed beta is within 0.12 % of the DP. A policy at level 47 (fixed beta's is 42-49)
+    # refined: in the hold, decision by decision, its level stores at least fixed beta's
+    # level's mean energy over the window's tremor forecasts, and the episode ends above
+    # fixed beta. Judged on the held pedal alone (the rule before 2026-12-25), the tremor
+    # makes it lose 0.6 kJ to fixed beta.
+    prof = DESCENT_0
+    fixed = FixedBeta(FREE)
+    fb_kj = plan_kj(FREE, prof, controller_plan(FREE, prof, fixed))
+    decide = refined_decider(FREE, prof, const_policy(47))
+    hold = HoldDetector(FREE.preset.sim.control_interval_s)
+    car = FREE.new_batch(1, prof.t_s.size)
+    FREE.load(car, 0, prof, 0)
+    FREE.observe(car)
+    plan, checked = [], 0
+    for _ in range(n_stages(FREE, prof)):
+        level = decide(car)
+        if hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
+            energy = tremor_energy(FREE, prof, car, hold.window_mm)
+            assert energy[level] >= energy[fixed(car.obs[0])]  # all 225 levels feasible
+            assert energy[level] >= (1 - TOLERANCE) * energy.max()
+            checked += 1
+        plan.append(level)
+        car.command[0] = level
+        FREE.step(car)
+    assert checked >= 40
+    assert plan_kj(FREE, prof, np.array(plan)) > fb_kj
+
+    import agents.refiner
+
+    def held_only(model, profile, car, window_mm):  # the pedal held at the present stroke
+        return interval_energies(model, profile, car, hold_forecast)[1]
+
+    monkeypatch.setattr(agents.refiner, "tremor_energy", held_only)
+    held_plan = decider_plan(FREE, prof, refined_decider(FREE, prof, const_policy(47)))
+    assert plan_kj(FREE, prof, held_plan) < fb_kj - 0.3  # the premise
 
 
 def test_reversal_peak_by_hand() -> None:
