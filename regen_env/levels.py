@@ -9,7 +9,8 @@ greedy baseline, every action mask and the off-path labels all call it (through
 ``None`` means "no rate limit" in Python; the kernel's parameter rows carry it as -1
 (:func:`kernel_max_step`). :func:`check_levels` validates a grid (N, D) wherever one is
 built, :func:`check_level` one level wherever one comes in (an action, a reset's initial
-level, a policy's or a safeguard's choice).
+level, a policy's or a safeguard's choice), :func:`check_level_array` a vector env's
+actions.
 """
 
 from __future__ import annotations
@@ -114,3 +115,17 @@ def check_level(level: Any, n_levels: int, what: str) -> int:
     if not 0 <= int(level) < n_levels:
         raise ValueError(f"{what}: level {level} outside [0, {n_levels - 1}]")
     return int(level)
+
+
+def check_level_array(levels: np.ndarray, n_levels: int, what: str) -> np.ndarray:
+    """:func:`check_level` for an integer array of levels, one per sub-env (returned as is).
+
+    Raises:
+        ValueError: "<what>: sub-env i: level L outside [0, N - 1]" for the first one out
+            of range (the array's shape and dtype are the caller's to check).
+    """
+    if levels.size and (levels.min() < 0 or levels.max() >= n_levels):
+        bad = int(np.flatnonzero((levels < 0) | (levels >= n_levels))[0])
+        raise ValueError(f"{what}: sub-env {bad}: level {int(levels[bad])} outside "
+                         f"[0, {n_levels - 1}]")
+    return levels

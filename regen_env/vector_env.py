@@ -32,7 +32,7 @@ from regen_env.config import EnvConfig
 from regen_env.env import observation_bounds
 from regen_env.env_input import RESET_OPTIONS, box_to_level, check_options, initial_level
 from regen_env.info import empty_interval, info_dict
-from regen_env.levels import feasible_levels
+from regen_env.levels import check_level_array, feasible_levels
 from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
 from regen_env.profiles.draw import generator_pointers
 from regen_env.vector_info import masked, merge
@@ -229,11 +229,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         if arr.shape != (self.num_envs,) or arr.dtype.kind not in "iu":
             raise ValueError(f"actions: expected {self.num_envs} integer levels, got "
                              f"shape {arr.shape} dtype {arr.dtype}")
-        if arr.min() < 0 or arr.max() >= self.n_levels:
-            bad = int(np.flatnonzero((arr < 0) | (arr >= self.n_levels))[0])
-            raise ValueError(f"actions: sub-env {bad}: level {int(arr[bad])} outside "
-                             f"[0, {self.n_levels - 1}]")
-        return arr
+        return check_level_array(arr, self.n_levels, "actions")
 
     def advance(self, levels: np.ndarray,
                 frozen: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

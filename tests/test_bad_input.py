@@ -17,7 +17,7 @@ import pytest
 import regen_env
 from regen_env.atomic import STALE_AFTER_S, atomic_write_text
 from regen_env.config import EnvConfig
-from regen_env.levels import check_level
+from regen_env.levels import check_level, check_level_array
 from train.cli import main
 
 
@@ -513,3 +513,14 @@ def test_check_level_accepts_python_and_numpy_integers_at_the_edges() -> None:
     for level in (0, 224, np.int64(0), np.int32(224), np.uint8(7)):
         out = check_level(level, 225, "what")
         assert type(out) is int and out == int(level)
+
+
+def test_check_level_array_names_the_first_sub_env_out_of_range() -> None:
+    ok = np.array([0, 224, 7])
+    assert check_level_array(ok, 225, "what") is ok
+    assert check_level_array(np.zeros(0, np.int64), 225, "what").size == 0
+    for bad, message in ((np.array([3, 225, -1]), "what: sub-env 1: level 225 outside [0, 224]"),
+                         (np.array([5, 0, -2]), "what: sub-env 2: level -2 outside [0, 224]"),
+                         (np.array([2, 2], np.uint8), "what: sub-env 0: level 2 outside [0, 1]")):
+        with pytest.raises(ValueError, match=_re(message)):
+            check_level_array(bad, 225 if "224" in message else 2, "what")
