@@ -197,7 +197,7 @@ def arbiter_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         near = np.flatnonzero(value >= value.max() - TIE_SHARE)
         aim = min(wanted, int(demand_level(car.obs)[0]))
         level = int(levels[near[np.argmin(np.abs(levels[near] - aim))]])
-        return level if plan_holds is None else plan_holds(car, level)
+        return level if plan_holds is None else plan_holds(car, level, seen)
 
     return decide
 

@@ -158,21 +158,23 @@ class HoldPlanner:
     """
 
     def __init__(self, model: VehicleModel, profile: Profile, tie_share: float) -> None:
-        """One solver and one hold detector per episode."""
+        """One solver and one hold detector per car."""
         if model.max_level_step is None:
             raise ValueError("the hold planner needs a model with a rate limit; without one "
                              "use the forecast refiner (agents bc_refined, ppo_refined)")
         self.model, self.profile, self.tie_share = model, profile, tie_share
         self._solver = DPSolver(model)
         self._in_hold = HoldDetector(model.preset.sim.control_interval_s)
-        self._grip = EpisodeMemory()
 
-    def __call__(self, car: Batch, proposal: int) -> int:
-        """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold."""
+    def __call__(self, car: Batch, proposal: int, seen: EpisodeMemory) -> int:
+        """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold.
+
+        ``seen``: the arbiter's memory of this episode, already given this observation
+        (whether μ has changed).
+        """
         obs = car.obs[0]
-        self._grip(obs)
         held = self._in_hold(float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]))
-        if (not held or self._grip.changed
+        if (not held or seen.changed
                 or not MIN_SPEED_MPS <= float(obs[K.OBS_V]) <= MAX_SPEED_MPS):
             return proposal
         applied = int(car.applied[0])

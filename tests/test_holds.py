@@ -8,7 +8,7 @@ from safeguard_helpers import const_policy, plan_kj
 
 import agents.holds as holds
 from agents.arbiter import TIE_SHARE, arbitrated_plan
-from agents.holds import HoldPlanner, hold_choice
+from agents.holds import EpisodeMemory, HoldPlanner, hold_choice
 from dp_expert.baselines import FixedBeta, controller_plan
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
@@ -54,12 +54,13 @@ def test_a_model_without_a_rate_limit_is_refused() -> None:
 
 def _planner_calls(profile: Profile) -> list[tuple[int, int]]:
     """(proposal, level) of every call of the planner while max_front drives ``profile``."""
-    planner = HoldPlanner(D3, profile, TIE_SHARE)
+    planner, seen = HoldPlanner(D3, profile, TIE_SHARE), EpisodeMemory()
     calls: list[tuple[int, int]] = []
 
     def decide(car):  # noqa: ANN001, ANN202
         proposal = min(int(car.applied[0]) + 3, TOP)
-        calls.append((proposal, planner(car, proposal)))
+        seen(car.obs[0])
+        calls.append((proposal, planner(car, proposal, seen)))
         return calls[-1][1]
 
     decider_plan(D3, profile, decide)
@@ -100,13 +101,14 @@ def test_the_planner_stands_aside_faster_than_a_profile_may_start() -> None:
     # profile may start at (this raised a ValueError in the planner).
     fast = Profile("fast", np.array([0.0, 1.0, 12.0]), np.array([0.0, 2.0, 2.0]),
                    v0_mps=59.5, grade_rad=-0.3)
-    planner = HoldPlanner(D3, fast, TIE_SHARE)
+    planner, seen = HoldPlanner(D3, fast, TIE_SHARE), EpisodeMemory()
     speeds: list[float] = []
 
     def decide(car):  # noqa: ANN001, ANN202
         speeds.append(float(car.obs[0, K.OBS_V]))
         proposal = min(int(car.applied[0]) + 3, TOP)
-        assert planner(car, proposal) == proposal or speeds[-1] <= MAX_SPEED_MPS
+        seen(car.obs[0])
+        assert planner(car, proposal, seen) == proposal or speeds[-1] <= MAX_SPEED_MPS
         return proposal
 
     decider_plan(D3, fast, decide)
@@ -131,7 +133,7 @@ def test_it_lifts_max_front_above_fixed_beta_on_a_light_hold(
     floor = plan_kj(D3, profile,
                     controller_plan(D3, profile, lambda o: int(fixed.levels(o[None])[0])))
     planned = plan_kj(D3, profile, arbitrated_plan(D3, profile, _top))
-    monkeypatch.setattr(holds.HoldPlanner, "__call__", lambda self, car, proposal: proposal)
+    monkeypatch.setattr(holds.HoldPlanner, "__call__", lambda self, car, proposal, seen: proposal)
     alone = plan_kj(D3, profile, arbitrated_plan(D3, profile, _top))
     assert alone < floor - 0.1  # the premise: without the planner it loses to fixed beta
     assert planned > floor
