@@ -9,7 +9,8 @@ another of those. A look-ahead of a few seconds cannot see that; a plan over the
 
 :class:`HoldDetector` says when the pedal is in a hold, from the strokes observed so far.
 :class:`HoldPlanner` is used by the rollout arbiter (:mod:`agents.arbiter`) under a rate
-limit. While the pedal is in a hold, μ has not changed since the episode began, and the
+limit. While the pedal is in a hold, the road's μ is not below one observed earlier this
+episode (on an ice patch the arbiter's scenarios of the grip coming back decide), and the
 car's speed is between :data:`MIN_SPEED_MPS` and the profiles' largest initial speed
 (``regen_env.profiles.MAX_SPEED_MPS``; a car on a steep descent can pass it), it solves the
 DP (:class:`dp_expert.dp.DPSolver`) from the applied level on two *held profiles*. Each
@@ -133,11 +134,6 @@ class EpisodeMemory:
         self.peak_mm = max(self.peak_mm, float(obs[K.OBS_PEDAL]))
 
     @property
-    def changed(self) -> bool:
-        """Whether μ has taken more than one value this episode."""
-        return bool(self.lowest != self.highest)
-
-    @property
     def earlier_grip(self) -> float | None:
         """The largest μ observed this episode where it is above the present one, else None."""
         return float(self.highest) if self.highest > self.present else None
@@ -170,11 +166,11 @@ class HoldPlanner:
         """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold.
 
         ``seen``: the arbiter's memory of this episode, already given this observation
-        (whether μ has changed).
+        (whether μ is below an earlier one).
         """
         obs = car.obs[0]
         held = self._in_hold(float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]))
-        if (not held or seen.changed
+        if (not held or seen.earlier_grip is not None
                 or not MIN_SPEED_MPS <= float(obs[K.OBS_V]) <= MAX_SPEED_MPS):
             return proposal
         applied = int(car.applied[0])

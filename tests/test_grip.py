@@ -61,17 +61,17 @@ HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, loa
 def test_grip_memory_by_hand() -> None:
     grip = EpisodeMemory()
     grip(_obs(0.0, 0.9))
-    assert not grip.changed and grip.earlier_grip is None
+    assert grip.lowest == grip.highest == pytest.approx(0.9) and grip.earlier_grip is None
     grip(_obs(0.5, 0.2))  # onto ice
-    assert grip.changed and grip.earlier_grip == pytest.approx(0.9)
+    assert grip.lowest == pytest.approx(0.2) and grip.earlier_grip == pytest.approx(0.9)
     grip(_obs(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
-    assert grip.earlier_grip == pytest.approx(0.9)
+    assert grip.earlier_grip == pytest.approx(0.9) and grip.present == pytest.approx(0.5)
     grip(_obs(1.5, 0.9))  # back: nothing to come back to
-    assert grip.earlier_grip is None and grip.changed
+    assert grip.earlier_grip is None and grip.lowest == pytest.approx(0.2)
     grip(_obs(1.5, 0.9))  # the same time again: the same episode
-    assert grip.changed
+    assert grip.lowest == pytest.approx(0.2)
     grip(_obs(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
-    assert not grip.changed and grip.earlier_grip is None
+    assert grip.lowest == grip.highest == pytest.approx(0.3) and grip.earlier_grip is None
     grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
     assert grip.earlier_grip is None
 
@@ -152,11 +152,12 @@ def test_the_refiner_is_ready_when_the_grip_comes_back() -> None:
 def test_the_arbiter_keeps_max_front_through_a_patch() -> None:
     # max_front's own level arbitrated: on the ice the candidates' scores differed by 1e-4,
     # and the arbiter stepped down to level 31 and stayed there, 16 kJ below max_front
-    # alone, until the grip came back. With the grip's return among the scenarios, it ramps on.
+    # alone, until the grip came back. With the grip's return among the scenarios, it ramps on
+    # (through the decision at 8.0 s; after the patch the hold planner may step down).
     top_plan = controller_plan(D3, HOLD_ON_ICE, lambda obs: 224)
     plan = arbitrated_plan(D3, HOLD_ON_ICE, const_policy(224))
     assert plan_kj(D3, HOLD_ON_ICE, plan) >= plan_kj(D3, HOLD_ON_ICE, top_plan) - 1e-6
-    assert np.all(np.diff(plan) >= 0)
+    assert np.all(np.diff(plan[:17]) >= 0)
 
 
 def test_the_road_ahead_does_not_change_a_decision() -> None:

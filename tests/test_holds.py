@@ -52,14 +52,20 @@ def test_a_model_without_a_rate_limit_is_refused() -> None:
         HoldPlanner(free, hold, TIE_SHARE)
 
 
-def _planner_calls(profile: Profile) -> list[tuple[int, int]]:
-    """(proposal, level) of every call of the planner while max_front drives ``profile``."""
+def _planner_calls(profile: Profile, mu_seen: list[float] | None = None
+                   ) -> list[tuple[int, int]]:
+    """(proposal, level) of every call of the planner while max_front drives ``profile``.
+
+    ``mu_seen``, if given, gets the road's μ each call observed.
+    """
     planner, seen = HoldPlanner(D3, profile, TIE_SHARE), EpisodeMemory()
     calls: list[tuple[int, int]] = []
 
     def decide(car):  # noqa: ANN001, ANN202
         proposal = min(int(car.applied[0]) + 3, TOP)
         seen(car.obs[0])
+        if mu_seen is not None:
+            mu_seen.append(float(car.obs[0, K.OBS_MU]))
         calls.append((proposal, planner(car, proposal, seen)))
         return calls[-1][1]
 
@@ -77,6 +83,26 @@ def test_the_planner_stands_aside_outside_steady_holds() -> None:
     assert all(p == level for p, level in _planner_calls(icy))
     same = Profile("same", t, icy.pedal_mm, v0_mps=25.0, mu=0.5)  # mu 0.5 throughout
     assert any(p != level for p, level in _planner_calls(same))  # the premise: it acts
+
+
+@pytest.mark.parametrize("mu_points", [
+    np.array([0.9, 0.9, 0.9, 0.3, 0.9, 0.9]),  # a patch of ice from 2.5 to 6 s
+    np.array([0.5, 0.5, 0.5, 0.5, 0.9, 0.9]),  # grip that rises at 6 s
+], ids=["patch_ends", "grip_rises"])
+def test_the_planner_acts_again_once_the_grip_is_the_best_observed(
+        mu_points: np.ndarray) -> None:
+    # The same light hold: on a road of less grip than observed earlier the planner stands
+    # aside (the arbiter's scenarios of the grip coming back decide); where μ is the
+    # largest observed so far, after a patch or a rise, it plans again.
+    t = np.array([0.0, 1.0, 2.0, 2.5, 6.0, 20.0])
+    profile = Profile("road", t, np.array([0.0, 14.0, 14.0, 14.0, 14.0, 14.0]), v0_mps=25.0,
+                      mu_points=mu_points)  # mu between the points: linear
+    mu_seen: list[float] = []
+    calls = _planner_calls(profile, mu_seen)
+    on_best = np.array(mu_seen) >= np.maximum.accumulate(mu_seen)  # mu the largest so far
+    assert not on_best.all() if mu_points[0] > mu_points[3] else on_best.all()  # premise
+    assert all(p == level for (p, level), best in zip(calls, on_best, strict=True) if not best)
+    assert any(p != level for p, level in calls[13:])  # from 6.5 s on it plans again
 
 
 def test_the_planner_never_reads_the_future_pedal() -> None:
