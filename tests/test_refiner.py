@@ -30,6 +30,7 @@ from regen_env.model import VehicleModel
 from regen_env.params import get_preset
 from regen_env.profiles import HELDOUT_FAMILIES_FILE, Profile
 from regen_env.profiles.files import load_profiles
+from regen_env.state import Batch
 
 FREE = VehicleModel(get_preset("paper"), 225, None)
 D3 = VehicleModel(get_preset("paper"), 225, 3)
@@ -154,15 +155,21 @@ def test_in_a_hold_the_refined_level_stores_at_least_fixed_betas() -> None:
     assert min(gap for t, gap in gaps if 0.5 <= t < 0.5 + HOLD_S) < 0.0  # the premise
 
 
-def test_ramp_energies_are_one_interval_energies_call_per_stroke() -> None:
-    prof = Profile("press", np.array([0.0, 2.0, 6.0]), np.array([0.0, 40.0, 25.0]),
-                   v0_mps=25.0)
+def _car_after(prof: Profile, n_intervals: int, level: int) -> Batch:
+    """A car driven ``n_intervals`` control intervals into ``prof`` at ``level``."""
     car = FREE.new_batch(1, prof.t_s.size)
     FREE.load(car, 0, prof, 0)
     FREE.observe(car)
-    for _ in range(3):  # to 1.5 s: pressed 30 mm, rising
-        car.command[0] = 60
+    for _ in range(n_intervals):
+        car.command[0] = level
         FREE.step(car)
+    return car
+
+
+def test_ramp_energies_are_one_interval_energies_call_per_stroke() -> None:
+    prof = Profile("press", np.array([0.0, 2.0, 6.0]), np.array([0.0, 40.0, 25.0]),
+                   v0_mps=25.0)
+    car = _car_after(prof, 3, 60)  # at 1.5 s: pressed 30 mm, rising
     strokes = np.array([20.0, float(car.obs[0, K.OBS_PEDAL]), 45.0])
     levels, energy = ramp_energies(FREE, prof, car, strokes)
     assert energy.shape == (3, levels.size) and levels.size == FREE.n_levels
@@ -177,11 +184,7 @@ def test_ramp_energies_are_one_interval_energies_call_per_stroke() -> None:
 def test_tremor_energy_weights_each_observed_stroke_by_its_count() -> None:
     prof = Profile("hold", np.array([0.0, 0.3, 8.0]), np.array([0.0, 14.0, 14.0]),
                    v0_mps=20.0)
-    car = FREE.new_batch(1, prof.t_s.size)
-    FREE.load(car, 0, prof, 0)
-    FREE.observe(car)
-    car.command[0] = 40
-    FREE.step(car)
+    car = _car_after(prof, 1, 40)
     _, each = ramp_energies(FREE, prof, car, np.array([12.0, 14.0, 15.5]))
     window = np.array([14.0, 12.0, 14.0, 15.5, 14.0, 12.0, 14.0])  # 2 x 12, 4 x 14, 1 x 15.5
     np.testing.assert_allclose(tremor_energy(FREE, prof, car, window),
