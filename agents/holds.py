@@ -110,8 +110,8 @@ class EpisodeMemory:
       deeper than its usual press (:func:`agents.arbiter.scenario_strokes`).
 
     Attributes:
-        lowest, highest: the smallest and largest μ observed this episode [-] (NaN before
-            the first observation).
+        highest: the largest μ observed this episode [-] (NaN before the first
+            observation).
         present: the μ of the last observation [-].
         peak_mm: the largest stroke observed this episode [mm] (0 before the first).
     """
@@ -120,17 +120,17 @@ class EpisodeMemory:
         """Nothing observed yet."""
         self._t_last = -np.inf
         self._seen = False
-        self.lowest = self.highest = self.present = np.nan
+        self.highest = self.present = np.nan
         self.peak_mm = 0.0
 
     def __call__(self, obs: np.ndarray) -> None:
         """Add one car's observation (N_OBS,)."""
         t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
         if t < self._t_last or not self._seen:  # a new episode
-            self.lowest = self.highest = mu
+            self.highest = mu
             self.peak_mm = 0.0
         self._t_last, self._seen = t, True
-        self.lowest, self.highest, self.present = min(self.lowest, mu), max(self.highest, mu), mu
+        self.highest, self.present = max(self.highest, mu), mu
         self.peak_mm = max(self.peak_mm, float(obs[K.OBS_PEDAL]))
 
     @property

@@ -23,17 +23,17 @@ the pedal has been held for :data:`agents.holds.HOLD_S`
 (:class:`~agents.holds.HoldDetector`), the hold's *tremor forecasts* alone judge
 (:func:`tremor_energy`: the pedal moving over the interval from its present stroke to each
 stroke observed in the hold, their mean energy), and they accept only levels that also
-store at least fixed beta's level in them: on a long hold they are right (the rate
+store at least fixed beta's level in their mean: on a long hold they are right (the rate
 forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
 beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
 rounds). On a pedal held still they are the held forecast; with tremor, the held pedal
 alone rated levels that lost a few tenths of a percent an interval once the foot moved
-(sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke rose over
-the interval before last and fell by more than :data:`REVERSAL_MM` over the last one, as a
-trembling foot does) the level is raised, where it is lower, to the lowest level within
-the tolerance on the pedal held at the stroke before the dip: a level too low for the
-pedal the driver comes back to has cost up to a quarter of an interval's energy, one too
-high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
+(sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke
+rose over the interval before last and fell by more than :data:`REVERSAL_MM` over the
+last one, as a trembling foot does) the level is raised, where it is lower, to the lowest
+level within the tolerance on the pedal held at the stroke before the dip: a level too low
+for the pedal the driver comes back to has cost up to a quarter of an interval's energy,
+one too high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
 that follows an upward tremor step counts as a reversal too; there the raised level costs
 the 2-4 %. On a road whose μ is below one observed earlier in the episode (an ice patch:
 :class:`~agents.holds.EpisodeMemory`), where every level brakes alike, the level is chosen
@@ -122,7 +122,6 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
-        levels, held = interval_energies(model, profile, car, hold_forecast)
         grip(car.obs[0])
         prefer = None
         if grip.earlier_grip is not None:  # on a patch of less grip: ready for it to end
@@ -131,9 +130,11 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
             prefer = _accepted(on_grip[None], tolerance)[0]
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
             # in a hold: the tremor forecasts alone, floored at fixed beta
-            energy = tremor_energy(model, profile, car, in_hold.window_mm)[None]
+            levels, tremor = tremor_energy(model, profile, car, in_hold.window_mm)
+            energy = tremor[None]
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
             return refine(levels, energy, wanted, tolerance, floor, prefer)
+        levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
         peak = reversal_peak(in_hold.window_mm)
@@ -171,17 +172,18 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
 
 
 def tremor_energy(model: VehicleModel, profile: Profile, car: Batch,
-                  window_mm: np.ndarray) -> np.ndarray:
-    """Each level's mean energy over the hold's tremor forecasts [J]. Shape: (L,).
+                  window_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Car 0's rate-feasible levels and their mean energy over the hold's tremor forecasts.
 
     One forecast per stroke observed in the hold's window (the present one included, so
     the held pedal is one of them): the pedal moving from its present stroke to that one
     over the interval (:func:`~dp_expert.baselines.ramp_to`), each stroke weighted by how
-    often it was observed. On a pedal held still every forecast is the held one.
+    often it was observed, i.e. the plain mean over the window's entries. On a pedal held
+    still every forecast is the held one. Shapes: (L,), (L,) [J].
     """
     strokes, count = np.unique(np.asarray(window_mm, np.float64), return_counts=True)
-    _, energy = ramp_energies(model, profile, car, strokes)
-    return np.asarray(count @ energy / count.sum())
+    levels, energy = ramp_energies(model, profile, car, strokes)
+    return levels, count @ energy / count.sum()
 
 
 def reversal_peak(strokes_mm: np.ndarray) -> float | None:

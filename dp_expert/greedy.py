@@ -76,11 +76,13 @@ def ramp_energies(model: VehicleModel, profile: Profile, car: Batch,
     """
     strokes = np.asarray(strokes_mm, np.float64).ravel()
     levels = _levels(model, car)
-    t_pts = np.array([float(car.obs[0, K.OBS_T]), _forecast_end(model, profile, car)])
-    x_pts = np.column_stack([np.full(strokes.size, float(car.obs[0, K.OBS_PEDAL])), strokes])
-    energy, _ = model.branch(profile, np.repeat(car.state, strokes.size * levels.size, axis=0),
+    t_end = _forecast_end(model, profile, car)
+    pedals = [ramp_to(float(s))(car.obs[0], t_end) for s in strokes]
+    x_pts = np.stack([x for _, x in pedals])  # one row per stroke; the times are all alike
+    rows = strokes.size * levels.size  # order: stroke, level
+    energy, _ = model.branch(profile, np.repeat(car.state[:1], rows, axis=0),
                              np.tile(levels, strokes.size),
-                             (t_pts, np.repeat(x_pts, levels.size, axis=0)))
+                             (pedals[0][0], np.repeat(x_pts, levels.size, axis=0)))
     return levels, energy.reshape(strokes.size, levels.size)
 
 
@@ -110,7 +112,7 @@ def interval_energies(model: VehicleModel, profile: Profile, car: Batch,
     pedal = None
     if forecast is not None:
         pedal = forecast(car.obs[0], _forecast_end(model, profile, car))
-    energy, _ = model.branch(profile, np.repeat(car.state, levels.size, axis=0), levels, pedal,
+    energy, _ = model.branch(profile, np.repeat(car.state[:1], levels.size, axis=0), levels, pedal,
                              mu)
     return levels, energy
 

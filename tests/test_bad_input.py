@@ -519,8 +519,9 @@ def test_check_level_array_names_the_first_sub_env_out_of_range() -> None:
     ok = np.array([0, 224, 7])
     assert check_level_array(ok, 225, "what") is ok
     assert check_level_array(np.zeros(0, np.int64), 225, "what").size == 0
-    for bad, message in ((np.array([3, 225, -1]), "what: sub-env 1: level 225 outside [0, 224]"),
-                         (np.array([5, 0, -2]), "what: sub-env 2: level -2 outside [0, 224]"),
-                         (np.array([2, 2], np.uint8), "what: sub-env 0: level 2 outside [0, 1]")):
+    for bad, n_levels, message in (
+            (np.array([3, 225, -1]), 225, "what: sub-env 1: level 225 outside [0, 224]"),
+            (np.array([5, 0, -2]), 225, "what: sub-env 2: level -2 outside [0, 224]"),
+            (np.array([2, 2], np.uint8), 2, "what: sub-env 0: level 2 outside [0, 1]")):
         with pytest.raises(ValueError, match=_re(message)):
-            check_level_array(bad, 225 if "224" in message else 2, "what")
+            check_level_array(bad, n_levels, "what")

@@ -61,17 +61,17 @@ HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, loa
 def test_grip_memory_by_hand() -> None:
     grip = EpisodeMemory()
     grip(_obs(0.0, 0.9))
-    assert grip.lowest == grip.highest == pytest.approx(0.9) and grip.earlier_grip is None
+    assert grip.highest == grip.present == pytest.approx(0.9) and grip.earlier_grip is None
     grip(_obs(0.5, 0.2))  # onto ice
-    assert grip.lowest == pytest.approx(0.2) and grip.earlier_grip == pytest.approx(0.9)
+    assert grip.present == pytest.approx(0.2) and grip.earlier_grip == pytest.approx(0.9)
     grip(_obs(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
     assert grip.earlier_grip == pytest.approx(0.9) and grip.present == pytest.approx(0.5)
     grip(_obs(1.5, 0.9))  # back: nothing to come back to
-    assert grip.earlier_grip is None and grip.lowest == pytest.approx(0.2)
-    grip(_obs(1.5, 0.9))  # the same time again: the same episode
-    assert grip.lowest == pytest.approx(0.2)
+    assert grip.earlier_grip is None
+    grip(_obs(1.5, 0.2))  # the same time again: the same episode, onto ice once more
+    assert grip.earlier_grip == pytest.approx(0.9)
     grip(_obs(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
-    assert grip.lowest == grip.highest == pytest.approx(0.3) and grip.earlier_grip is None
+    assert grip.highest == pytest.approx(0.3) and grip.earlier_grip is None
     grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
     assert grip.earlier_grip is None
 

@@ -74,7 +74,8 @@ def _planner_calls(profile: Profile, mu_seen: list[float] | None = None
 
 
 def test_the_planner_stands_aside_outside_steady_holds() -> None:
-    # a press that never stays in a 4 mm band, and a hold on a road whose mu has changed
+    # a press that never stays in a 4 mm band, and a hold on a road whose mu fell below an
+    # earlier one
     press = Profile("press", np.array([0.0, 12.0]), np.array([2.0, 62.0]), v0_mps=30.0)
     assert all(p == level for p, level in _planner_calls(press))
     t = np.array([0.0, 1.0, 2.0, 2.5, 20.0])
@@ -85,24 +86,29 @@ def test_the_planner_stands_aside_outside_steady_holds() -> None:
     assert any(p != level for p, level in _planner_calls(same))  # the premise: it acts
 
 
+ROAD_T = np.array([0.0, 1.0, 2.0, 2.5, 10.0, 10.5, 20.0])
+
+
 @pytest.mark.parametrize("mu_points", [
-    np.array([0.9, 0.9, 0.9, 0.3, 0.9, 0.9]),  # a patch of ice from 2.5 to 6 s
-    np.array([0.5, 0.5, 0.5, 0.5, 0.9, 0.9]),  # grip that rises at 6 s
+    np.array([0.9, 0.9, 0.9, 0.3, 0.3, 0.9, 0.9]),  # ice from 2.0-2.5 s to 10.0-10.5 s
+    np.array([0.5, 0.5, 0.5, 0.5, 0.5, 0.9, 0.9]),  # grip that rises over 10.0-10.5 s
 ], ids=["patch_ends", "grip_rises"])
 def test_the_planner_acts_again_once_the_grip_is_the_best_observed(
-        mu_points: np.ndarray) -> None:
-    # The same light hold: on a road of less grip than observed earlier the planner stands
-    # aside (the arbiter's scenarios of the grip coming back decide); where μ is the
-    # largest observed so far, after a patch or a rise, it plans again.
-    t = np.array([0.0, 1.0, 2.0, 2.5, 6.0, 20.0])
-    profile = Profile("road", t, np.array([0.0, 14.0, 14.0, 14.0, 14.0, 14.0]), v0_mps=25.0,
-                      mu_points=mu_points)  # mu between the points: linear
+        mu_points: np.ndarray, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A light hold: on a road of less grip than observed earlier the planner stands aside
+    # (the arbiter's scenarios of the grip coming back decide); where μ is the largest
+    # observed so far, after a patch or a rise, it plans again (μ linear between points).
+    profile = Profile("road", ROAD_T, np.array([0.0, *[14.0] * 6]), v0_mps=25.0,
+                      mu_points=mu_points)
     mu_seen: list[float] = []
     calls = _planner_calls(profile, mu_seen)
-    on_best = np.array(mu_seen) >= np.maximum.accumulate(mu_seen)  # mu the largest so far
-    assert not on_best.all() if mu_points[0] > mu_points[3] else on_best.all()  # premise
+    on_best = np.array(mu_seen) >= np.maximum.accumulate(mu_seen)  # μ the largest so far
     assert all(p == level for (p, level), best in zip(calls, on_best, strict=True) if not best)
-    assert any(p != level for p, level in calls[13:])  # from 6.5 s on it plans again
+    assert any(p != level for p, level in calls[21:])  # from 10.5 s on it plans again
+    if mu_points[3] < mu_points[0]:  # the premise: on the patch it would plan, if let
+        assert not on_best[13:21].any()
+        monkeypatch.setattr(holds.EpisodeMemory, "earlier_grip", property(lambda self: None))
+        assert any(p != level for p, level in _planner_calls(profile)[13:21])
 
 
 def test_the_planner_never_reads_the_future_pedal() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from safeguard_helpers import const_policy, plan_kj
@@ -187,9 +189,9 @@ def test_tremor_energy_weights_each_observed_stroke_by_its_count() -> None:
     car = _car_after(prof, 1, 40)
     _, each = ramp_energies(FREE, prof, car, np.array([12.0, 14.0, 15.5]))
     window = np.array([14.0, 12.0, 14.0, 15.5, 14.0, 12.0, 14.0])  # 2 x 12, 4 x 14, 1 x 15.5
-    np.testing.assert_allclose(tremor_energy(FREE, prof, car, window),
+    np.testing.assert_allclose(tremor_energy(FREE, prof, car, window)[1],
                                (2 * each[0] + 4 * each[1] + each[2]) / 7, rtol=1e-12)
-    np.testing.assert_allclose(tremor_energy(FREE, prof, car, np.full(7, 14.0)), each[1],
+    np.testing.assert_allclose(tremor_energy(FREE, prof, car, np.full(7, 14.0))[1], each[1],
                                rtol=1e-12)  # a pedal held still: the held forecast
 
 
@@ -216,7 +218,7 @@ def test_in_a_trembling_hold_the_refined_level_stores_at_least_fixed_betas_on_th
     for _ in range(n_stages(FREE, prof)):
         level = decide(car)
         if hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
-            energy = tremor_energy(FREE, prof, car, hold.window_mm)
+            energy = tremor_energy(FREE, prof, car, hold.window_mm)[1]
             assert energy[level] >= energy[fixed(car.obs[0])]  # all 225 levels feasible
             assert energy[level] >= (1 - TOLERANCE) * energy.max()
             checked += 1
@@ -229,11 +231,11 @@ def test_in_a_trembling_hold_the_refined_level_stores_at_least_fixed_betas_on_th
     import agents.refiner
 
     def held_only(model, profile, car, window_mm):  # the pedal held at the present stroke
-        return interval_energies(model, profile, car, hold_forecast)[1]
+        return interval_energies(model, profile, car, hold_forecast)
 
     monkeypatch.setattr(agents.refiner, "tremor_energy", held_only)
     held_plan = decider_plan(FREE, prof, refined_decider(FREE, prof, const_policy(47)))
-    assert plan_kj(FREE, prof, held_plan) < fb_kj - 0.3  # the premise
+    assert plan_kj(FREE, prof, held_plan) < fb_kj - 0.3  # the premise (0.60 kJ measured)
 
 
 def test_reversal_peak_by_hand() -> None:
@@ -307,6 +309,19 @@ def test_refiner_never_reads_the_future_pedal() -> None:
     np.testing.assert_array_equal(plan_c[:5], plan_d[:5])  # decided at t <= 2.0 s
     assert plan_c[4] > 30  # the premise: the reversal raised the policy's level there
     assert not np.array_equal(plan_c, plan_d)
+    # and in a trembling hold (the held-out descent_0, a hold from 4.5 s, judged on its
+    # tremor forecasts): the same foot up to 8 s, then held on or pressed to 40 mm by 8.5 s
+    keep = DESCENT_0.t_s < 8.0
+    x_8 = float(np.interp(8.0, DESCENT_0.t_s, DESCENT_0.pedal_mm))  # the same up to 8.0 s
+    t_s = np.r_[DESCENT_0.t_s[keep], 8.0, 8.5, 12.0]
+    x_mm = np.r_[DESCENT_0.pedal_mm[keep], x_8]
+    on, down = (dataclasses.replace(DESCENT_0, name=name, t_s=t_s, pedal_mm=np.r_[x_mm, end])
+                for name, end in (("on", [x_mm[-1]] * 2), ("down", [40.0, 40.0])))
+    plan_e = decider_plan(FREE, on, refined_decider(FREE, on, const_policy(47)))
+    plan_f = decider_plan(FREE, down, refined_decider(FREE, down, const_policy(47)))
+    np.testing.assert_array_equal(plan_e[:17], plan_f[:17])  # decided at t <= 8.0 s
+    assert np.any(plan_e[10:17] != 47)  # the premise: in the hold the refiner moves it
+    assert not np.array_equal(plan_e, plan_f)
 
 
 def test_bad_arguments_are_named() -> None:
