@@ -58,6 +58,11 @@ HORIZON_S = 20.0
 """How long the held profiles hold [s]: longer than most holds. With 10 and 40 s the
 held-out families read the same to 0.01 point (docs/generalisation.md, twelfth round). A
 held solve over it takes about 30 ms on the project's 2-core machine."""
+PUMP_MM = 5.0
+"""How far the pedal must rise out of an eased trough above rest, and how far below the
+episode's deepest stroke so far that trough must be, for the driver to be pumping the pedal
+[mm] (:attr:`EpisodeMemory.pumped`): above the default tremor (0.6 mm std, clipped at 3
+std)."""
 MIN_SPEED_MPS = 1.0
 """Below this speed [m/s] the planner stands aside: a held profile must start above the
 stop speed, and the car stops within about a second anyway."""
@@ -107,13 +112,20 @@ class EpisodeMemory:
     - after a release, the driver may press again as deep as before, or deeper (the
       held-out draws' worst ``noisy`` profiles did; docs/generalisation.md, fifteenth
       round): the arbiter's press scenario goes back to :attr:`peak_mm` where that is
-      deeper than its usual press (:func:`agents.arbiter.scenario_strokes`).
+      deeper than its usual press (:func:`agents.arbiter.scenario_strokes`);
+    - a driver who pumps the pedal, easing to a trough above rest and pressing out of it
+      again, comes back as deep on the next press: once :attr:`pumped`, the forecast
+      refiner raises the level on each fall of the stroke as it does after a reversal
+      (:func:`agents.refiner.pump_peak`; docs/generalisation.md, seventeenth round).
 
     Attributes:
         highest: the largest μ observed this episode [-] (NaN before the first
             observation).
         present: the μ of the last observation [-].
         peak_mm: the largest stroke observed this episode [mm] (0 before the first).
+        pumped: whether the stroke has risen by more than :data:`PUMP_MM` out of a trough
+            above rest that lay more than :data:`PUMP_MM` below the deepest stroke before
+            it, this episode (a trough: the last stroke of a fall, the next one higher).
     """
 
     def __init__(self) -> None:
@@ -122,16 +134,34 @@ class EpisodeMemory:
         self._seen = False
         self.highest = self.present = np.nan
         self.peak_mm = 0.0
+        self.pumped = False
+        self._stroke_mm = 0.0  # the last observation's
+        self._falling = False
+        self._trough_mm = np.inf  # the lowest trough that counts so far
 
     def __call__(self, obs: np.ndarray) -> None:
         """Add one car's observation (N_OBS,)."""
-        t, mu = float(obs[K.OBS_T]), float(obs[K.OBS_MU])
+        t, mu, x = float(obs[K.OBS_T]), float(obs[K.OBS_MU]), float(obs[K.OBS_PEDAL])
         if t < self._t_last or not self._seen:  # a new episode
             self.highest = mu
-            self.peak_mm = 0.0
+            self.peak_mm, self.pumped = 0.0, False
+            self._stroke_mm, self._falling, self._trough_mm = x, False, np.inf
         self._t_last, self._seen = t, True
         self.highest, self.present = max(self.highest, mu), mu
-        self.peak_mm = max(self.peak_mm, float(obs[K.OBS_PEDAL]))
+        self._track_troughs(x)
+        self.peak_mm = max(self.peak_mm, x)
+
+    def _track_troughs(self, x: float) -> None:
+        """Update :attr:`pumped` with the stroke ``x`` [mm] (before :attr:`peak_mm` is)."""
+        last = self._stroke_mm
+        if x < last:
+            self._falling = True
+        elif x > last and self._falling:  # the last stroke was a trough
+            self._falling = False
+            if last > 0.0 and self.peak_mm - last > PUMP_MM:
+                self._trough_mm = min(self._trough_mm, last)
+        self.pumped = self.pumped or x > self._trough_mm + PUMP_MM
+        self._stroke_mm = x
 
     @property
     def earlier_grip(self) -> float | None:

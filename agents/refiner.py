@@ -35,7 +35,11 @@ level within the tolerance on the pedal held at the stroke before the dip: a lev
 for the pedal the driver comes back to has cost up to a quarter of an interval's energy,
 one too high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
 that follows an upward tremor step counts as a reversal too; there the raised level costs
-the 2-4 %. On a road whose μ is below one observed earlier in the episode (an ice patch:
+the 2-4 %. Once the driver has pumped the pedal this episode (eased to a trough above rest
+and pressed out of it: :attr:`agents.holds.EpisodeMemory.pumped`), every fall of the stroke
+by more than :data:`REVERSAL_MM` is treated so, with the episode's deepest stroke for the
+one before the dip (:func:`pump_peak`): the next press comes back that deep
+(seventeenth round). On a road whose μ is below one observed earlier in the episode (an ice patch:
 :class:`~agents.holds.EpisodeMemory`), where every level brakes alike, the level is chosen
 among those also within the tolerance on the pedal held with that earlier grip, wherever
 any is: when the patch ends within the interval, a level fit for the ice cost up to a
@@ -44,8 +48,8 @@ fifth of the interval's energy (docs/generalisation.md, fourteenth round).
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
 ``1 - TOLERANCE`` of the best level's energy (after a reversal, where it is raised, on the
-pedal held at the stroke before the dip instead); in a hold, on the mean of the tremor
-forecasts, and at least fixed beta's level's there.
+pedal held at the stroke before the dip instead, or at the episode's deepest once pumped);
+in a hold, on the mean of the tremor forecasts, and at least fixed beta's level's there.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -118,15 +122,15 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
     fixed = FixedBeta(model)
     in_hold = HoldDetector(model.preset.sim.control_interval_s)
-    grip = EpisodeMemory()
+    seen = EpisodeMemory()
 
     def decide(car: Batch) -> int:
         wanted = policy_level(model, profile, policy, car)
-        grip(car.obs[0])
+        seen(car.obs[0])
         prefer = None
-        if grip.earlier_grip is not None:  # on a patch of less grip: ready for it to end
+        if seen.earlier_grip is not None:  # on a patch of less grip: ready for it to end
             _, on_grip = interval_energies(model, profile, car, hold_forecast,
-                                           grip.earlier_grip)
+                                           seen.earlier_grip)
             prefer = _accepted(on_grip[None], tolerance)[0]
         if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
             # in a hold: the tremor forecasts alone, floored at fixed beta
@@ -138,6 +142,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
         peak = reversal_peak(in_hold.window_mm)
+        if peak is None:
+            peak = pump_peak(in_hold.window_mm, seen)
         if peak is None:
             return level
         _, back = interval_energies(model, profile, car, held_at(peak))
@@ -199,6 +205,19 @@ def reversal_peak(strokes_mm: np.ndarray) -> float | None:
         return None
     before, peak, now = (float(x) for x in strokes_mm[-3:])
     return peak if before < peak and peak - now > REVERSAL_MM else None
+
+
+def pump_peak(strokes_mm: np.ndarray, seen: EpisodeMemory) -> float | None:
+    """The episode's deepest stroke, where the driver pumps and the stroke is falling [mm].
+
+    Where :attr:`~agents.holds.EpisodeMemory.pumped` and the last two of ``strokes_mm``
+    (oldest first, the present one last) fell by more than :data:`REVERSAL_MM`, the
+    stroke the refiner raises the level for, as after a reversal: a pumping driver eases
+    and comes back as deep (the ``pumping`` family: from 3-12 mm back to 20-40 mm within
+    an interval or two). None otherwise.
+    """
+    falls = -np.diff(np.asarray(strokes_mm, np.float64)[-3:])
+    return seen.peak_mm if seen.pumped and np.any(falls > REVERSAL_MM) else None
 
 
 def _at_rest(energy: np.ndarray) -> np.ndarray:

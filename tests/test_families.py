@@ -94,6 +94,48 @@ def test_easing_presses_hard_then_eases_to_five_to_fifteen_mm():
         assert 5.0 - 1e-9 <= x[-1] <= 15.0 + 1e-9
 
 
+def _turns(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The strokes at the local maxima and minima of a piecewise-linear pedal (plateaus
+    count once)."""
+    keep = np.r_[True, np.diff(x) != 0]
+    y = x[keep]
+    d = np.sign(np.diff(y))
+    turn = np.flatnonzero(d[1:] != d[:-1]) + 1
+    return y[turn[d[turn - 1] > 0]], y[turn[d[turn - 1] < 0]]
+
+
+def test_pumping_presses_three_to_eight_times_and_never_rests_between():
+    counts = []
+    for prof in draws("pumping"):
+        t, x = prof.t_s, prof.pedal_mm
+        first = np.argmax(x > 0)
+        assert 0.2 <= t[first] <= 1.0 + 0.1 + 1e-9  # the first sample after the onset
+        assert np.all(x[first:] > 0.0), prof.name  # eases, never back to rest
+        peaks, troughs = _turns(x)
+        # The 0.1 s samples cut a knot's corner by at most one sample of the steeper
+        # side's slope (<= 37 mm over >= 0.5 s).
+        assert np.all((peaks >= 20.0 - 7.5) & (peaks <= 40.0 + 1e-9)), prof.name
+        assert np.all((troughs >= 3.0 - 1e-9) & (troughs <= 12.0 + 7.5)), prof.name
+        counts.append(peaks.size + (x[-1] > x[-2]))  # a press cut by the profile's end
+    # 3-8 pumps of 1-2.5 s each: as many as fit in the 6-14 s profile after the rest.
+    assert min(counts) >= 2 and max(counts) <= 8
+    assert 3.0 <= np.mean(counts) <= 6.5
+
+
+def test_wander_starts_on_the_pedal_and_moves_by_minus_two_to_six_mm_a_step():
+    for prof in draws("wander"):
+        t, x = prof.t_s, prof.pedal_mm
+        assert 0.5 - 1e-9 <= x[0] <= 3.0 + 1e-9  # on the pedal at the first sample
+        assert np.all((x >= 0.5 - 1e-9) & (x <= 50.0 + 1e-9))
+        # A move takes 0.5-1 s, so over 0.1 s the stroke changes by at most 6 / 0.5 * 0.1
+        # mm up and 2 / 0.5 * 0.1 down.
+        rate = np.diff(x) / np.diff(t)
+        assert rate.max() <= 12.0 + 1e-6 and rate.min() >= -4.0 - 1e-6, prof.name
+    # The moves drift up: +2 mm per move on average, 8-20 moves within the profile.
+    rise = [p.pedal_mm[-1] - p.pedal_mm[0] for p in draws("wander")]
+    assert 15.0 <= np.mean(rise) <= 30.0
+
+
 @pytest.mark.parametrize(
     ("family", "field", "bounds"),
     [("descent", "grade_rad", DESCENT_GRADE_RAD), ("low_mu", "mu", LOW_MU),

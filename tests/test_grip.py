@@ -16,7 +16,7 @@ import pytest
 from safeguard_helpers import const_policy, plan_kj
 
 from agents.arbiter import arbitrated_plan
-from agents.holds import EpisodeMemory
+from agents.holds import PUMP_MM, EpisodeMemory
 from agents.refiner import TOLERANCE, refined_decider
 from dp_expert.baselines import (
     FixedBeta,
@@ -84,6 +84,29 @@ def test_the_deepest_stroke_by_hand() -> None:
                                    (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
         seen(_obs(t_s, 0.9, pedal_mm))
         assert seen.peak_mm == peak_mm
+
+
+@pytest.mark.parametrize(
+    ("strokes_mm", "pumped"),
+    [([0.0, 20.0, 10.0, 15.1], [False, False, False, True]),  # out of a trough at 10 mm
+     ([0.0, 20.0, 10.0, 15.0], [False] * 4),  # not more than PUMP_MM out of it
+     ([0.0, 20.0, 0.0, 30.0], [False] * 4),  # a trough at rest is a new press
+     ([0.0, 20.0, 15.5, 40.0], [False] * 4),  # a trough under PUMP_MM below the peak
+     ([0.0, 20.0, 12.0, 12.0, 17.5, 3.0], [False, False, False, False, True, True]),  # flat
+     ([0.0, 20.0, 25.0, 12.0, 18.0], [False, False, False, False, True]),  # below a later peak
+     ([0.0, 10.0, 4.0, 8.9], [False] * 4)])  # 6 mm below the peak, 4.9 mm out of it
+def test_a_pumping_driver_by_hand(strokes_mm: list[float], pumped: list[bool]) -> None:
+    # PUMP_MM = 5: pumped once the stroke rises more than 5 mm out of a trough above rest
+    # that lay more than 5 mm below the deepest stroke before it; it stays so
+    assert PUMP_MM == 5.0
+    seen = EpisodeMemory()
+    got = []
+    for k, x in enumerate(strokes_mm):
+        seen(_obs(0.5 * k, 0.9, x))
+        got.append(seen.pumped)
+    assert got == pumped
+    seen(_obs(0.0, 0.9, 0.0))  # an earlier time: a new episode
+    assert not seen.pumped
 
 
 def test_a_forecast_on_another_mu_is_a_profile_of_that_mu_bit_for_bit() -> None:

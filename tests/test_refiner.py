@@ -12,6 +12,7 @@ from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import (
     REVERSAL_MM,
     TOLERANCE,
+    pump_peak,
     refine,
     refined_decider,
     reversal_peak,
@@ -282,12 +283,64 @@ def test_after_a_reversal_the_level_is_at_least_the_peaks_lowest_accepted() -> N
     assert any(abs(t - 2.0) < 1e-9 for t in seen)
 
 
-def _forecasts(car) -> tuple[np.ndarray, np.ndarray]:
+def _forecasts(car, profile: Profile = TREMBLE) -> tuple[np.ndarray, np.ndarray]:
     from dp_expert.baselines import hold_forecast, rate_forecast
 
-    levels, held = interval_energies(FREE, TREMBLE, car, hold_forecast)
-    _, rate = interval_energies(FREE, TREMBLE, car, rate_forecast)
+    levels, held = interval_energies(FREE, profile, car, hold_forecast)
+    _, rate = interval_energies(FREE, profile, car, rate_forecast)
     return levels, np.stack([held, rate])
+
+
+def test_pump_peak_by_hand() -> None:
+    from agents.holds import EpisodeMemory
+
+    seen = EpisodeMemory()
+    for k, x in enumerate([0.0, 30.0, 10.0, 20.0]):  # pumped: out of a trough at 10 mm
+        obs = np.zeros(K.N_OBS, np.float32)
+        obs[K.OBS_T], obs[K.OBS_MU], obs[K.OBS_PEDAL] = 0.5 * k, 0.9, x
+        seen(obs)
+    dip = REVERSAL_MM + 0.5
+    assert seen.pumped and seen.peak_mm == 30.0
+    assert pump_peak(np.array([20.0, 20.0 - dip]), seen) == 30.0  # falling
+    assert pump_peak(np.array([20.0, 20.0 - dip, 25.0]), seen) == 30.0  # out of the fall
+    assert pump_peak(np.array([20.0, 20.0 - dip, 25.0, 30.0]), seen) is None  # two on
+    assert pump_peak(np.array([20.0, 20.0 - REVERSAL_MM]), seen) is None  # 2 mm: tremor
+    assert pump_peak(np.array([20.0]), seen) is None
+    assert pump_peak(np.array([20.0, 20.0 - dip]), EpisodeMemory()) is None  # not pumped
+
+
+# A driver pumping the pedal between 30 and 10 mm every 2 s (observed every 0.5 s: 0, 0, 15,
+# 30, 20, 10, 20, 30, 20, 10, 20, ...).
+PUMPING_T = np.array([0.0, 0.5, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5])
+PUMPING = Profile("pumping", PUMPING_T, np.array([0.0, 0.0, 30.0, 10.0, 30.0, 10.0, 30.0, 10.0]),
+                  v0_mps=25.0)
+
+
+def test_a_pumping_driver_gets_the_level_for_the_deepest_stroke_on_each_fall() -> None:
+    # A policy far below the pedal (level 30). At 4.5 s (the second fall's second interval,
+    # no reversal) and 5.0 s (out of it) the driver has pumped (out of the trough at 2.5
+    # s), so the level is at least the lowest within the tolerance on the pedal held at the
+    # deepest stroke, 30 mm; at 2.5 s, the same shape before any trough, the plain rule.
+    decide = refined_decider(FREE, PUMPING, const_policy(30))
+    car = FREE.new_batch(1, PUMPING.t_s.size)
+    FREE.load(car, 0, PUMPING, 0)
+    FREE.observe(car)
+    checked = []
+    for _ in range(12):
+        t = float(car.obs[0, K.OBS_T])
+        level = decide(car)
+        plain = refine(*_forecasts(car, PUMPING), 30)
+        if any(abs(t - s) < 1e-9 for s in (4.5, 5.0)):
+            levels, energy = interval_energies(FREE, PUMPING, car, held_at(30.0))
+            lowest = levels[energy >= (1 - TOLERANCE) * energy.max()].min()
+            assert level >= lowest > plain  # the premise: the forecasts alone keep it lower
+            checked.append(t)
+        elif abs(t - 2.5) < 1e-9:
+            assert level == plain
+            checked.append(t)
+        car.command[0] = level
+        FREE.step(car)
+    assert len(checked) == 3
 
 
 def test_refiner_never_reads_the_future_pedal() -> None:

@@ -3,7 +3,8 @@
 The four default families (:data:`FAMILIES`) are what the learned agents train on. The
 shift families (:data:`SHIFT_FAMILIES`) are what new users tried on them (docs/
 generalisation.md): staircases, repeated taps, late presses, easing presses, long
-descents on grade, low friction, noisy human traces, heavy payloads and a patch of ice. Each is a
+descents on grade, low friction, noisy human traces, heavy payloads, a patch of ice, a
+pumping foot and a foot wandering on the pedal from the start. Each is a
 documented distribution; a profile of one is drawn by the same
 :func:`~regen_env.profiles.generator.random_profile`, so the default families' draws do
 not change when the others exist.
@@ -262,6 +263,37 @@ def _ramp(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.nd
                           t, x)
 
 
+@njit()
+def _pumping(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
+        x: np.ndarray) -> int:
+    """3-8 pumps: press in 0.5-1.25 s to 20-40 mm, ease in 0.5-1.25 s to 3-12 mm; then held."""
+    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
+    n = 2
+    for _ in range(rng.integers(3, 9)):
+        t[n], x[n] = t[n - 1] + rng.uniform(0.5, 1.25), rng.uniform(20.0, 40.0)
+        t[n + 1], x[n + 1] = t[n] + rng.uniform(0.5, 1.25), rng.uniform(3.0, 12.0)
+        n += 2
+    t[n], x[n] = max(duration_s, t[n - 1]) + 1.0, x[n - 1]
+    return n + 1
+
+
+@njit()
+def _wander(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
+        x: np.ndarray) -> int:
+    """Foot on the pedal from the start: 0.5-3 mm, then 8-20 moves, one every 0.5-1 s.
+
+    Each move is -2 to +6 mm (the stroke kept within 0.5-50 mm); the last stroke is held.
+    """
+    t[0], x[0] = 0.0, rng.uniform(0.5, 3.0)
+    n = 1
+    for _ in range(rng.integers(8, 21)):
+        t[n] = t[n - 1] + rng.uniform(0.5, 1.0)
+        x[n] = min(max(x[n - 1] + rng.uniform(-2.0, 6.0), 0.5), 50.0)
+        n += 1
+    t[n], x[n] = max(duration_s, t[n - 1]) + 1.0, x[n - 1]
+    return n + 1
+
+
 DEFAULT_FAMILY_SPECS: dict[str, FamilySpec] = {
     "ramp_hold": FamilySpec(_ramp_hold),
     "press_release": FamilySpec(_press_release),
@@ -280,6 +312,8 @@ SHIFT_FAMILIES: dict[str, FamilySpec] = {
     "noisy": FamilySpec(_hold_train, noise_mm=NOISY_NOISE_MM),
     "payload": FamilySpec(_ramp, redraw={"load_kg": PAYLOAD_KG}),
     "ice_patch": FamilySpec(_ramp, mu_patch=ICE_PATCH),
+    "pumping": FamilySpec(_pumping),
+    "wander": FamilySpec(_wander),
 }
 """The shift families by name, in documentation order (docs/generalisation.md)."""
 FAMILY_SPECS = DEFAULT_FAMILY_SPECS | SHIFT_FAMILIES
@@ -312,6 +346,10 @@ def clean_stroke(code: int, rng: np.random.Generator, duration_s: float, noise_m
         return _light_hold(rng, duration_s, noise_mm, t, x)
     if code in (9, 11, 12):
         return _ramp(rng, duration_s, noise_mm, t, x)
+    if code == 13:
+        return _pumping(rng, duration_s, noise_mm, t, x)
+    if code == 14:
+        return _wander(rng, duration_s, noise_mm, t, x)
     return _hold_train(rng, duration_s, noise_mm, t, x)
 
 
