@@ -261,26 +261,36 @@ def test_after_a_reversal_the_level_is_at_least_the_peaks_lowest_accepted() -> N
     # A policy far below the pedal (level 30): at the observation after the dip (2.0 s) the
     # refined level is at least the lowest level within the tolerance on the pedal held
     # at the stroke before the dip; elsewhere the rule leaves the level alone.
-    decide = refined_decider(FREE, TREMBLE, const_policy(30))
-    car = FREE.new_batch(1, TREMBLE.t_s.size)
-    FREE.load(car, 0, TREMBLE, 0)
-    FREE.observe(car)
     seen = []
-    for _ in range(8):
-        t = float(car.obs[0, K.OBS_T])
-        level = decide(car)
+    for t, car, level in _refined_steps(TREMBLE, 30, 8):
         if abs(t - 2.0) < 1e-9:
-            levels, energy = interval_energies(FREE, TREMBLE, car, held_at(26.0))
-            lowest = levels[energy >= (1 - TOLERANCE) * energy.max()].min()
+            lowest = _lowest_accepted(car, TREMBLE, 26.0)
             assert level >= lowest > 30  # the premise: the policy's level is below it
             plain = refine(*_forecasts(car), 30)
             assert plain < lowest  # the premise: the forecasts alone keep it lower
         elif t < 2.0:
             assert level == refine(*_forecasts(car), 30)  # no reversal yet: the plain rule
         seen.append(t)
+    assert any(abs(t - 2.0) < 1e-9 for t in seen)
+
+
+def _refined_steps(profile: Profile, policy_level: int, n: int):  # noqa: ANN202
+    """Drive ``profile`` behind the refiner of a constant policy: (t, car, level) a step."""
+    decide = refined_decider(FREE, profile, const_policy(policy_level))
+    car = FREE.new_batch(1, profile.t_s.size)
+    FREE.load(car, 0, profile, 0)
+    FREE.observe(car)
+    for _ in range(n):
+        t, level = float(car.obs[0, K.OBS_T]), decide(car)
+        yield t, car, level
         car.command[0] = level
         FREE.step(car)
-    assert any(abs(t - 2.0) < 1e-9 for t in seen)
+
+
+def _lowest_accepted(car: Batch, profile: Profile, stroke_mm: float) -> int:
+    """The lowest level within the tolerance on the pedal held at ``stroke_mm``."""
+    levels, energy = interval_energies(FREE, profile, car, held_at(stroke_mm))
+    return int(levels[energy >= (1 - TOLERANCE) * energy.max()].min())
 
 
 def _forecasts(car, profile: Profile = TREMBLE) -> tuple[np.ndarray, np.ndarray]:
@@ -321,25 +331,16 @@ def test_a_pumping_driver_gets_the_level_for_the_deepest_stroke_on_each_fall() -
     # no reversal) and 5.0 s (out of it) the driver has pumped (out of the trough at 2.5
     # s), so the level is at least the lowest within the tolerance on the pedal held at the
     # deepest stroke, 30 mm; at 2.5 s, the same shape before any trough, the plain rule.
-    decide = refined_decider(FREE, PUMPING, const_policy(30))
-    car = FREE.new_batch(1, PUMPING.t_s.size)
-    FREE.load(car, 0, PUMPING, 0)
-    FREE.observe(car)
     checked = []
-    for _ in range(12):
-        t = float(car.obs[0, K.OBS_T])
-        level = decide(car)
+    for t, car, level in _refined_steps(PUMPING, 30, 12):
         plain = refine(*_forecasts(car, PUMPING), 30)
         if any(abs(t - s) < 1e-9 for s in (4.5, 5.0)):
-            levels, energy = interval_energies(FREE, PUMPING, car, held_at(30.0))
-            lowest = levels[energy >= (1 - TOLERANCE) * energy.max()].min()
-            assert level >= lowest > plain  # the premise: the forecasts alone keep it lower
+            # the premise: the forecasts alone keep it lower
+            assert level >= _lowest_accepted(car, PUMPING, 30.0) > plain
             checked.append(t)
         elif abs(t - 2.5) < 1e-9:
             assert level == plain
             checked.append(t)
-        car.command[0] = level
-        FREE.step(car)
     assert len(checked) == 3
 
 
