@@ -62,7 +62,7 @@ PUMP_MM = 5.0
 """How far the pedal must rise out of an eased trough above rest, and how far below the
 episode's deepest stroke so far that trough must be, for the driver to be pumping the pedal
 [mm] (:attr:`EpisodeMemory.pumped`): above the default tremor (0.6 mm std, clipped at 3
-std)."""
+std); the ``noisy`` family's (3 mm std) can reach it."""
 MIN_SPEED_MPS = 1.0
 """Below this speed [m/s] the planner stands aside: a held profile must start above the
 stop speed, and the car stops within about a second anyway."""
@@ -101,10 +101,10 @@ class HoldDetector:
 
 
 class EpisodeMemory:
-    """What one car has observed so far this episode: the road's μ and the deepest stroke.
+    """What one car has observed so far this episode: μ, the deepest stroke, a pumping foot.
 
     One observation per interval (``OBS_MU``, ``OBS_PEDAL``); an earlier time than the last
-    starts a new episode. Two things the driver and the road come back to, which the
+    starts a new episode. Three things the driver and the road come back to, which the
     safeguards forecast from observations only, as they do the held pedal:
 
     - when an ice patch ends, the grip comes back: where the present μ is below one observed
@@ -115,8 +115,9 @@ class EpisodeMemory:
       deeper than its usual press (:func:`agents.arbiter.scenario_strokes`);
     - a driver who pumps the pedal, easing to a trough above rest and pressing out of it
       again, comes back as deep on the next press: once :attr:`pumped`, the forecast
-      refiner raises the level on each fall of the stroke as it does after a reversal
-      (:func:`agents.refiner.pump_peak`; docs/generalisation.md, seventeenth round).
+      refiner raises the level on each fall of the stroke, and in the interval after it,
+      as it does after a reversal (:func:`agents.refiner.pump_peak`;
+      docs/generalisation.md, seventeenth round).
 
     Attributes:
         highest: the largest μ observed this episode [-] (NaN before the first
@@ -125,7 +126,8 @@ class EpisodeMemory:
         peak_mm: the largest stroke observed this episode [mm] (0 before the first).
         pumped: whether the stroke has risen by more than :data:`PUMP_MM` out of a trough
             above rest that lay more than :data:`PUMP_MM` below the deepest stroke before
-            it, this episode (a trough: the last stroke of a fall, the next one higher).
+            it, with no rest in between, this episode (a trough: the last stroke of a
+            fall, the next one higher). Once set it stays set for the episode.
     """
 
     def __init__(self) -> None:
@@ -154,6 +156,8 @@ class EpisodeMemory:
     def _track_troughs(self, x: float) -> None:
         """Update :attr:`pumped` with the stroke ``x`` [mm] (before :attr:`peak_mm` is)."""
         last = self._stroke_mm
+        if x <= 0.0:  # back at rest: the next press is a new one, not out of a trough
+            self._trough_mm = np.inf
         if x < last:
             self._falling = True
         elif x > last and self._falling:  # the last stroke was a trough

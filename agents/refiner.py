@@ -37,13 +37,14 @@ one too high 2-4 % (docs/generalisation.md, thirteenth round). The first interva
 that follows an upward tremor step counts as a reversal too; there the raised level costs
 the 2-4 %. Once the driver has pumped the pedal this episode (eased to a trough above rest
 and pressed out of it: :attr:`agents.holds.EpisodeMemory.pumped`), every fall of the stroke
-by more than :data:`REVERSAL_MM` is treated so, with the episode's deepest stroke for the
-one before the dip (:func:`pump_peak`): the next press comes back that deep
-(seventeenth round). On a road whose μ is below one observed earlier in the episode (an ice patch:
-:class:`~agents.holds.EpisodeMemory`), where every level brakes alike, the level is chosen
-among those also within the tolerance on the pedal held with that earlier grip, wherever
-any is: when the patch ends within the interval, a level fit for the ice cost up to a
-fifth of the interval's energy (docs/generalisation.md, fourteenth round).
+by more than :data:`REVERSAL_MM`, and the interval after it, is treated so, with the
+episode's deepest stroke for the one before the dip (:func:`pump_peak`): the next press
+comes back that deep (seventeenth round). On a road whose μ is below one observed earlier
+in the episode (an ice patch: :class:`~agents.holds.EpisodeMemory`), where every level
+brakes alike, the level is chosen among those also within the tolerance on the pedal held
+with that earlier grip, wherever any is: when the patch ends within the interval, a level
+fit for the ice cost up to a fifth of the interval's energy (docs/generalisation.md,
+fourteenth round).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested), and on at least one forecast pedal the applied level stores at least
@@ -141,9 +142,9 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
-        peak = reversal_peak(in_hold.window_mm)
+        peak = pump_peak(in_hold.window_mm, seen)
         if peak is None:
-            peak = pump_peak(in_hold.window_mm, seen)
+            peak = reversal_peak(in_hold.window_mm)
         if peak is None:
             return level
         _, back = interval_energies(model, profile, car, held_at(peak))
@@ -208,13 +209,14 @@ def reversal_peak(strokes_mm: np.ndarray) -> float | None:
 
 
 def pump_peak(strokes_mm: np.ndarray, seen: EpisodeMemory) -> float | None:
-    """The episode's deepest stroke, where the driver pumps and the stroke is falling [mm].
+    """The episode's deepest stroke, where the driver pumps and the stroke has just fallen [mm].
 
-    Where :attr:`~agents.holds.EpisodeMemory.pumped` and the last two of ``strokes_mm``
-    (oldest first, the present one last) fell by more than :data:`REVERSAL_MM`, the
-    stroke the refiner raises the level for, as after a reversal: a pumping driver eases
-    and comes back as deep (the ``pumping`` family: from 3-12 mm back to 20-40 mm within
-    an interval or two). None otherwise.
+    Where :attr:`~agents.holds.EpisodeMemory.pumped` and the stroke fell by more than
+    :data:`REVERSAL_MM` over the last interval or the one before it (the last three of
+    ``strokes_mm``, oldest first, the present one last), the stroke the refiner raises the
+    level for, as after a reversal (and in place of the reversal's own): a pumping driver
+    eases and comes back as deep (the ``pumping`` family: from 3-12 mm back to 20-40 mm
+    within an interval or two). None otherwise.
     """
     falls = -np.diff(np.asarray(strokes_mm, np.float64)[-3:])
     return seen.peak_mm if seen.pumped and np.any(falls > REVERSAL_MM) else None

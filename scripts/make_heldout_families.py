@@ -5,8 +5,10 @@ The file is regen_env.profiles.HELDOUT_FAMILIES_FILE, package data.
 The set draws only the shift families (regen_env.profiles.families). Since 2026-12-15
 ``regen train`` learns from train.pipeline.TRAINING_FAMILIES, which include four of them
 (staircase, taps, easing, late_press: held-out profiles, not held-out families); descent,
-low_mu, noisy and payload share no pedal shape, road or load distribution with training
-(docs/generalisation.md reports them apart). Regenerate with
+low_mu, noisy, payload, ice_patch, pumping and wander share no pedal shape, road or load
+distribution with training (docs/generalisation.md reports them apart). A family added to
+SHIFT_FAMILIES appends its profiles: the seed's children are taken in order, so the
+profiles before them do not change. Regenerate with
 ``python scripts/make_heldout_families.py`` (the file is kept in the repo so results stay
 comparable if the generator changes).
 """

@@ -104,7 +104,7 @@ def _turns(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return y[turn[d[turn - 1] > 0]], y[turn[d[turn - 1] < 0]]
 
 
-def test_pumping_presses_three_to_eight_times_and_never_rests_between():
+def test_pumping_presses_up_to_eight_times_and_never_rests_between():
     counts = []
     for prof in draws("pumping"):
         t, x = prof.t_s, prof.pedal_mm
@@ -123,17 +123,23 @@ def test_pumping_presses_three_to_eight_times_and_never_rests_between():
 
 
 def test_wander_starts_on_the_pedal_and_moves_by_minus_two_to_six_mm_a_step():
-    for prof in draws("wander"):
-        t, x = prof.t_s, prof.pedal_mm
-        assert 0.5 - 1e-9 <= x[0] <= 3.0 + 1e-9  # on the pedal at the first sample
-        assert np.all((x >= 0.5 - 1e-9) & (x <= 50.0 + 1e-9))
-        # A move takes 0.5-1 s, so over 0.1 s the stroke changes by at most 6 / 0.5 * 0.1
-        # mm up and 2 / 0.5 * 0.1 down.
-        rate = np.diff(x) / np.diff(t)
-        assert rate.max() <= 12.0 + 1e-6 and rate.min() >= -4.0 - 1e-6, prof.name
-    # The moves drift up: +2 mm per move on average, 8-20 moves within the profile.
-    rise = [p.pedal_mm[-1] - p.pedal_mm[0] for p in draws("wander")]
-    assert 15.0 <= np.mean(rise) <= 30.0
+    from regen_env.profiles.families import FAMILY_SPECS
+
+    moves, counts = [], []
+    for seed in SEEDS:
+        t, x = breakpoints(FAMILY_SPECS["wander"].shape, np.random.default_rng(seed), 9.0, 0.0)
+        assert t[0] == 0.0 and 0.5 <= x[0] <= 3.0  # on the pedal from the start
+        gaps, step = np.diff(t[:-1]), np.diff(x[:-1])
+        assert np.all((gaps >= 0.5) & (gaps <= 1.0))
+        inside = (x[1:-1] > 0.5) & (x[1:-1] < 50.0)  # the moves not cut by the bounds
+        assert np.all((step[inside] >= -2.0) & (step[inside] <= 6.0))
+        assert np.all((x >= 0.5) & (x <= 50.0)) and x[-1] == x[-2]  # the last one held
+        moves.extend(step[inside])
+        counts.append(step.size)
+    assert min(counts) >= 8 and max(counts) <= 20
+    assert abs(np.mean(moves) - 2.0) < 0.3 and np.min(moves) < -1.8 and np.max(moves) > 5.8
+    for prof in draws("wander"):  # the sampled stroke, noise off
+        assert 0.5 - 1e-9 <= prof.pedal_mm[0] <= 3.0 + 1e-9
 
 
 @pytest.mark.parametrize(

@@ -94,7 +94,8 @@ def test_the_deepest_stroke_by_hand() -> None:
      ([0.0, 20.0, 15.5, 40.0], [False] * 4),  # a trough under PUMP_MM below the peak
      ([0.0, 20.0, 12.0, 12.0, 17.5, 3.0], [False, False, False, False, True, True]),  # flat
      ([0.0, 20.0, 25.0, 12.0, 18.0], [False, False, False, False, True]),  # below a later peak
-     ([0.0, 10.0, 4.0, 8.9], [False] * 4)])  # 6 mm below the peak, 4.9 mm out of it
+     ([0.0, 10.0, 4.0, 8.9], [False] * 4),  # 6 mm below the peak, 4.9 mm out of it
+     ([0.0, 20.0, 10.0, 10.5, 0.0, 15.1], [False] * 6)])  # at rest between: a new press
 def test_a_pumping_driver_by_hand(strokes_mm: list[float], pumped: list[bool]) -> None:
     # PUMP_MM = 5: pumped once the stroke rises more than 5 mm out of a trough above rest
     # that lay more than 5 mm below the deepest stroke before it; it stays so

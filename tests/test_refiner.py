@@ -319,29 +319,31 @@ def test_pump_peak_by_hand() -> None:
     assert pump_peak(np.array([20.0, 20.0 - dip]), EpisodeMemory()) is None  # not pumped
 
 
-# A driver pumping the pedal between 30 and 10 mm every 2 s (observed every 0.5 s: 0, 0, 15,
-# 30, 20, 10, 20, 30, 20, 10, 20, ...).
-PUMPING_T = np.array([0.0, 0.5, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5])
-PUMPING = Profile("pumping", PUMPING_T, np.array([0.0, 0.0, 30.0, 10.0, 30.0, 10.0, 30.0, 10.0]),
-                  v0_mps=25.0)
+# A driver pumping the pedal: to 35 mm, then between 25 and 10 mm every 2 s (observed every
+# 0.5 s: 0, 0, 17.5, 35, 22.5, 10, 17.5, 25, 17.5, 10, 17.5, 25, 17.5, 10).
+PUMPING_T = np.array([0.0, 0.5, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 8.0])
+PUMPING = Profile("pumping", PUMPING_T,
+                  np.array([0.0, 0.0, 35.0, 10.0, 25.0, 10.0, 25.0, 10.0, 10.0]), v0_mps=25.0)
 
 
 def test_a_pumping_driver_gets_the_level_for_the_deepest_stroke_on_each_fall() -> None:
-    # A policy far below the pedal (level 30). At 4.5 s (the second fall's second interval,
-    # no reversal) and 5.0 s (out of it) the driver has pumped (out of the trough at 2.5
-    # s), so the level is at least the lowest within the tolerance on the pedal held at the
-    # deepest stroke, 30 mm; at 2.5 s, the same shape before any trough, the plain rule.
+    # A policy far below the pedal (level 30). Pumped since 3.0 s (out of the trough at
+    # 2.5 s), on each fall (4.0, 4.5, 6.0, 6.5 s: the first a reversal) and the interval
+    # after one (3.0, 5.0 s) the level is at least the lowest within the tolerance on the
+    # pedal held at the deepest stroke, 35 mm, not the last peak's 25; at 2.5 s, a fall
+    # before any trough, the plain rule.
     checked = []
-    for t, car, level in _refined_steps(PUMPING, 30, 12):
+    for t, car, level in _refined_steps(PUMPING, 30, 14):
         plain = refine(*_forecasts(car, PUMPING), 30)
-        if any(abs(t - s) < 1e-9 for s in (4.5, 5.0)):
-            # the premise: the forecasts alone keep it lower
-            assert level >= _lowest_accepted(car, PUMPING, 30.0) > plain
+        if any(abs(t - s) < 1e-9 for s in (3.0, 4.0, 4.5, 5.0, 6.0, 6.5)):
+            deepest = _lowest_accepted(car, PUMPING, 35.0)
+            # the premises: the forecasts alone, or the last peak, keep it lower
+            assert level >= deepest > max(plain, _lowest_accepted(car, PUMPING, 25.0))
             checked.append(t)
         elif abs(t - 2.5) < 1e-9:
             assert level == plain
             checked.append(t)
-    assert len(checked) == 3
+    assert len(checked) == 7
 
 
 def test_refiner_never_reads_the_future_pedal() -> None:

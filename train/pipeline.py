@@ -48,10 +48,10 @@ from train.resume import check_resumed, check_same_config
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
-four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload``, ``ice_patch`` and the
-drive cycles stay out, so they are held out (docs/generalisation.md: without a rate limit
-this mixture lifted BC on the first four from 99.52 to 99.63 % of the DP, worst 98.09 to
-98.82 %)."""
+four shift families. ``descent``, ``low_mu``, ``noisy``, ``payload``, ``ice_patch``,
+``pumping``, ``wander`` and the drive cycles stay out, so they are held out
+(docs/generalisation.md: without a rate limit this mixture lifted BC on the first four
+from 99.52 to 99.63 % of the DP, worst 98.09 to 98.82 %)."""
 
 
 def _check_candidates(seeds: tuple[int, ...], temperatures: tuple[float | None, ...]
