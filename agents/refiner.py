@@ -133,18 +133,20 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
             _, on_grip = interval_energies(model, profile, car, hold_forecast,
                                            seen.earlier_grip)
             prefer = _accepted(on_grip[None], tolerance)[0]
-        if in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL])):
+        held_now = in_hold(float(car.obs[0, K.OBS_T]), float(car.obs[0, K.OBS_PEDAL]))
+        window = in_hold.window_mm
+        if held_now:
             # in a hold: the tremor forecasts alone, floored at fixed beta
-            levels, tremor = tremor_energy(model, profile, car, in_hold.window_mm)
+            levels, tremor = tremor_energy(model, profile, car, window)
             energy = tremor[None]
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
             return refine(levels, energy, wanted, tolerance, floor, prefer)
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
-        peak = pump_peak(in_hold.window_mm, seen)
+        peak = pump_peak(window, seen)
         if peak is None:
-            peak = reversal_peak(in_hold.window_mm)
+            peak = reversal_peak(window)
         if peak is None:
             return level
         _, back = interval_energies(model, profile, car, held_at(peak))

@@ -1,5 +1,5 @@
-"""Shared pieces of the safeguard tests (arbiter, refiner, grip rule): a constant policy and
-the battery energy of a plan."""
+"""Shared pieces of the safeguard tests (arbiter, refiner, grip rule): a constant policy, the
+battery energy of a plan, and a bare observation."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from collections.abc import Callable
 import numpy as np
 
 from dp_expert.baselines import replay
+from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile
 
@@ -22,3 +23,10 @@ def const_policy(level: int) -> Callable[[np.ndarray], np.ndarray]:
 def plan_kj(model: VehicleModel, profile: Profile, plan: np.ndarray) -> float:
     """Battery energy of ``plan`` replayed on ``profile`` [kJ]."""
     return float(replay(model, profile, plan)[1].sum()) / 1e3
+
+
+def observation(t_s: float, mu: float, pedal_mm: float = 0.0) -> np.ndarray:
+    """One car's observation (N_OBS,) with only its time, μ and stroke set (the rest 0)."""
+    obs = np.zeros(K.N_OBS, np.float32)
+    obs[K.OBS_T], obs[K.OBS_MU], obs[K.OBS_PEDAL] = t_s, mu, pedal_mm
+    return obs

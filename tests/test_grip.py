@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, plan_kj
+from safeguard_helpers import const_policy, observation, plan_kj
 
 from agents.arbiter import arbitrated_plan
 from agents.holds import PUMP_MM, EpisodeMemory
@@ -41,12 +41,6 @@ def _patch(t0: float, t1: float) -> np.ndarray:
     return np.where((T >= t0) & (T < t1), ICE, DRY)
 
 
-def _obs(t: float, mu: float, pedal_mm: float = 0.0) -> np.ndarray:
-    obs = np.zeros(K.N_OBS, np.float32)
-    obs[K.OBS_T], obs[K.OBS_MU], obs[K.OBS_PEDAL] = t, mu, pedal_mm
-    return obs
-
-
 # A press to 44 mm over 4 s, the last 2.4 s of it on ice; the grip returns at 4.7 s, in the
 # middle of the interval decided at 4.5 s (as in the seed-8888 draw's random_8888_28).
 PRESS = np.clip((T - 0.8) * 11.5, 0.0, 44.0)
@@ -60,19 +54,19 @@ HOLD_ON_ICE = Profile("hold_on_ice", T, HOLD, v0_mps=33.0, grade_rad=-0.045, loa
 
 def test_grip_memory_by_hand() -> None:
     grip = EpisodeMemory()
-    grip(_obs(0.0, 0.9))
+    grip(observation(0.0, 0.9))
     assert grip.highest == grip.present == pytest.approx(0.9) and grip.earlier_grip is None
-    grip(_obs(0.5, 0.2))  # onto ice
+    grip(observation(0.5, 0.2))  # onto ice
     assert grip.present == pytest.approx(0.2) and grip.earlier_grip == pytest.approx(0.9)
-    grip(_obs(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
+    grip(observation(1.0, 0.5))  # partly back: the best grip seen is still the forecast's
     assert grip.earlier_grip == pytest.approx(0.9) and grip.present == pytest.approx(0.5)
-    grip(_obs(1.5, 0.9))  # back: nothing to come back to
+    grip(observation(1.5, 0.9))  # back: nothing to come back to
     assert grip.earlier_grip is None
-    grip(_obs(1.5, 0.2))  # the same time again: the same episode, onto ice once more
+    grip(observation(1.5, 0.2))  # the same time again: the same episode, onto ice once more
     assert grip.earlier_grip == pytest.approx(0.9)
-    grip(_obs(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
+    grip(observation(0.0, 0.3))  # an earlier time: a new episode, which has seen only 0.3
     assert grip.highest == pytest.approx(0.3) and grip.earlier_grip is None
-    grip(_obs(0.5, 0.6))  # grip that rises is not a patch that ends
+    grip(observation(0.5, 0.6))  # grip that rises is not a patch that ends
     assert grip.earlier_grip is None
 
 
@@ -82,7 +76,7 @@ def test_the_deepest_stroke_by_hand() -> None:
     assert seen.peak_mm == 0.0
     for t_s, pedal_mm, peak_mm in [(0.0, 5.0, 5.0), (0.5, 30.0, 30.0), (1.0, 0.0, 30.0),
                                    (1.5, 12.0, 30.0), (0.0, 3.0, 3.0)]:  # the last: a new episode
-        seen(_obs(t_s, 0.9, pedal_mm))
+        seen(observation(t_s, 0.9, pedal_mm))
         assert seen.peak_mm == peak_mm
 
 
@@ -103,10 +97,10 @@ def test_a_pumping_driver_by_hand(strokes_mm: list[float], pumped: list[bool]) -
     seen = EpisodeMemory()
     got = []
     for k, x in enumerate(strokes_mm):
-        seen(_obs(0.5 * k, 0.9, x))
+        seen(observation(0.5 * k, 0.9, x))
         got.append(seen.pumped)
     assert got == pumped
-    seen(_obs(0.0, 0.9, 0.0))  # an earlier time: a new episode
+    seen(observation(0.0, 0.9, 0.0))  # an earlier time: a new episode
     assert not seen.pumped
 
 

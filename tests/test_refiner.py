@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, plan_kj
+from safeguard_helpers import const_policy, observation, plan_kj
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import (
@@ -306,9 +306,7 @@ def test_pump_peak_by_hand() -> None:
 
     seen = EpisodeMemory()
     for k, x in enumerate([0.0, 30.0, 10.0, 20.0]):  # pumped: out of a trough at 10 mm
-        obs = np.zeros(K.N_OBS, np.float32)
-        obs[K.OBS_T], obs[K.OBS_MU], obs[K.OBS_PEDAL] = 0.5 * k, 0.9, x
-        seen(obs)
+        seen(observation(0.5 * k, 0.9, x))
     dip = REVERSAL_MM + 0.5
     assert seen.pumped and seen.peak_mm == 30.0
     assert pump_peak(np.array([20.0, 20.0 - dip]), seen) == 30.0  # falling
