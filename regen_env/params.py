@@ -274,9 +274,10 @@ class SimParams:
     """Time between two actions [s] (the paper's DP stage)."""
     substep_s: float = 0.05
     """Longest physics substep [s]. The implicit wheel update is stable at any value and
-    substeps end at every pedal kink, so halving this one changes an episode's battery
-    energy by far less than 0.1 % (tests/test_dynamics.py); wheel lock-up is the exception
-    (first-order accurate, see docs/model.md)."""
+    substeps end at every pedal kink; halving this one changes an episode's battery energy
+    by under 0.1 % in most families (tests/test_dynamics.py), but by up to 0.21 % in taps
+    and emergency stops, and 0.10 % at most from 0.025 (docs/model.md, "Integration and
+    the energy ledger")."""
     stop_speed_mps: float = 0.3
     """Below this speed the car counts as stopped and the episode terminates [m/s]."""
     slip_speed_floor_mps: float = 1.0

@@ -3,6 +3,7 @@
     .venv/bin/python scripts/physics_checks.py sinks        # sinks that fall, energy gained
     .venv/bin/python scripts/physics_checks.py emergency    # 80 mm stops at the grip limit
     .venv/bin/python scripts/physics_checks.py halving      # substep halving near the limit
+    .venv/bin/python scripts/physics_checks.py halving-families  # the same, per family
     .venv/bin/python scripts/physics_checks.py dp-curves    # the DP against rivals in curves
 
 Each prints a table; the seeds are fixed, so the numbers in the docs come back exactly.
@@ -22,6 +23,7 @@ from regen_env.model import VehicleModel
 from regen_env.overrides import with_overrides
 from regen_env.params import get_preset
 from regen_env.profiles import Profile, random_profile
+from regen_env.profiles.generator import ALL_FAMILIES
 
 SINKS = list(range(2, 16))
 NAMES = list(K.LEDGER_KEYS) + list(K.LEDGER_DETAIL_KEYS)
@@ -125,6 +127,22 @@ def halving() -> None:
             print(f"{name}, D = {d}: {len(profs)} profiles, worst change {changes}")
 
 
+def halving_families(n: int = 24) -> None:
+    """Battery energy change when the substep halves from 50 and from 25 ms, per family.
+
+    ``n`` profiles of each generator family (seeds [5, i]), 50 random levels per profile
+    (uniform over the 225, a new one every interval: harsher than any agent), both settings.
+    """
+    for fam in ALL_FAMILIES:
+        profs = [random_profile(np.random.default_rng([5, i]), family=fam) for i in range(n)]
+        for d in (3, None):
+            cmd = np.random.default_rng(1).integers(0, 225, (50, n))
+            e50, e25, e12 = (_battery_after(profs, d, sub, cmd) for sub in (0.05, 0.025, 0.0125))
+            coarse, fine = np.abs(e50 / e25 - 1), np.abs(e25 / e12 - 1)
+            print(f"{fam:14s} D = {d}: 50->25 ms worst {100 * coarse.max():.3f} % (median "
+                  f"{100 * np.median(coarse):.4f} %), 25->12.5 ms worst {100 * fine.max():.3f} %")
+
+
 def _battery_after(profs: list[Profile], d: int | None, sub: float,
                    cmd: np.ndarray) -> np.ndarray:
     """Battery energy [J] of each profile after the 40 commanded steps, at substep ``sub``."""
@@ -163,7 +181,7 @@ def dp_curves(n: int = 24) -> None:
 def main() -> None:
     """Run one study by name."""
     studies = {"sinks": sinks, "emergency": emergency, "halving": halving,
-               "dp-curves": dp_curves}
+               "halving-families": halving_families, "dp-curves": dp_curves}
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", choices=sorted(studies))
     studies[parser.parse_args().study]()
