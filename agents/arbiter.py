@@ -92,7 +92,8 @@ PRESS_S = 1.0
 
 TIE_J = 1.0
 """A scenario in which no candidate stores more than this [J] tells them nothing apart
-(e.g. the held pedal at rest): all candidates score 1 there."""
+(e.g. the held pedal at rest): all candidates score 1 there. The forecast refiner's
+forecasts use the same rule (:mod:`agents.refiner`)."""
 
 TIE_SHARE = 1e-5
 """Scores closer than this to the best are a tie [-] (a share of each scenario's best):

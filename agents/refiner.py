@@ -18,27 +18,27 @@ held (:func:`~dp_expert.baselines.hold_forecast`) and extrapolated at its rate
 less than their best level; then it applies the level nearest the policy's among those
 within that tolerance in either forecast. On a held pedal the two agree and are right; on a
 changing or noisy one they disagree, and the policy's anticipation decides. A forecast in
-which no level stores more than :data:`TIE_J` (the pedal at rest) accepts every level. Once
-the pedal has been held for :data:`agents.holds.HOLD_S`
-(:class:`~agents.holds.HoldDetector`), the hold's *tremor forecasts* alone judge
-(:func:`tremor_energy`: the pedal moving over the interval from its present stroke to each
-stroke observed in the hold, their mean energy), and they accept only levels that also
-store at least fixed beta's level in their mean: on a long hold they are right (the rate
-forecast extrapolates tremor), and a 0.2 % tolerance per interval is more than fixed
-beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth and seventh
-rounds). On a pedal held still they are the held forecast; with tremor, the held pedal
-alone rated levels that lost a few tenths of a percent an interval once the foot moved
-(sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the stroke
-rose over the interval before last and fell by more than :data:`REVERSAL_MM` over the
-last one, as a trembling foot does) the level is raised, where it is lower, to the lowest
-level within the tolerance on the pedal held at the stroke before the dip: a level too low
-for the pedal the driver comes back to has cost up to a quarter of an interval's energy,
-one too high 2-4 % (docs/generalisation.md, thirteenth round). The first interval of a release
-that follows an upward tremor step counts as a reversal too; there the raised level costs
-the 2-4 %. Once the driver has pumped the pedal this episode (eased to a trough above rest
-and pressed out of it: :attr:`agents.holds.EpisodeMemory.pumped`), every fall of the stroke
-by more than :data:`REVERSAL_MM`, and the interval after it, is treated so, with the
-episode's deepest stroke for the one before the dip (:func:`pump_peak`): the next press
+which no level stores more than :data:`agents.arbiter.TIE_J` (the pedal at rest; the
+arbiter's scenarios use the same rule) accepts every level. Once the pedal has been held
+for :data:`agents.holds.HOLD_S` (:class:`~agents.holds.HoldDetector`), the hold's *tremor
+forecasts* alone judge (:func:`tremor_energy`: the pedal moving over the interval from its
+present stroke to each stroke observed in the hold, their mean energy), and they accept
+only levels that also store at least fixed beta's level in their mean: on a long hold they
+are right (the rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is
+more than fixed beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth
+and seventh rounds). On a pedal held still they are the held forecast; with tremor, the
+held pedal alone rated levels that lost a few tenths of a percent an interval once the foot
+moved (sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the
+stroke rose over the interval before last and fell by more than :data:`REVERSAL_MM` over
+the last one, as a trembling foot does) the level is raised, where it is lower, to the
+lowest level within the tolerance on the pedal held at the stroke before the dip: a level
+too low for the pedal the driver comes back to has cost up to a quarter of an interval's
+energy, one too high 2-4 % (docs/generalisation.md, thirteenth round). The first interval
+of a release that follows an upward tremor step counts as a reversal too; there the raised
+level costs the 2-4 %. Once the driver has pumped the pedal this episode (eased to a trough
+above rest and pressed out of it: :attr:`agents.holds.EpisodeMemory.pumped`), every fall of
+the stroke by more than :data:`REVERSAL_MM`, and the interval after it, is treated so, with
+the episode's deepest stroke for the one before the dip (:func:`pump_peak`): the next press
 comes back that deep (seventeenth round). On a road whose μ is below one observed earlier
 in the episode (an ice patch: :class:`~agents.holds.EpisodeMemory`), where every level
 brakes alike, the level is chosen among those also within the tolerance on the pedal held
@@ -61,7 +61,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.arbiter import BatchController, policy_level
+from agents.arbiter import TIE_J, BatchController, policy_level
 from agents.holds import EpisodeMemory, HoldDetector
 from dp_expert.baselines import (
     FixedBeta,
@@ -93,10 +93,6 @@ a reversal (:func:`reversal_peak`): above the default tremor (0.6 mm std), so on
 training families' validation sets the rule moves the mean by under 0.01 point. On a
 steady pedal a release from a hold is none (the stroke did not rise into it), nor is an
 easing press (it fell in the interval before as well); with tremor, either can be."""
-
-TIE_J = 1.0
-"""A forecast in which no level stores more than this [J] (the pedal at rest) tells the
-levels nothing apart: it accepts every level."""
 
 
 def refined_decider(model: VehicleModel, profile: Profile, policy: BatchController,
@@ -225,7 +221,7 @@ def pump_peak(strokes_mm: np.ndarray, seen: EpisodeMemory) -> float | None:
 
 
 def _at_rest(energy: np.ndarray) -> np.ndarray:
-    """Forecasts in which no level stores more than :data:`TIE_J`. Shape: (F, 1)."""
+    """Forecasts in which no level stores more than the arbiter's TIE_J. Shape: (F, 1)."""
     return energy.max(axis=1, keepdims=True) <= TIE_J
 
 
