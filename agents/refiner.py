@@ -221,7 +221,7 @@ def pump_peak(strokes_mm: np.ndarray, seen: EpisodeMemory) -> float | None:
 
 
 def _at_rest(energy: np.ndarray) -> np.ndarray:
-    """Forecasts in which no level stores more than the arbiter's TIE_J. Shape: (F, 1)."""
+    """Forecasts in which no level stores more than :data:`~agents.arbiter.TIE_J`. (F, 1)."""
     return energy.max(axis=1, keepdims=True) <= TIE_J
 
 

@@ -131,7 +131,8 @@ def halving_families(n: int = 24) -> None:
     """Battery energy change when the substep halves from 50 and from 25 ms, per family.
 
     ``n`` profiles of each generator family (seeds [5, i]), 50 random levels per profile
-    (uniform over the 225, a new one every interval: harsher than any agent), both settings.
+    (uniform over the 225, a new one every interval: harsher than any agent; the first 25 s
+    of each episode), with D = 3 and without a rate limit.
     """
     for fam in ALL_FAMILIES:
         profs = [random_profile(np.random.default_rng([5, i]), family=fam) for i in range(n)]
@@ -145,7 +146,7 @@ def halving_families(n: int = 24) -> None:
 
 def _battery_after(profs: list[Profile], d: int | None, sub: float,
                    cmd: np.ndarray) -> np.ndarray:
-    """Battery energy [J] of each profile after the 40 commanded steps, at substep ``sub``."""
+    """Battery energy [kJ] of each profile after the ``cmd.shape[0]`` commanded steps."""
     model = VehicleModel(with_overrides(get_preset("paper"), {"sim.substep_s": sub}), 225, d)
     b = model.new_batch(len(profs), max(p.t_s.size for p in profs))
     for i, p in enumerate(profs):

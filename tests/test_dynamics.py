@@ -196,8 +196,9 @@ def _assert_substep_halving(profiles: list[Profile]) -> None:
 def test_substep_halving_near_the_adhesion_limit_and_in_emergencies() -> None:
     # The allocator never asks an axle for more than the ABS's share of mu F_z and the ABS
     # keeps the wheels rolling, so no wheel locks: halving the substep moves the battery
-    # energy by under 0.1 % near the adhesion limit and in emergency stops too (it moved by
-    # up to 1 % when the front axle was asked for mu F_z and locked).
+    # energy by under 0.1 % near the adhesion limit and in these 8 emergency stops too (it
+    # moved by up to 1 % when the front axle was asked for mu F_z and locked; the emergency
+    # family reaches 0.19 % on other draws: docs/model.md).
     pool = non_emergency_profiles(8, seed=2)
     near = [p for p in pool if 0.5 * p.mu < z_peak(p) < p.mu]
     assert len(near) >= 5
