@@ -68,6 +68,16 @@ MIN_SPEED_MPS = 1.0
 stop speed, and the car stops within about a second anyway."""
 
 
+def starts_episode(t_s: float, last_t_s: float) -> bool:
+    """Whether an observation at ``t_s`` [s] starts a new episode after one at ``last_t_s``.
+
+    The one rule of every per-car memory here (:class:`HoldDetector`,
+    :class:`EpisodeMemory`): time only runs forward within an episode, so an earlier time
+    is a reset.
+    """
+    return t_s < last_t_s
+
+
 class HoldDetector:
     """Whether the pedal is in a hold, from the strokes observed so far (one per interval).
 
@@ -86,7 +96,7 @@ class HoldDetector:
     def __call__(self, t_s: float, stroke_mm: float) -> bool:
         """Add the stroke [mm] observed at t_s [s]; True while the pedal is in a hold."""
         if self._t_s and t_s <= self._t_s[-1]:
-            keep = 0 if t_s < self._t_s[-1] else len(self._t_s) - 1
+            keep = 0 if starts_episode(t_s, self._t_s[-1]) else len(self._t_s) - 1
             self._t_s, self._strokes = self._t_s[:keep], self._strokes[:keep]
         self._t_s = [*self._t_s[1 - self._n:], t_s]
         self._strokes = [*self._strokes[1 - self._n:], stroke_mm]
@@ -144,7 +154,7 @@ class EpisodeMemory:
     def __call__(self, obs: np.ndarray) -> None:
         """Add one car's observation (N_OBS,)."""
         t, mu, x = float(obs[K.OBS_T]), float(obs[K.OBS_MU]), float(obs[K.OBS_PEDAL])
-        if t < self._t_last or not self._seen:  # a new episode
+        if starts_episode(t, self._t_last) or not self._seen:
             self.highest = mu
             self.peak_mm, self.pumped = 0.0, False
             self._stroke_mm, self._falling, self._trough_mm = x, False, np.inf
