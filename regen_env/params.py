@@ -275,7 +275,7 @@ class SimParams:
     substep_s: float = 0.05
     """Longest physics substep [s]. The implicit wheel update is stable at any value and
     substeps end at every pedal kink; halving this one changes an episode's battery energy
-    by under 0.1 % in 11 of the generator's 15 families, and by up to 0.21 % in the other
+    by under 0.1 % in 11 of the generator's 15 families, and by up to 0.25 % in the other
     four (taps, emergency stops; without a rate limit press_release and ice_patch,
     0.12-0.13 %); from 25 ms by 0.10 % at most (scripts/physics_checks.py
     halving-families; docs/model.md, "Integration and the energy ledger")."""

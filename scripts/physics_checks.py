@@ -130,14 +130,14 @@ def halving() -> None:
 def halving_families(n: int = 24) -> None:
     """Battery energy change when the substep halves from 50 and from 25 ms, per family.
 
-    ``n`` profiles of each generator family (seeds [5, i]), 50 random levels per profile
-    (uniform over the 225, a new one every interval: harsher than any agent; the first 25 s
-    of each episode), with D = 3 and without a rate limit.
+    ``n`` profiles of each generator family (seeds [5, i]), 80 random levels per profile
+    (uniform over the 225, a new one every interval: harsher than any agent; 40 s, longer
+    than any drawn episode), with D = 3 and without a rate limit.
     """
     for fam in ALL_FAMILIES:
         profs = [random_profile(np.random.default_rng([5, i]), family=fam) for i in range(n)]
         for d in (3, None):
-            cmd = np.random.default_rng(1).integers(0, 225, (50, n))
+            cmd = np.random.default_rng(1).integers(0, 225, (80, n))
             e50, e25, e12 = (_battery_after(profs, d, sub, cmd) for sub in (0.05, 0.025, 0.0125))
             coarse, fine = np.abs(e50 / e25 - 1), np.abs(e25 / e12 - 1)
             print(f"{fam:14s} D = {d}: 50->25 ms worst {100 * coarse.max():.3f} % (median "

@@ -34,6 +34,7 @@ from physics_helpers import (
 from regen_env import kernel as K
 from regen_env.env import observation_bounds
 from regen_env.profiles import Profile, random_profile, random_profiles
+from regen_env.profiles.generator import ALL_FAMILIES
 
 # --- 7. analytic dynamics -----------------------------------------------------------------
 M_EFF = M + 4 * J_W / R_W**2  # 1623 + 2.252 / 0.106929 = 1644.0607 kg (wheel spin inertia)
@@ -213,6 +214,33 @@ def test_substep_halving_well_inside_adhesion() -> None:
     inside = [p for p in pool if z_peak(p) <= 0.5 * p.mu]
     assert len(inside) >= 10
     _assert_substep_halving(PAPER_PROFILES + inside)
+
+
+WIDER_HALVING = ("taps", "emergency", "press_release", "ice_patch")
+"""The families whose battery energy halving from 50 ms moves by more than 0.1 %: under
+0.3 % (docs/model.md; the worst measured, 0.245 %, is a taps profile of this test)."""
+
+
+@pytest.mark.slow
+def test_substep_halving_per_family_keeps_the_documented_bounds() -> None:
+    # docs/model.md ("Per family the promise does not hold everywhere"): from 50 ms under
+    # 0.1 % but in four families, under 0.3 % in those; from 25 ms under 0.1 % in all.
+    # The first 4 of the 24 profiles per family of scripts/physics_checks.py
+    # halving-families, and random levels (other draws than its: one batch here).
+    per = 4
+    profiles = [random_profile(np.random.default_rng([5, i]), family=family)
+                for family in ALL_FAMILIES for i in range(per)]
+    bound = np.repeat([3e-3 if f in WIDER_HALVING else 1e-3 for f in ALL_FAMILIES], per)
+    commands = np.random.default_rng(1).integers(0, N_LEVELS, (80, len(profiles)))
+    for max_level_step in (3, None):
+        e50, e25, e12 = (_battery_kj(sub, max_level_step, profiles, commands)
+                         for sub in (0.05, 0.025, 0.0125))
+        coarse, fine = np.abs(e50 / e25 - 1), np.abs(e25 / e12 - 1)
+        for rel, limit, step in ((coarse, bound, 50), (fine, 1e-3, 25)):
+            worst = int(np.argmax(rel / limit))
+            assert np.all(rel < limit), (
+                f"D={max_level_step}, from {step} ms: {profiles[worst].name} moves by "
+                f"{rel[worst]:.3%}")
 
 
 def test_substeps_end_at_pedal_events_but_never_a_few_ulps_apart() -> None:
