@@ -1,6 +1,7 @@
 """The physics studies behind docs/model.md and docs/dp.md, re-runnable.
 
     .venv/bin/python scripts/physics_checks.py sinks        # sinks that fall, energy gained
+    .venv/bin/python scripts/physics_checks.py sinks-families  # the same, per family
     .venv/bin/python scripts/physics_checks.py emergency    # 80 mm stops at the grip limit
     .venv/bin/python scripts/physics_checks.py halving      # substep halving near the limit
     .venv/bin/python scripts/physics_checks.py halving-families  # the same, per family
@@ -29,10 +30,12 @@ SINKS = list(range(2, 16))
 NAMES = list(K.LEDGER_KEYS) + list(K.LEDGER_DETAIL_KEYS)
 
 
-def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool) -> list[Profile]:
+def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool,
+                   family: str | None = None) -> list[Profile]:
     out = []
     for i in range(n):
-        p = random_profile(np.random.default_rng([int(rng.integers(1 << 30)), i]))
+        p = random_profile(np.random.default_rng([int(rng.integers(1 << 30)), i]),
+                           family=family)
         kw = {"v0_mps": float(rng.uniform(2, 50)), "mu": float(rng.uniform(0.2, 1.2)),
               "grade_rad": float(rng.uniform(-0.15, 0.15)),
               "load_kg": float(rng.uniform(0, 500))}
@@ -40,8 +43,41 @@ def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool) -> list[Profil
         if steer:
             a0, a1 = rng.uniform(-0.45, 0.45, 2) * rng.choice([0.05, 0.2, 1.0])
             s = np.interp(p.t_s, [p.t_s[0], p.t_s[-1]], [a0, a1])
-        out.append(Profile(f"f{i}", p.t_s, p.pedal_mm, steer_rad=s, **kw))
+        if p.mu_points is not None:  # the ice patch keeps its changing grip
+            del kw["mu"]
+        out.append(Profile(f"f{i}", p.t_s, p.pedal_mm, steer_rad=s, mu_points=p.mu_points,
+                           **kw))
     return out
+
+
+def _sink_falls(rng: np.random.Generator, d: int | None, profs: list[Profile],
+                worst: np.ndarray) -> tuple[int, int]:
+    """Episodes of ``profs`` at random levels: (how many had a sink fall, gained energy)."""
+    model = VehicleModel(get_preset("paper"), 225, d)
+    n = len(profs)
+    b = model.new_batch(n, max(p.t_s.size for p in profs))
+    for i, p in enumerate(profs):
+        model.load(b, i, p)
+    prev = np.zeros((n, K.N_LEDGER))
+    bad = np.zeros(n, bool)
+    for _ in range(400):
+        b.command[:] = (rng.integers(0, 225, n) if rng.random() < 0.7
+                        else rng.choice([0, 224]))
+        model.step(b)
+        led = b.out[:, K.O_LEDGER:]
+        step = led - prev
+        bad |= (step[:, SINKS] < -1e-9).any(axis=1)
+        worst[SINKS] = np.minimum(worst[SINKS], step[:, SINKS].min(axis=0))
+        prev = led.copy()
+        if np.all((b.out[:, K.O_STOPPED] > 0) | (b.out[:, K.O_TRUNC] > 0)):
+            break
+    return int(bad.sum()), int(np.sum(led[:, 0] + led[:, 1] < -1e-6))
+
+
+def _report_falls(label: str, total: int, fell: int, gained: int, worst: np.ndarray) -> None:
+    falls = {NAMES[c]: f"{worst[c]:.3g} kJ" for c in SINKS if worst[c] < -1e-9}
+    print(f"{label}: {total} episodes, {fell} with a sink falling in a step (by more than "
+          f"1e-9 kJ), {gained} that gained energy; worst falls: {falls or 'none'}")
 
 
 def sinks(seeds: int = 8, per_seed: int = 256) -> None:
@@ -52,31 +88,23 @@ def sinks(seeds: int = 8, per_seed: int = 256) -> None:
         for seed in range(seeds):
             for d in (None, 3):
                 rng = np.random.default_rng(seed)
-                model = VehicleModel(get_preset("paper"), 225, d)
-                profs = _fuzz_profiles(rng, per_seed, steer)
-                b = model.new_batch(per_seed, max(p.t_s.size for p in profs))
-                for i, p in enumerate(profs):
-                    model.load(b, i, p)
-                prev = np.zeros((per_seed, K.N_LEDGER))
-                bad = np.zeros(per_seed, bool)
-                for _ in range(400):
-                    b.command[:] = (rng.integers(0, 225, per_seed) if rng.random() < 0.7
-                                    else rng.choice([0, 224]))
-                    model.step(b)
-                    led = b.out[:, K.O_LEDGER:]
-                    step = led - prev
-                    bad |= (step[:, SINKS] < -1e-9).any(axis=1)
-                    worst[SINKS] = np.minimum(worst[SINKS], step[:, SINKS].min(axis=0))
-                    prev = led.copy()
-                    if np.all((b.out[:, K.O_STOPPED] > 0) | (b.out[:, K.O_TRUNC] > 0)):
-                        break
-                fell += int(bad.sum())
-                gained += int(np.sum(led[:, 0] + led[:, 1] < -1e-6))
-                total += per_seed
-        falls = {NAMES[c]: f"{worst[c]:.3g} kJ" for c in SINKS if worst[c] < -1e-9}
-        print(f"{'steering' if steer else 'straight'}: {total} episodes, {fell} with a sink "
-              f"falling in a step (by more than 1e-9 kJ), {gained} that gained energy; "
-              f"worst falls: {falls or 'none'}")
+                f, g = _sink_falls(rng, d, _fuzz_profiles(rng, per_seed, steer), worst)
+                fell, gained, total = fell + f, gained + g, total + per_seed
+        _report_falls("steering" if steer else "straight", total, fell, gained, worst)
+
+
+def sinks_families(per: int = 64) -> None:
+    """The same, ``per`` episodes of each generator family, both settings, with steering or not."""
+    for family in ALL_FAMILIES:
+        for steer in (False, True):
+            fell = gained = 0
+            worst = np.zeros(K.N_LEDGER)
+            for d in (None, 3):
+                rng = np.random.default_rng([77, ALL_FAMILIES.index(family)])
+                f, g = _sink_falls(rng, d, _fuzz_profiles(rng, per, steer, family), worst)
+                fell, gained = fell + f, gained + g
+            _report_falls(f"{family}, {'steering' if steer else 'straight'}", 2 * per, fell,
+                          gained, worst)
 
 
 def emergency() -> None:
@@ -181,8 +209,9 @@ def dp_curves(n: int = 24) -> None:
 
 def main() -> None:
     """Run one study by name."""
-    studies = {"sinks": sinks, "emergency": emergency, "halving": halving,
-               "halving-families": halving_families, "dp-curves": dp_curves}
+    studies = {"sinks": sinks, "sinks-families": sinks_families, "emergency": emergency,
+               "halving": halving, "halving-families": halving_families,
+               "dp-curves": dp_curves}
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", choices=sorted(studies))
     studies[parser.parse_args().study]()
