@@ -6,6 +6,7 @@
     .venv/bin/python scripts/physics_checks.py halving      # substep halving near the limit
     .venv/bin/python scripts/physics_checks.py halving-families  # the same, per family
     .venv/bin/python scripts/physics_checks.py dp-curves    # the DP against rivals in curves
+    .venv/bin/python scripts/physics_checks.py dp-families  # the same, on each family
 
 Each prints a table; the seeds are fixed, so the numbers in the docs come back exactly.
 """
@@ -207,11 +208,30 @@ def dp_curves(n: int = 24) -> None:
               f"beaten by a rival or baseline after that on {beaten}")
 
 
+def dp_families(n: int = 6) -> None:
+    """The DP against constant levels, fixed beta and greedy on each generator family."""
+    for d in (3, None):
+        model = VehicleModel(get_preset("paper"), 225, d)
+        solver = DPSolver(model)
+        for family in ALL_FAMILIES:
+            dominated = beaten = 0
+            for i in range(n):
+                p = random_profile(np.random.default_rng([31, i]), family=family)
+                res = solver.solve(p)
+                rivals = [controller_plan(model, p, lambda o, lv=lv: lv) for lv in (0, 112, 224)]
+                rivals += [controller_plan(model, p, FixedBeta(model)), greedy_plan(model, p)]
+                best = max(float(replay(model, p, r)[1].sum()) for r in rivals)
+                dominated += res.dominated
+                beaten += best > res.predicted_j * (1 + 1e-9)
+            print(f"D = {d}, {family}: {n} profiles, DP dominated (restarted from a rival) on "
+                  f"{dominated}, beaten by a rival or baseline after that on {beaten}")
+
+
 def main() -> None:
     """Run one study by name."""
     studies = {"sinks": sinks, "sinks-families": sinks_families, "emergency": emergency,
                "halving": halving, "halving-families": halving_families,
-               "dp-curves": dp_curves}
+               "dp-curves": dp_curves, "dp-families": dp_families}
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", choices=sorted(studies))
     studies[parser.parse_args().study]()
