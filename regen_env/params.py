@@ -275,10 +275,11 @@ class SimParams:
     substep_s: float = 0.05
     """Longest physics substep [s]. The implicit wheel update is stable at any value and
     substeps end at every pedal kink; halving this one changes an episode's battery energy
-    by under 0.1 % in 11 of the generator's 15 families, and by up to 0.25 % in the other
-    four (taps, emergency stops; without a rate limit press_release and ice_patch,
-    0.12-0.13 %); from 25 ms by 0.10 % at most (scripts/physics_checks.py
-    halving-families; docs/model.md, "Integration and the energy ledger")."""
+    by under 0.1 % in 11 of the generator's 15 families, and in the other four by up to
+    0.21 % (taps; emergency stops 0.19 %; without a rate limit press_release and ice_patch
+    0.12-0.13 %; scripts/physics_checks.py halving-families), 0.245 % for one taps profile
+    on other levels, always under 0.3 % (tests/test_dynamics.py); from 25 ms by 0.10 % at
+    most (docs/model.md, "Integration and the energy ledger")."""
     stop_speed_mps: float = 0.3
     """Below this speed the car counts as stopped and the episode terminates [m/s]."""
     slip_speed_floor_mps: float = 1.0

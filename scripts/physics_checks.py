@@ -25,6 +25,7 @@ from regen_env.model import VehicleModel
 from regen_env.overrides import with_overrides
 from regen_env.params import get_preset
 from regen_env.profiles import Profile, random_profile
+from regen_env.profiles.families import FAMILY_SPECS
 from regen_env.profiles.generator import ALL_FAMILIES
 
 SINKS = list(range(2, 16))
@@ -44,6 +45,8 @@ def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool,
         if steer:
             a0, a1 = rng.uniform(-0.45, 0.45, 2) * rng.choice([0.05, 0.2, 1.0])
             s = np.interp(p.t_s, [p.t_s[0], p.t_s[-1]], [a0, a1])
+        if family is not None:  # the family's own conditions (low mu, descent, payload) stay
+            kw.update({k: float(getattr(p, k)) for k in FAMILY_SPECS[family].redraw})
         if p.mu_points is not None:  # the ice patch keeps its changing grip
             del kw["mu"]
         out.append(Profile(f"f{i}", p.t_s, p.pedal_mm, steer_rad=s, mu_points=p.mu_points,
@@ -53,7 +56,10 @@ def _fuzz_profiles(rng: np.random.Generator, n: int, steer: bool,
 
 def _sink_falls(rng: np.random.Generator, d: int | None, profs: list[Profile],
                 worst: np.ndarray) -> tuple[int, int]:
-    """Episodes of ``profs`` at random levels: (how many had a sink fall, gained energy)."""
+    """Episodes of ``profs`` at random levels: (how many had a sink fall, gained energy).
+
+    ``worst`` (N_LEDGER,) is lowered in place to each sink's largest fall in a step.
+    """
     model = VehicleModel(get_preset("paper"), 225, d)
     n = len(profs)
     b = model.new_batch(n, max(p.t_s.size for p in profs))
@@ -95,7 +101,11 @@ def sinks(seeds: int = 8, per_seed: int = 256) -> None:
 
 
 def sinks_families(per: int = 64) -> None:
-    """The same, ``per`` episodes of each generator family, both settings, with steering or not."""
+    """The sinks study on ``per`` profiles of each family, in both settings.
+
+    Each profile keeps its family's pedal shape, and its own μ, grade or payload where the
+    family draws them; with steering or not.
+    """
     for family in ALL_FAMILIES:
         for steer in (False, True):
             fell = gained = 0
