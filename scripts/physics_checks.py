@@ -208,14 +208,23 @@ def dp_curves(n: int = 24) -> None:
             t = np.linspace(0, 8, 17)
             ramp = np.clip(t / rng.uniform(1, 4), 0, 1)
             p = Profile(f"curve{i}", t, 18 * ramp, v0_mps=v0, mu=mu, steer_rad=steer * ramp)
-            res = solver.solve(p)
-            rivals = [controller_plan(model, p, lambda o, lv=lv: lv) for lv in (0, 112, 224)]
-            rivals += [controller_plan(model, p, FixedBeta(model)), greedy_plan(model, p)]
-            best = max(float(replay(model, p, r)[1].sum()) for r in rivals)
-            dominated += res.dominated
-            beaten += best > res.predicted_j * (1 + 1e-9)
+            was_dominated, was_beaten = _dp_against_rivals(model, solver, p)
+            dominated += was_dominated
+            beaten += was_beaten
         print(f"D = {d}: {n} curves, DP dominated (restarted from a rival) on {dominated}, "
               f"beaten by a rival or baseline after that on {beaten}")
+
+
+def _dp_against_rivals(model: VehicleModel, solver: DPSolver, p: Profile) -> tuple[bool, bool]:
+    """(The DP restarted from a rival, a rival still stores more than the DP) on ``p``.
+
+    The rivals: constant levels 0, 112 and 224, fixed beta and greedy.
+    """
+    res = solver.solve(p)
+    rivals = [controller_plan(model, p, lambda o, lv=lv: lv) for lv in (0, 112, 224)]
+    rivals += [controller_plan(model, p, FixedBeta(model)), greedy_plan(model, p)]
+    best = max(float(replay(model, p, r)[1].sum()) for r in rivals)
+    return bool(res.dominated), bool(best > res.predicted_j * (1 + 1e-9))
 
 
 def dp_families(n: int = 6) -> None:
@@ -227,12 +236,9 @@ def dp_families(n: int = 6) -> None:
             dominated = beaten = 0
             for i in range(n):
                 p = random_profile(np.random.default_rng([31, i]), family=family)
-                res = solver.solve(p)
-                rivals = [controller_plan(model, p, lambda o, lv=lv: lv) for lv in (0, 112, 224)]
-                rivals += [controller_plan(model, p, FixedBeta(model)), greedy_plan(model, p)]
-                best = max(float(replay(model, p, r)[1].sum()) for r in rivals)
-                dominated += res.dominated
-                beaten += best > res.predicted_j * (1 + 1e-9)
+                was_dominated, was_beaten = _dp_against_rivals(model, solver, p)
+                dominated += was_dominated
+                beaten += was_beaten
             print(f"D = {d}, {family}: {n} profiles, DP dominated (restarted from a rival) on "
                   f"{dominated}, beaten by a rival or baseline after that on {beaten}")
 
