@@ -109,6 +109,23 @@ def press_and_hold(onset_s: float, t_peak_s: float, peak_mm: float, duration_s: 
 
 
 @njit()
+def _at_rest(rng: np.random.Generator, t: np.ndarray, x: np.ndarray) -> int:
+    """The foot at rest from 0 for 0.2-1 s: the first two breakpoints; returns 2.
+
+    The shapes that start so draw this first, so their draws keep their order.
+    """
+    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
+    return 2
+
+
+@njit()
+def _held_past_end(duration_s: float, t: np.ndarray, x: np.ndarray, n: int) -> int:
+    """The last of ``n`` breakpoints held to 1 s past the end (or past itself); returns n + 1."""
+    t[n], x[n] = max(duration_s, t[n - 1]) + 1.0, x[n - 1]
+    return n + 1
+
+
+@njit()
 def _ramp_hold(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """Press at 5-40 mm/s to 10-45 mm, hold 1-6 s, then release (half the time) or keep."""
@@ -164,8 +181,7 @@ def _emergency(rng: np.random.Generator, duration_s: float, noise_mm: float, t: 
 def _creep(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """Light braking between 2 and 12 mm, changing level every 1.5-3 s."""
-    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
-    n = 2
+    n = _at_rest(rng, t, x)
     while t[n - 1] < duration_s:
         t[n] = t[n - 1] + (rng.uniform(0.5, 1.5) if n == 2 else rng.uniform(1.5, 3.0))
         x[n] = rng.uniform(2.0, 12.0)
@@ -177,8 +193,7 @@ def _creep(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.n
 def _staircase(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """3-5 steps of +5-12 mm, each reached in 0.1-0.3 s and held 1-2.5 s; the last held."""
-    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
-    n = 2
+    n = _at_rest(rng, t, x)
     for _ in range(rng.integers(3, 6)):
         level = x[n - 1] + rng.uniform(5.0, 12.0)
         t_level = t[n - 1] + rng.uniform(0.1, 0.3)
@@ -193,8 +208,7 @@ def _staircase(rng: np.random.Generator, duration_s: float, noise_mm: float, t: 
 def _taps(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """3-8 taps: press in 0.2-0.5 s to 8-30 mm, release in 0.1-0.3 s, 0.3-1.2 s at rest."""
-    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
-    n = 2
+    n = _at_rest(rng, t, x)
     for _ in range(rng.integers(3, 9)):
         peak = rng.uniform(8.0, 30.0)
         t_peak = t[n - 1] + rng.uniform(0.2, 0.5)
@@ -240,8 +254,7 @@ def _light_hold(rng: np.random.Generator, duration_s: float, noise_mm: float, t:
 def _hold_train(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """2-3 presses at 10-30 mm/s to 20-45 mm, each held 1-3 s, released to rest for 0.5-1.5 s."""
-    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
-    n = 2
+    n = _at_rest(rng, t, x)
     for _ in range(rng.integers(2, 4)):
         peak = rng.uniform(20.0, 45.0)
         t[n] = t[n - 1] + peak / rng.uniform(10.0, 30.0)
@@ -267,14 +280,12 @@ def _ramp(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.nd
 def _pumping(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.ndarray,
         x: np.ndarray) -> int:
     """3-8 pumps: press in 0.5-1.25 s to 20-40 mm, ease in 0.5-1.25 s to 3-12 mm; then held."""
-    t[0], t[1], x[0], x[1] = 0.0, rng.uniform(0.2, 1.0), 0.0, 0.0
-    n = 2
+    n = _at_rest(rng, t, x)
     for _ in range(rng.integers(3, 9)):
         t[n], x[n] = t[n - 1] + rng.uniform(0.5, 1.25), rng.uniform(20.0, 40.0)
         t[n + 1], x[n + 1] = t[n] + rng.uniform(0.5, 1.25), rng.uniform(3.0, 12.0)
         n += 2
-    t[n], x[n] = max(duration_s, t[n - 1]) + 1.0, x[n - 1]
-    return n + 1
+    return _held_past_end(duration_s, t, x, n)
 
 
 @njit()
@@ -290,8 +301,7 @@ def _wander(rng: np.random.Generator, duration_s: float, noise_mm: float, t: np.
         t[n] = t[n - 1] + rng.uniform(0.5, 1.0)
         x[n] = min(max(x[n - 1] + rng.uniform(-2.0, 6.0), 0.5), 50.0)
         n += 1
-    t[n], x[n] = max(duration_s, t[n - 1]) + 1.0, x[n - 1]
-    return n + 1
+    return _held_past_end(duration_s, t, x, n)
 
 
 DEFAULT_FAMILY_SPECS: dict[str, FamilySpec] = {
