@@ -18,6 +18,7 @@ from regen_env.profiles import (
 )
 from regen_env.profiles.families import (
     DESCENT_GRADE_RAD,
+    FAMILY_SPECS,
     LOW_MU,
     NOISY_NOISE_MM,
     PAYLOAD_KG,
@@ -123,8 +124,6 @@ def test_pumping_presses_up_to_eight_times_and_never_rests_between():
 
 
 def test_wander_starts_on_the_pedal_and_moves_by_minus_two_to_six_mm_a_step():
-    from regen_env.profiles.families import FAMILY_SPECS
-
     moves, counts = [], []
     for seed in SEEDS:
         t, x = breakpoints(FAMILY_SPECS["wander"].shape, np.random.default_rng(seed), 9.0, 0.0)
