@@ -48,3 +48,4 @@ nav:
   - Experiment log:
       - 2026-12-13 learned agents: log/2026-12-13-learned-agents.md
       - 2026-12-15 physics: log/2026-12-15-physics.md
+      - 2026-12-15 to 12-25 off the training distribution: log/2026-12-15-generalisation.md
