@@ -17,8 +17,14 @@ from typing import BinaryIO
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> Path:
-    """Call ``write`` on a binary temporary file, then move it to ``path``; return the path."""
+    """Call ``write`` on a binary temporary file, then move it to ``path``; return the path.
+
+    Raises:
+        ValueError: where ``path`` is a directory.
+    """
     p = Path(path)
+    if p.is_dir():  # else the rename's error would name the temporary file
+        raise ValueError(f"{p}: is a directory, not a file to write")
     p.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(p)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")

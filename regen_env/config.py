@@ -30,7 +30,7 @@ from regen_env.levels import check_levels
 from regen_env.mappings import dataclass_kwargs
 from regen_env.model import VehicleModel
 from regen_env.overrides import with_overrides
-from regen_env.params import get_preset
+from regen_env.params import Preset, get_preset
 from regen_env.profiles import (
     Profile,
     ProfileSpec,
@@ -81,7 +81,7 @@ class EnvConfig:
                              f"got {self.params!r}")
         # NumPy numbers are accepted and stored as Python's: to_dict() must stay JSON
         object.__setattr__(self, "params", {k: _plain(v) for k, v in self.params.items()})
-        with_overrides(get_preset(self.preset), self.params)  # names a bad path or value
+        self.resolved_preset  # noqa: B018  (applying the overrides names a bad path or value)
         check_levels(self.n_levels, self.max_level_step)
         object.__setattr__(self, "n_levels", int(self.n_levels))
         if self.max_level_step is not None:
@@ -122,10 +122,17 @@ class EnvConfig:
             else self.replace(profile="random")
 
     @functools.cached_property
+    def resolved_preset(self) -> Preset:
+        """The preset with :attr:`params` applied, once per config.
+
+        Built once, so a warning about a value outside the tested range comes once.
+        """
+        return with_overrides(get_preset(self.preset), self.params)
+
+    @functools.cached_property
     def model(self) -> VehicleModel:
         """The car and its levels (built once per config)."""
-        return VehicleModel(with_overrides(get_preset(self.preset), self.params),
-                            self.n_levels, self.max_level_step)
+        return VehicleModel(self.resolved_preset, self.n_levels, self.max_level_step)
 
     def replace(self, **changes: Any) -> EnvConfig:
         """A copy with some fields changed (validated again)."""

@@ -11,7 +11,13 @@ from gymnasium import spaces
 from regen_env import kernel as K
 from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
-from regen_env.env_input import RESET_OPTIONS, box_to_level, check_options, initial_level
+from regen_env.env_input import (
+    RESET_OPTIONS,
+    box_action_level,
+    box_to_level,
+    check_options,
+    initial_level,
+)
 from regen_env.info import empty_interval, info_dict, ledger_kj
 from regen_env.levels import feasible_levels
 from regen_env.model import Batch, SubstepTrace, VehicleModel
@@ -287,14 +293,7 @@ class RegenBrakingEnv(gym.Env):
 
     def _to_level(self, action: Any) -> int:
         if self.action_type == "box":
-            try:
-                arr = np.asarray(action, dtype=np.float64).reshape(-1)
-            except (TypeError, ValueError):
-                raise ValueError(f"action: a Box action must be a number in [-1, 1], "
-                                 f"got {action!r}") from None
-            if arr.size != 1:
-                raise ValueError(f"action: Box action must have one value, got {action!r}")
-            return box_to_level(float(arr[0]), self.n_levels)
+            return box_action_level(action, self.n_levels)
         if type(action) in (int, np.int64) and 0 <= action < self.n_levels:  # fast path
             return int(action)
         if isinstance(action, np.ndarray) and action.size == 1:

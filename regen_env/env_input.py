@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from regen_env.model import VehicleModel
 
 RESET_OPTIONS = ("profile", "initial_level")
@@ -52,3 +54,18 @@ def box_to_level(value: float, n_levels: int) -> int:
     if math.isnan(value):
         raise ValueError("action: NaN is not a valid Box action")
     return int(round((min(max(value, -1.0), 1.0) + 1.0) * 0.5 * (n_levels - 1)))
+
+
+def box_action_level(action: Any, n_levels: int) -> int:
+    """Level of one Box action: a number, or an array holding one, in [-1, 1] (clipped).
+
+    Raises:
+        ValueError: for anything but one real number (a string, None, a bool, two values),
+            and for NaN.
+    """
+    arr = np.asarray(action)
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"action: a Box action must be a number in [-1, 1], got {action!r}")
+    if arr.size != 1:
+        raise ValueError(f"action: Box action must have one value, got {action!r}")
+    return box_to_level(float(arr.reshape(-1)[0]), n_levels)

@@ -284,7 +284,9 @@ def _finish(st: np.ndarray, prm: np.ndarray, out: np.ndarray, dt: float) -> None
     applied = out[O_APPLIED]
     out[O_BETA] = (out[O_TEM_F] + out[O_TFR_F]) / applied if applied > 0.0 else 0.0
     out[O_DEMAND_MET] = min(applied / out[O_TTOT], 1.0) if out[O_TTOT] > 0.0 else 1.0
-    out[O_CUT] /= prm[P_TLEV]
+    # the substeps' lengths sum to dt only to rounding: the two fractions could read 1 + ulp
+    out[O_CUT] = min(out[O_CUT] / prm[P_TLEV], 1.0)
+    out[O_ABS] = min(out[O_ABS], 1.0)
     out[O_DT] = dt
     out[O_SPEED] = planar_speed(st)
     ledger_row(st, prm, out[O_LEDGER:])

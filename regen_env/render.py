@@ -69,6 +69,17 @@ class EpisodeRenderer:
     _lines: dict[str, Any] = field(default_factory=dict)
     _band: Any = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The episode so far without its figure, for ``copy.deepcopy`` and pickle.
+
+        A copy (or a subprocess vector env's) draws a figure of its own at its first frame.
+        matplotlib's artists do not survive a copy: the copied band was not in the copied
+        axes, and a pickled canvas loses its renderer.
+        """
+        state = self.__dict__.copy()
+        state.update(_fig=None, _axes=None, _lines={}, _band=None)
+        return state
+
     def reset(self, title: str) -> None:
         """Start a new episode."""
         self.title = title

@@ -24,6 +24,7 @@ import time
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
@@ -52,6 +53,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._battery_kj = np.zeros(num_envs)
         self._lengths = np.zeros(num_envs, np.int64)
         self._t_start = time.time()
+        self._started = False
 
     def reset(self) -> np.ndarray:
         """Reset every car, with the seeds and options SB3 set, each used once.
@@ -70,6 +72,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
                              "car; got different ones")
         obs, _ = self.venv.reset(seed=seed, options=options[0] or None)
         self._seed = None
+        self._started = True
         self._reset_seeds()
         self._reset_options()
         self._returns[:] = 0.0
@@ -83,9 +86,19 @@ class RegenBrakingSB3VecEnv(VecEnv):
         self._actions = actions
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
-        """Advance all cars; finished ones are reset at once (SB3's same-step autoreset)."""
-        levels = self.venv.levels(np.asarray(self._actions).reshape(self.num_envs, -1)[:, 0]
-                                  if self.venv.action_type == "discrete" else self._actions)
+        """Advance all cars; finished ones are reset at once (SB3's same-step autoreset).
+
+        Raises:
+            ValueError: for actions that are not one level per car (shape (num_envs,) or
+                (num_envs, 1)), or Box actions not of shape (num_envs, 1).
+            gymnasium.error.ResetNeeded: before the first ``reset()``.
+        """
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        actions = np.asarray(self._actions)
+        if self.venv.action_type == "discrete" and actions.shape == (self.num_envs, 1):
+            actions = actions[:, 0]  # a column of levels, as some SB3 code passes them
+        levels = self.venv.levels(actions)  # any other shape is refused, naming it
         rewards, terminated, truncated = self.venv.advance(levels)
         self._returns += rewards
         self._battery_kj += self.venv._batch.out[:, K.O_BATT] * 1e-3

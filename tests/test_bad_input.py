@@ -7,6 +7,7 @@ one of the library's (a ValueError naming it), then the files a killed run leave
 from __future__ import annotations
 
 import os
+import re
 import time
 from pathlib import Path
 
@@ -110,6 +111,7 @@ CLI_ROWS = [
      "argument --checkpoint-every: must be >= 1"),
     ("ppo --init {tmp}/p --out {a_file}", "results.txt is an existing file"),
     ("profiles --out {tmp}/x.json --n 0", "argument --n: must be >= 1, got 0"),
+    ("profiles --out {directory} --n 2", "set.json: is a directory, not a file to write"),
     ("profiles --out {tmp}/x.json --seed -3", "argument --seed: must be >= 0, got -3"),
     ("reproduce --out {tmp}/r --param vehicle.mass_kg=1e30",
      "vehicle.mass_kg=1e+30 is outside the plausible range"),
@@ -127,6 +129,20 @@ def test_cli_mistakes_exit_2_with_the_culprit_named(line: str, names: str, files
     assert "Traceback" not in err
     assert names in err, err
     assert not (tmp_path / "o").exists() and not (tmp_path / "t" / "dataset.npz").exists()
+
+
+@pytest.mark.parametrize("flag", ["--families", "--family-weights"])
+def test_an_empty_family_option_is_refused_not_read_as_the_default(flag: str, capsys,
+                                                                   tmp_path: Path) -> None:
+    # before, --families "" drew the four default families
+    argv = ["profiles", "--out", str(tmp_path / "p.json"), "--n", "2", flag, ""]
+    if flag == "--family-weights":
+        argv += ["--families", "staircase"]
+    rc, err = _cli(capsys, *argv)
+    assert rc == 2 and "Traceback" not in err
+    assert ("families must be a non-empty sequence" if flag == "--families"
+            else "--family-weights: comma-separated numbers, got ''") in err, err
+    assert not (tmp_path / "p.json").exists()
 
 
 @pytest.mark.parametrize(("dataset_id", "names"), [
@@ -214,12 +230,15 @@ def test_vector_reset_checks_its_options_and_seeds() -> None:
     venv.reset(seed=[1, 2, 3])
 
 
-def test_box_action_that_is_not_a_number_is_named() -> None:
+@pytest.mark.parametrize("action", ["x", "0.5", b"0.5", np.array(["0.5"]), None, True],
+                         ids=["word", "numeral", "bytes", "array of str", "None", "bool"])
+def test_box_action_that_is_not_a_number_is_named(action: object) -> None:
+    # a numeral string was converted and applied before; None was called NaN
     env = gym.make(regen_env.ENV_ID, action_type="box")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action: a Box action must be a number in \\[-1, 1\\], "
-                                         "got 'x'"):
-        env.step("x")
+                                         f"got {re.escape(repr(action))}"):
+        env.step(action)
 
 
 @pytest.mark.parametrize(("kwargs", "names"), [
@@ -233,12 +252,13 @@ def test_implausible_parameters_are_refused(kwargs: dict, names: str) -> None:
         EnvConfig(**kwargs)
 
 
-def test_parameters_far_from_the_preset_warn_by_name() -> None:
+def test_parameters_far_from_the_preset_warn_by_name_once() -> None:
     from regen_env.overrides import OutsideTestedRangeWarning
 
     with pytest.warns(OutsideTestedRangeWarning, match="vehicle.mass_kg=200000 is more than "
-                                                       "100 times"):
-        EnvConfig(params={"vehicle.mass_kg": 2e5})
+                                                       "100 times") as caught:
+        gym.make(regen_env.ENV_ID, params={"vehicle.mass_kg": 2e5}).reset(seed=0)
+    assert len(caught) == 1  # the config's check and its model apply the overrides once
 
 
 def test_garbage_policy_pt_is_named_without_torchs_advice(tmp_path: Path) -> None:

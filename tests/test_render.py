@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
 from pathlib import Path
 
 import gymnasium as gym
@@ -9,6 +11,7 @@ import numpy as np
 import pytest
 
 import regen_env
+from regen_env.env import RegenBrakingEnv
 from regen_env.render import FRAME_SIZE_PX
 
 
@@ -26,6 +29,24 @@ def test_rgb_array_frames_show_the_episode_so_far() -> None:
     assert np.array_equal(env.render(), second)  # nothing new: the same frame
     env.reset(seed=0)
     np.testing.assert_array_equal(env.render(), first)  # a new episode starts afresh
+
+
+
+@pytest.mark.parametrize("copy_env", [copy.deepcopy, lambda e: pickle.loads(pickle.dumps(e))],
+                         ids=["deepcopy", "pickle"])
+def test_a_copy_of_an_env_that_has_rendered_draws_its_own_figure(copy_env) -> None:
+    # The figure does not travel: before, the copy's band was not in its axes (deepcopy)
+    # and its canvas had lost its renderer (pickle), so its next frame raised.
+    env = RegenBrakingEnv(render_mode="rgb_array", profile=3)
+    env.reset(seed=0)
+    env.step(60)
+    frame = env.render()
+    twin = copy_env(env)
+    np.testing.assert_array_equal(twin.render(), frame)
+    env.step(30)
+    twin.step(30)
+    np.testing.assert_array_equal(twin.render(), env.render())
+    assert twin.unwrapped._renderer._fig is not env.unwrapped._renderer._fig
 
 
 def test_record_video_writes_a_video(tmp_path: Path) -> None:

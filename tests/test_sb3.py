@@ -86,3 +86,19 @@ def test_vec_monitor_wraps_the_adapter():
             episodes.append(ep)
             lengths[i] = 0
     assert len(episodes) >= 4
+
+
+def test_the_adapter_refuses_actions_that_are_not_one_level_per_car():
+    import gymnasium as gym
+
+    venv = RegenBrakingSB3VecEnv(2, seed=0, profile=EMERGENCY)
+    with pytest.raises(gym.error.ResetNeeded):
+        venv.step(np.array([1, 2]))
+    venv.reset()
+    # before, the actions were reshaped to (2, -1) and column 0 kept: [1, 2, 3, 4] drove
+    # levels 1 and 3
+    for bad in (np.array([1, 2, 3, 4]), np.array([[2, TOP], [1, TOP]]), np.array([1])):
+        with pytest.raises(ValueError, match=r"actions: expected 2 integer levels, got shape"):
+            venv.step(bad)
+    venv.step(np.array([[2], [1]]))  # a column of levels is one level per car
+    np.testing.assert_array_equal(venv.venv._batch.applied, [2, 1])

@@ -18,6 +18,7 @@ from env_helpers import (
 from regen_env import ENV_ID
 from regen_env.env import RegenBrakingEnv
 from regen_env.info import INFO_KEYS
+from regen_env.profiles import ALL_FAMILIES
 from regen_env.sb3 import RegenBrakingSB3VecEnv
 from regen_env.vector_env import RegenBrakingVectorEnv
 
@@ -289,3 +290,21 @@ def test_vector_env_matches_single_envs_on_a_family_mixture_across_autoresets():
     assert [env.profile for env in singles] == venv.profiles[:]
     assert len({p.family for p in venv.profiles}) >= 3
     assert any(p.mu_points is not None for p in venv.profiles)  # an ice patch among them
+
+
+@pytest.mark.parametrize(("n_levels", "max_level_step"), [(2, 3), (225, None)])
+def test_the_interval_fractions_stay_in_0_1(n_levels: int, max_level_step: int | None) -> None:
+    # cut_frac and abs_active_frac are sums over substeps divided by the interval: they read
+    # 1 + 2 ulp before they were capped (the substeps' lengths sum to dt only to rounding)
+    venv = gym.make_vec(ENV_ID, num_envs=64, vectorization_mode="vector_entry_point",
+                        n_levels=n_levels, max_level_step=max_level_step,
+                        profile={"random": {"families": list(ALL_FAMILIES)}})
+    venv.reset(seed=1)
+    seen = {"cut_frac": 0.0, "abs_active_frac": 0.0}
+    for _ in range(300):
+        _, _, _, _, info = venv.step(np.full(64, n_levels - 1))
+        for key in seen:
+            assert np.all((info[key] >= 0.0) & (info[key] <= 1.0)), (key, info[key].max())
+            seen[key] = max(seen[key], float(info[key].max()))
+        assert np.all((info["demand_met"] >= 0.0) & (info["demand_met"] <= 1.0))
+    assert seen["cut_frac"] == 1.0 and seen["abs_active_frac"] > 0.5  # the edges were reached

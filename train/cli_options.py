@@ -110,9 +110,10 @@ def grid(text: str) -> tuple[str, list[Any]]:
 def family_settings(args: argparse.Namespace) -> dict[str, Any]:
     """``RandomProfileConfig`` fields from ``--families`` and ``--family-weights``."""
     settings: dict[str, Any] = {}
-    if args.families:
+    # given but empty ("", ","): an empty tuple, which the generator refuses by name
+    if args.families is not None:
         settings["families"] = tuple(f.strip() for f in args.families.split(",") if f.strip())
-    if args.family_weights:
+    if args.family_weights is not None:
         try:
             settings["family_weights"] = tuple(float(w) for w in args.family_weights.split(","))
         except ValueError as exc:
