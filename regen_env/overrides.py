@@ -70,12 +70,13 @@ def _check_scale(path: str, value: Any, reference: Any) -> None:
     if not (isinstance(reference, float) and reference > 0.0 and isinstance(value, float)
             and value > 0.0):
         return  # zero-default, signed and non-float fields: their dataclass's rules only
-    ratio = value / reference
-    if not 1.0 / PLAUSIBLE_FACTOR <= ratio <= PLAUSIBLE_FACTOR:
+    # the bounds as the message states them, so a value at a stated bound is inside (a
+    # ratio of 1e-6 / 0.01 is 9.999999999999999e-05, below 1 / PLAUSIBLE_FACTOR)
+    if not reference / PLAUSIBLE_FACTOR <= value <= reference * PLAUSIBLE_FACTOR:
         raise ValueError(f"params: {path}={value:g} is outside the plausible range "
                          f"[{reference / PLAUSIBLE_FACTOR:g}, {reference * PLAUSIBLE_FACTOR:g}]"
                          f" ({PLAUSIBLE_FACTOR:g} times the preset's {reference:g} either way)")
-    if not 1.0 / TESTED_FACTOR <= ratio <= TESTED_FACTOR:
+    if not reference / TESTED_FACTOR <= value <= reference * TESTED_FACTOR:
         warnings.warn(f"params: {path}={value:g} is more than {TESTED_FACTOR:g} times from the "
                       f"preset's {reference:g}: outside the tested range",
                       OutsideTestedRangeWarning, stacklevel=4)

@@ -252,6 +252,20 @@ def test_implausible_parameters_are_refused(kwargs: dict, names: str) -> None:
         EnvConfig(**kwargs)
 
 
+@pytest.mark.parametrize(("at", "past"), [(1e-6, 0.99999e-6), (100.0, 100.001)])
+def test_a_value_at_a_stated_plausible_bound_is_accepted(at: float, past: float) -> None:
+    # the preset's 0.01 gives the range [1e-06, 100]; 1e-6 was refused, as the ratio
+    # 1e-6 / 0.01 rounds to 9.999999999999999e-05, below 1 / PLAUSIBLE_FACTOR
+    from regen_env.overrides import OutsideTestedRangeWarning
+
+    assert EnvConfig().resolved_preset.vehicle.rolling_resistance_coeff == 0.01
+    with pytest.warns(OutsideTestedRangeWarning):
+        config = EnvConfig(params={"vehicle.rolling_resistance_coeff": at})
+    assert config.resolved_preset.vehicle.rolling_resistance_coeff == at
+    with pytest.raises(ValueError, match=_re("is outside the plausible range [1e-06, 100]")):
+        EnvConfig(params={"vehicle.rolling_resistance_coeff": past})
+
+
 def test_parameters_far_from_the_preset_warn_by_name_once() -> None:
     from regen_env.overrides import OutsideTestedRangeWarning
 
