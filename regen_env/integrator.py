@@ -206,15 +206,17 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     # speed, and the brake holds it without work.
     j = prm[P_JAXLE]
     if lock_f:
-        tbf = j * wf / hstep
+        tbf = j * abs(wf) / hstep
     if lock_r:
-        tbr = j * wr / hstep
+        tbr = j * abs(wr) / hstep
     # The brake torque each wheel took: the ABS or a lock released friction first.
     bf, br = max(tbf, 0.0), max(tbr, 0.0)
-    em_f, em_r = min(em_f, bf), min(em_r, br)
+    wfm, wrm = 0.5 * (wf + wf1), 0.5 * (wr + wr1)
+    # A wheel turning backwards (a car spun round) is braked by friction alone: the
+    # machines' maps and limits are for wheels turning forwards (wheel.newton_spin).
+    em_f, em_r = min(em_f, bf) if wfm >= 0.0 else 0.0, min(em_r, br) if wrm >= 0.0 else 0.0
     fr_f, fr_r = bf - em_f, br - em_r
     cut_f, cut_r = min(cut_f, fr_f), min(cut_r, fr_r)
-    wfm, wrm = 0.5 * (wf + wf1), 0.5 * (wr + wr1)
 
     f_grade = m * g * prm[P_SIN_GRADE]
     fx_body = fxf * cd - fyf * sd + fxr - cxd * mx - f_grade
@@ -284,9 +286,10 @@ def account(st: np.ndarray, prm: np.ndarray, tables: np.ndarray, acc: np.ndarray
     st[L_BATT_LOSS] += hstep * (pe_f + pe_r - p_store)
     st[L_MLOSS_F] += hstep * (pm_f - pe_f)
     st[L_MLOSS_R] += hstep * (pm_r - pe_r)
-    st[L_FRIC_F] += hstep * fr_f * wfm
-    st[L_FRIC_R] += hstep * fr_r * wrm
-    st[L_CAP] += hstep * (cut_f * wfm + cut_r * wrm)
+    # a brake opposes its wheel's turn either way (wheel.newton_spin): its work is >= 0
+    st[L_FRIC_F] += hstep * fr_f * abs(wfm)
+    st[L_FRIC_R] += hstep * fr_r * abs(wrm)
+    st[L_CAP] += hstep * (cut_f * abs(wfm) + cut_r * abs(wrm))
     acc[O_BATT] += hstep * p_store
     acc[O_TEM_F] += hstep * em_f
     acc[O_TFR_F] += hstep * fr_f

@@ -118,11 +118,14 @@ def solve_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float
     Returns:
         (omega', F_x, brake torque applied) [rad/s, N, N m]. Unless locked, the torque is
         ``tb`` and F_x the force that closes the wheel equation (it differs from Dugoff's
-        value by the solver tolerance, or by rounding for the closed form). Locked, the
-        torque is the one that stops the wheel, which is negative where the ground pulls the
-        wheel backwards and the brake holds it.
+        value by the solver tolerance, or by rounding for the closed form); turning
+        backwards (omega' < 0), ``tb`` opposes that turn. Locked, the torque is the one
+        that stops the wheel, which is negative where the ground pulls the wheel backwards
+        and the brake holds it.
     """
-    x = closed_form_root(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
+    # the closed form's roots turn forwards; a braked wheel turning backwards stops first
+    x = closed_form_root(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca) \
+        if w >= 0.0 or tb <= 0.0 else -1.0
     if x > 0.0:
         return x, (prm[P_JAXLE] * (w - x) / hstep - tb) / prm[P_RW], tb
     return newton_spin(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca, w_guess)
@@ -136,18 +139,56 @@ def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: floa
 
     F_x grows monotonically with the wheel speed, so the residual has one root in [0, hi];
     Newton takes a bisection step whenever it leaves the bracket or stops halving the
-    residual, so it always converges. A brake never drives the wheel backwards: if the
-    residual at 0 is >= 0 the wheel stops at 0 (locked) and takes another torque.
+    residual, so it always converges. A brake never drives the wheel: if the residual at
+    0 is >= 0, the ground would turn the wheel backwards against its brake. The brake
+    holds it at rest (locked, taking another torque) where it can, i.e. where the residual
+    at 0 with the brake torque reversed is <= 0, or, braked, while the ground moves
+    backwards slower than the slip floor speed; else the wheel turns backwards with the
+    brake opposing that
+    (a car spun past 90 degrees, sliding backwards: until 2026-12-25 every such wheel was
+    held at rest, with no brake torque too). A braked wheel does not
+    pass through rest within one substep: turning forwards it stops at rest first, turning
+    backwards likewise, so the brake's work keeps one sign.
     """
     j, r = prm[P_JAXLE], prm[P_RW]
-    tol = 1e-9 * (j * w + hstep * tb) + 1e-12  # residual [N m s]: F_x error ~ tol / (h r)
+    tol = 1e-9 * (j * abs(w) + hstep * tb) + 1e-12  # residual [N m s]: F_x error ~ tol/(h r)
     # g(hi) > 0: there the evaluated wheel speed exceeds the ground speed, so F_x >= 0
-    lo, hi = 0.0, max(w, (2.0 * max(v_eval, 0.0) + 1.0) / (theta * r))
+    hi = max(w, (2.0 * max(v_eval, 0.0) + 1.0) / (theta * r))
     x = min(max(w_guess, 0.0), hi) if w > 0.0 else 0.0
     g, dg, fx = _spin_residual(prm, x, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
-    lock_checked = x == 0.0  # then g is g(0) already
-    if lock_checked and g >= 0.0:
+    if x == 0.0 and (g >= 0.0 or (w < 0.0 and tb > 0.0)):  # g is g(0) already
+        g0 = max(g, 0.0)  # a braked wheel turning backwards stops at rest before forwards
+    else:
+        x, fx, g0 = _bracketed_newton(prm, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca,
+                                      0.0, hi, x, g, dg, fx, tol, x == 0.0)
+    if g0 < 0.0:
+        return x, (j * (w - x) / hstep - tb) / r, tb
+    # held at rest, by the torque that does: where the brake can; a braked wheel that
+    # turned forwards; and a braked wheel while the ground moves backwards slower than the
+    # slip floor speed (a stopping car's predicted end speed dips below 0 in its last
+    # substep). A wheel without brake torque is free: nothing holds it.
+    if g0 - 2.0 * hstep * tb <= tol or (tb > 0.0 and (w > 0.0 or v_eval > -prm[P_V_FLOOR])):
         return 0.0, fx, j * w / hstep - r * fx
+    # turned backwards, the brake torque reversed: g(lo) < 0, as the evaluated wheel speed
+    # w + theta (lo - w) is below -|v| / r there (theta >= 1/2)
+    lo = -(abs(w) + (2.0 * abs(v_eval) + 1.0) / (theta * r))
+    g, dg, fx = _spin_residual(prm, 0.0, w, -tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
+    x, fx, _ = _bracketed_newton(prm, w, -tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca, lo,
+                                 0.0, 0.0, g, dg, fx, tol, True)
+    return x, (j * (w - x) / hstep + tb) / r, tb
+
+
+@njit(borrowed=True)
+def _bracketed_newton(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: float,
+                      theta: float, tan_a: float, mu_fz: float, cx: float, ca: float,
+                      lo: float, hi: float, x: float, g: float, dg: float, fx: float,
+                      tol: float, lock_checked: bool) -> tuple[float, float, float]:
+    """Newton's root in [lo, hi] from x (g, dg, fx: its residual, slope and force).
+
+    Unless ``lock_checked``, the first step to or below 0 (and a root converged onto 0)
+    evaluates the residual at 0: if that is >= 0, the root is at or below 0 and the search
+    stops there. Returns (x, F_x, g(0)), g(0) = -1 where the root is the search's.
+    """
     g_prev = 2.0 * abs(g) + 1.0
     for _ in range(100):
         if abs(g) <= tol or hi - lo <= 1e-15 * (1.0 + hi):
@@ -162,17 +203,17 @@ def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: floa
             g0, _, fx0 = _spin_residual(prm, 0.0, w, tb, hstep, v_eval, theta, tan_a, mu_fz,
                                         cx, ca)
             if g0 >= 0.0:
-                return 0.0, fx0, j * w / hstep - r * fx0
+                return 0.0, fx0, g0
         if not lo < x_new < hi or abs(g) > 0.5 * g_prev:
             x_new = 0.5 * (lo + hi)  # Newton left the bracket or stalled: bisect
         g_prev = abs(g)
         x = x_new
         g, dg, fx = _spin_residual(prm, x, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
-    if x <= 1e-12 * (1.0 + w) and not lock_checked:  # converged onto 0 by bisection
+    if x <= 1e-12 * (1.0 + abs(w)) and not lock_checked:  # converged onto 0 by bisection
         g0, _, fx0 = _spin_residual(prm, 0.0, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
         if g0 >= 0.0:
-            return 0.0, fx0, j * w / hstep - r * fx0
-    return x, (j * (w - x) / hstep - tb) / r, tb
+            return 0.0, fx0, g0
+    return x, fx, -1.0
 
 
 @njit(borrowed=True)

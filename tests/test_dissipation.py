@@ -128,16 +128,18 @@ def test_every_sink_grows_with_steering_grade_and_low_friction(scenario) -> None
                                   levels)
     assert_sinks_grow(ledgers)
     assert np.all(outs[:, K.O_SPEED] >= 0.0)
-    assert np.all(b.state[0, [K.S_WF, K.S_WR]] >= 0.0)
 
 
 # --- 2. stopping on the planar speed -----------------------------------------------------------
 def test_a_car_sliding_sideways_is_not_stopped() -> None:
     # 30 m/s with the front steered 0.1 rad and a light rear-only brake: the car spins, its
     # v_x passes through zero while it slides sideways at 17 m/s (that used to end the
-    # episode, with a negative speed). It ends when its planar speed reaches the stop speed.
+    # episode, with a negative speed). It ends when its planar speed reaches the stop speed:
+    # rolling backwards against the light brake (a 5 mm stroke cannot hold a wheel the
+    # ground turns), after about 20 s (in under 6 s while both wheels were held at rest, until
+    # 2026-12-25).
     model = model_for(max_level_step=None)
-    prof = Profile("slide", np.array([0.0, 10.0]), np.array([5.0, 5.0]), v0_mps=30.0,
+    prof = Profile("slide", np.array([0.0, 40.0]), np.array([5.0, 5.0]), v0_mps=30.0,
                    steer_rad=np.array([0.1, 0.1]))
     b = model.new_batch(1, 2)
     model.load(b, 0, prof)
@@ -154,6 +156,35 @@ def test_a_car_sliding_sideways_is_not_stopped() -> None:
     assert speed[-1] == pytest.approx(0.3, rel=0.05)
     assert min(speed[:-1]) > 0.3
     assert_sinks_grow(np.array(ledgers))
+
+
+def test_a_car_spun_round_rolls_backwards_on_wheels_no_brake_holds() -> None:
+    # No pedal, 0.2 rad of steer from 30 m/s: the car spins and slides backwards. No brake
+    # torque holds the wheels, so they roll backwards (r omega = u_r = v_x at the rear once
+    # the spin has settled) and nothing reaches the brakes or the machines. Until
+    # 2026-12-25 both were held at rest for 1-1.5 s, the car skidding on them, and about
+    # 2 J went to the friction brakes with the pedal at 0.
+    model = model_for(max_level_step=None)
+    prof = Profile("spin", np.array([0.0, 15.0]), np.array([0.0, 0.0]), v0_mps=30.0, mu=0.9,
+                   steer_rad=np.array([0.2, 0.2]))
+    b = model.new_batch(1, 2)
+    model.load(b, 0, prof)
+    ledgers, rolling = [np.zeros(K.N_LEDGER)], []
+    rw = model.preset.vehicle.wheel_radius_m
+    while not (b.out[0, K.O_STOPPED] or b.out[0, K.O_TRUNC]):
+        b.command[0] = 0
+        model.step(b)
+        ledgers.append(b.out[0, K.O_LEDGER:].copy())
+        s = state_view(b.state[0])
+        if s.time_s >= 6.0:
+            rolling.append((s.vx_mps, rw * s.wheel_rear_rad_s))
+    arr = np.array(ledgers)
+    assert_sinks_grow(arr)
+    led = ledger_dict(arr[-1])
+    assert led["friction_kj"] == 0.0 and led["battery_kj"] == 0.0 and led["motor_loss_kj"] == 0.0
+    vx, rim = np.array(rolling).T
+    assert np.all(vx < -5.0)  # still sliding backwards at the end of the 15 s
+    np.testing.assert_allclose(rim, vx, rtol=0.01)  # rolling: rim speed = ground speed
 
 
 @pytest.mark.parametrize("stop_speed", [0.3, 0.05, 0.01])
