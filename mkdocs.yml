@@ -49,3 +49,4 @@ nav:
       - 2026-12-13 learned agents: log/2026-12-13-learned-agents.md
       - 2026-12-15 physics: log/2026-12-15-physics.md
       - 2026-12-15 to 12-25 off the training distribution: log/2026-12-15-generalisation.md
+      - 2026-12-15 to 12-25 speed, run by run: log/2026-12-15-speed.md
