@@ -90,7 +90,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
 
         Raises:
             ValueError: for actions that are not one level per car (shape (num_envs,) or
-                (num_envs, 1)), or Box actions not of shape (num_envs, 1).
+                (num_envs, 1)), or, Box, not one number per car.
             gymnasium.error.ResetNeeded: before the first ``reset()``.
         """
         if not self._started:

@@ -144,9 +144,8 @@ def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: floa
     holds it at rest (locked, taking another torque) where it can, i.e. where the residual
     at 0 with the brake torque reversed is <= 0, or, braked, while the ground moves
     backwards slower than the slip floor speed; else the wheel turns backwards with the
-    brake opposing that
-    (a car spun past 90 degrees, sliding backwards: until 2026-12-25 every such wheel was
-    held at rest, with no brake torque too). A braked wheel does not
+    brake opposing that (a car spun past 90 degrees, sliding backwards: until 2026-12-25
+    every such wheel was held at rest, with no brake torque too). A braked wheel does not
     pass through rest within one substep: turning forwards it stops at rest first, turning
     backwards likewise, so the brake's work keeps one sign.
     """
