@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import json
+import shutil
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -317,6 +318,8 @@ def _finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConf
     ckpt_dir = out / "checkpoints"
     check_run_settings(out / RUN_SETTINGS, run_settings(env, policy_config, config, validation),
                        resume)
+    if not resume and ckpt_dir.exists():  # an earlier run's: a later --resume of this run
+        shutil.rmtree(ckpt_dir)  # must not go on from checkpoints made with other settings
     found = load_newest(ckpt_dir, lambda p: AnchoredPPO.load(
         p, env=venv, tensorboard_log=str(out / "tb")), log or print) if resume else None
     kept: dict[str, Any] | None = None

@@ -109,12 +109,17 @@ def refuse_other_settings(path: Path, settings: Any, whose: str, advice: str,
     (no file) may resume with any.
 
     Raises:
-        ValueError: naming the file and every setting that differs, theirs first.
+        ValueError: naming the file and every setting that differs, theirs first; naming
+            the file where it cannot be read as JSON.
     """
     if not path.exists():
         return
-    differ = json_differences(json.loads(path.read_text()), json.loads(json.dumps(settings)),
-                              ignore=ignore)
+    try:
+        recorded = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # a directory, not UTF-8, not JSON (edited by hand)
+        raise ValueError(f"{path}: the run's recorded settings cannot be read ({exc}); "
+                         f"{advice}, or use another --out") from exc
+    differ = json_differences(recorded, json.loads(json.dumps(settings)), ignore=ignore)
     if differ:
         raise ValueError(f"{path}: the run was made with other settings ({', '.join(differ)}: "
                          f"theirs vs {whose}); {advice}, or use another --out")

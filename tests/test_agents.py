@@ -345,7 +345,7 @@ def test_evaluate_end_to_end_on_two_profiles(tiny_training: Path, tmp_path: Path
 
 def test_evaluate_rerun_replaces_its_own_stale_figures_only(tmp_path: Path) -> None:
     from train.evaluate import evaluate
-    from train.figures import FIGURES_MANIFEST
+    from train.figure_format import FIGURES_MANIFEST
 
     out = tmp_path / "eval"
     first, second = tmp_path / "first.json", tmp_path / "second.json"
@@ -365,6 +365,10 @@ def test_evaluate_rerun_replaces_its_own_stale_figures_only(tmp_path: Path) -> N
     assert (out / "mine.png").exists() and outside.exists()  # nothing it did not write
     assert set(json.loads((out / FIGURES_MANIFEST).read_text())) == new | {
         "energy_pct_of_dp.png", "energy_kj.png", "family_pct_of_dp.png"}
+    # a rerun without figures leaves none of them beside results they do not show (they
+    # stayed, with their manifest, until 2026-12-25)
+    evaluate(first, ["dp", "fixed_beta"], out, figures=False, log=lambda _: None)
+    assert sorted(p.name for p in out.iterdir()) == ["mine.png", "results.json", "traces.json"]
 
 
 def test_evaluate_rejects_bad_input_cleanly(tiny_training: Path, tmp_path: Path) -> None:

@@ -238,6 +238,82 @@ def test_a_resumed_run_refuses_other_settings_than_its_config_json(tmp_path: Pat
     check_same_config(tmp_path / "none.json", other)  # a run that wrote nothing yet
 
 
+@pytest.mark.parametrize("damage", ["truncated", "a directory", "not UTF-8"])
+def test_a_resumed_run_whose_recorded_settings_cannot_be_read_is_refused_naming_them(
+        tmp_path: Path, damage: str) -> None:
+    # before: "regen train: error: Expecting value: line 2 column 1 (char 6)", no file named
+    base = load_config("configs/tiny.yaml")
+    path = tmp_path / "config.json"
+    text = json.dumps(base.to_dict())
+    if damage == "truncated":
+        path.write_text(text[:len(text) // 2])
+    elif damage == "a directory":
+        path.mkdir()
+    else:
+        path.write_bytes(b"\xff\xfe{")
+    with pytest.raises(ValueError, match=r"config\.json: the run's recorded settings cannot be "
+                                         r"read \(.+\); resume with the same config"):
+        run_training(tmp_path, base, resume=True)
+
+
+def test_a_resumed_run_refuses_drive_cycle_events_that_changed(tmp_path: Path) -> None:
+    # only the events' names were compared: a cycle CSV edited between the kill and the
+    # resume (the peak 60 -> 90 km/h) went on with the old events in the dataset
+    from types import SimpleNamespace
+
+    from train.resume import check_resumed
+
+    base = load_config("configs/tiny.yaml")
+    event = Profile("city_0", np.array([0.0, 1.0]), np.array([0.0, 10.0]), v0_mps=16.67)
+    edited = Profile("city_0", event.t_s, event.pedal_mm, v0_mps=25.0)
+    demos = SimpleNamespace(env=base.env, extra_profiles=(event,),
+                            n_episodes=base.dataset_episodes + 1, profile_seed=base.train_seed)
+    check_resumed(demos, tmp_path / "dataset.npz", base, [event])  # the same events resume
+    with pytest.raises(ValueError, match=r"made with other drive-cycle events \(1 against the "
+                                         r"config's 1; city_0 differs\)"):
+        check_resumed(demos, tmp_path / "dataset.npz", base, [edited])
+
+
+def test_a_new_run_forgets_an_earlier_runs_outputs_before_it_starts(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # A new run into a finished run's folder, interrupted and resumed, went on from the
+    # earlier run's BC and PPO checkpoints (made with other settings) under its config.json.
+    out = tmp_path / "run"
+    for name in ("bc/policy.json", "ppo_run/checkpoints/ppo_2048_steps.zip", "ppo/policy.pt",
+                 "ppo_scratch_run/settings.json", "report.json", "dataset.npz"):
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text("the earlier run's")
+    (out / "notes.txt").write_text("the user's")
+
+    def killed(*args: Any, **kwargs: Any) -> None:
+        raise KeyboardInterrupt
+    monkeypatch.setattr("train.pipeline.record_demonstrations", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_training(out, load_config("configs/tiny.yaml"))
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "notes.txt"]
+
+
+def test_a_new_ppo_run_forgets_an_earlier_runs_checkpoints(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # regen ppo without --resume into a finished run's folder, interrupted, then resumed,
+    # went on from the earlier run's last checkpoint
+    from agents.ppo import PPOConfig, finetune
+    from agents.selection import SelectionSplit
+
+    env = EnvConfig(n_levels=9)
+    ckpt = tmp_path / "checkpoints" / "ppo_65536_steps.zip"
+    ckpt.parent.mkdir()
+    ckpt.write_text("the earlier run's")
+
+    def killed(*args: Any, **kwargs: Any) -> None:
+        raise KeyboardInterrupt
+    monkeypatch.setattr("agents.ppo.AnchoredPPO", killed)
+    with pytest.raises(KeyboardInterrupt):
+        finetune(None, env, PolicyConfig(), PPOConfig(), SelectionSplit.draw(env, 2, 5),
+                 tmp_path)
+    assert not ckpt.parent.exists()
+
+
 def test_a_resumed_ppo_run_refuses_other_settings(tmp_path: Path) -> None:
     # regen ppo --resume went on with another seed, anchor or validation split (exit 0)
     from agents.ppo import PPOConfig, check_run_settings, run_settings

@@ -84,6 +84,8 @@ CLI_ROWS = [
     ("sweep --grid vehicle.mass_kg=1500,1800 --param vehicle.mass_kg=1700 --out {tmp}/o",
      "--grid: vehicle.mass_kg is also given with --param"),
     ("sweep --grid vehicle.mass_kg=1500,1800 --agents= --out {tmp}/o", "agents: none given"),
+    ("sweep --grid vehicle.mass_kg=1500,1500.0 --agents fixed_beta --out {tmp}/o",
+     "grid: vehicle.mass_kg has the value 1500.0 twice"),
     ("dataset --out {directory} --episodes 1", "set.json is an existing directory"),
     ("dataset --out {tmp}/d.npz --episodes 0", "argument --episodes: must be >= 1, got 0"),
     ("dataset --out {tmp}/d.npz --episodes many", "argument --episodes: expected an integer"),

@@ -12,7 +12,7 @@ from agents.checkpoints import checkpoint_env
 from regen_env.config import MODEL_FIELDS, EnvConfig
 from regen_env.profiles import Profile, load_profiles
 from regen_env.profiles.cycles import cycle_events
-from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format
+from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format, forget_figures
 from train.scoring import (
     check_brakes,
     check_level_actions,
@@ -102,7 +102,9 @@ def evaluate(profiles_file: str | os.PathLike | None, agent_names: list[str],
     out = Path(out_dir)
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
-    if figures:
+    if not figures:  # an earlier run's figures would stand beside results they do not show
+        forget_figures(out, manifest_too=True)
+    else:
         from train.figures import evaluation_figures
 
         evaluation_figures(results, traces, out, figure_format=figure_format)

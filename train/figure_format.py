@@ -6,6 +6,9 @@ default and check a format before any simulation without importing matplotlib.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 FIGURE_FORMATS = ("png", "pdf", "svg")
 """What ``figure_format`` may be: PNG at 150 dpi, or vector PDF or SVG for a paper."""
 
@@ -23,3 +26,30 @@ def check_format(figure_format: str) -> str:
         raise ValueError(f"figure format: must be one of {', '.join(FIGURE_FORMATS)}, got "
                          f"{figure_format!r}")
     return figure_format
+
+
+FIGURES_MANIFEST = "figures.json"
+"""Names of the figures the last run wrote into its output directory (so a rerun into the
+same directory removes the stale ones, e.g. level traces of profiles no longer evaluated,
+and nothing else)."""
+
+
+def forget_figures(out: Path, manifest_too: bool = False) -> None:
+    """Delete the figures listed by an earlier run's manifest in ``out`` (and the manifest).
+
+    A run with figures lists its own afterwards; one without (``--no-figures``) passes
+    ``manifest_too``, so that no figure of an earlier profile set is left beside its
+    results.
+    """
+    path = out / FIGURES_MANIFEST
+    try:
+        names = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return  # no manifest (first run) or an unreadable one: delete nothing
+    for name in names if isinstance(names, list) else []:
+        # Only plain figure names in this directory: a crafted manifest cannot reach elsewhere.
+        if (isinstance(name, str) and Path(name).suffix[1:] in FIGURE_FORMATS
+                and Path(name).name == name):
+            (out / name).unlink(missing_ok=True)
+    if manifest_too:
+        path.unlink(missing_ok=True)

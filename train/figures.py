@@ -19,7 +19,12 @@ from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.render import TORQUE_COLOURS
-from train.figure_format import DEFAULT_FIGURE_FORMAT, FIGURE_FORMATS, check_format
+from train.figure_format import (
+    DEFAULT_FIGURE_FORMAT,
+    FIGURES_MANIFEST,
+    check_format,
+    forget_figures,
+)
 from train.scoring import pct_of_dp
 
 matplotlib.use("Agg")
@@ -69,23 +74,6 @@ def _steps(tr: dict[str, list[float]], key: str) -> tuple[list[float], list[floa
     return _step_t(tr), [*tr[key], tr[key][-1]]
 
 
-FIGURES_MANIFEST = "figures.json"
-"""Names of the figures the last run wrote into its output directory (so a rerun into the
-same directory removes the stale ones, e.g. level traces of profiles no longer evaluated,
-and nothing else)."""
-
-
-def _forget_previous(out: Path) -> None:
-    """Delete the figures listed by an earlier run's manifest in ``out``."""
-    try:
-        names = json.loads((out / FIGURES_MANIFEST).read_text())
-    except (OSError, ValueError):
-        return  # no manifest (first run) or an unreadable one: delete nothing
-    for name in names if isinstance(names, list) else []:
-        # Only plain figure names in this directory: a crafted manifest cannot reach elsewhere.
-        if (isinstance(name, str) and Path(name).suffix[1:] in FIGURE_FORMATS
-                and Path(name).name == name):
-            (out / name).unlink(missing_ok=True)
 
 
 def _remember(out: Path, written: list[Path]) -> list[Path]:
@@ -203,7 +191,7 @@ def reproduction_figures(results: dict[str, Any], traces: dict[str, dict[str, An
     """
     ext = check_format(figure_format)
     out.mkdir(parents=True, exist_ok=True)
-    _forget_previous(out)
+    forget_figures(out)
     written = []
     for entry in results["profiles"]:
         name = entry["name"]
@@ -331,7 +319,7 @@ def evaluation_figures(results: dict[str, Any], traces: dict[str, dict[str, Any]
     """
     ext = check_format(figure_format)
     out.mkdir(parents=True, exist_ok=True)
-    _forget_previous(out)
+    forget_figures(out)
     written = []
     if all("dp" in p["agents"] for p in results["profiles"]):
         path = out / f"energy_pct_of_dp.{ext}"

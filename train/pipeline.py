@@ -44,7 +44,7 @@ from regen_env.config import EnvConfig
 from regen_env.mappings import typed_value
 from regen_env.profiles import FAMILIES, Profile
 from regen_env.profiles.cycles import cycle_events
-from train.resume import check_resumed, check_same_config
+from train.resume import check_resumed, check_same_config, forget_earlier_run
 
 TRAINING_FAMILIES = (*FAMILIES, "staircase", "taps", "easing", "late_press")
 """The generator families ``regen train`` learns from by default: the four default ones and
@@ -329,6 +329,8 @@ def run_training(out_dir: str | Path, config: TrainConfig, resume: bool = False,
     demos = load_dataset(ds_path) if resume and ds_path.exists() else None
     if demos is not None:
         check_resumed(demos, ds_path, config, extra)
+    if not resume:
+        forget_earlier_run(out)
     atomic_write_text(out / "config.json", json.dumps(config.to_dict(), indent=1))
     env = config.env
     report: dict[str, Any] = {"env": env.to_dict()}

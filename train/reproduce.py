@@ -23,7 +23,7 @@ from dp_expert.rollout import controller_plan, replay
 from regen_env.config import EnvConfig
 from regen_env.model import VehicleModel
 from regen_env.profiles import Profile, paper_profile
-from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format
+from train.figure_format import DEFAULT_FIGURE_FORMAT, check_format, forget_figures
 from train.scoring import evaluate_profile, format_table, summarize, write_json_atomic
 from train.tasks import rate_limited_envs
 
@@ -114,7 +114,9 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
                "n_levels": env.n_levels, "env": env.to_dict(), "paper_table2": PAPER_TABLE2}
     write_json_atomic(out / "results.json", results)
     write_json_atomic(out / "traces.json", traces)
-    if figures:
+    if not figures:  # an earlier run's figures would stand beside results they do not show
+        forget_figures(out, manifest_too=True)
+    else:
         from train.figures import reproduction_figures
 
         reproduction_figures(results, traces, out, figure_format=figure_format)

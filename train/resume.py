@@ -2,11 +2,13 @@
 
 A run resumed with other settings would go on from checkpoints made with the old ones (PPO)
 or train on a dataset the config would not record; both are refused, naming what differs,
-before anything is written.
+before anything is written. A run without ``--resume`` first forgets an earlier run's
+outputs in its folder, so that resuming it later can only go on from its own.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +45,13 @@ def check_resumed(demos: Any, ds_path: Path, config: Any, extra: list[Profile]) 
         raise ValueError(f"dataset {ds_path}: made for another env "
                          f"({demos.env.describe_diff(env, MODEL_FIELDS)}: dataset vs config); "
                          f"{hint}")
-    if [p.name for p in demos.extra_profiles] != [p.name for p in extra]:
+    if list(demos.extra_profiles) != list(extra):  # the events themselves, not their names:
+        # a cycle CSV edited between the kill and the resume cuts other events
+        changed = next((p.name for p, q in zip(demos.extra_profiles, extra, strict=False)
+                        if p != q), None)
         raise ValueError(f"dataset {ds_path}: made with other drive-cycle events "
-                         f"({len(demos.extra_profiles)} against the config's {len(extra)}); "
-                         f"{hint}")
+                         f"({len(demos.extra_profiles)} against the config's {len(extra)}"
+                         f"{'' if changed is None else f'; {changed} differs'}); {hint}")
     recorded = (demos.n_episodes - len(extra), demos.profile_seed, demos.env.generator)
     if recorded != (config.dataset_episodes, config.train_seed, env.generator):
         raise ValueError(f"dataset {ds_path}: {recorded[0]} random episodes of seed "
@@ -54,3 +59,22 @@ def check_resumed(demos: Any, ds_path: Path, config: Any, extra: list[Profile]) 
                          f"{config.train_seed}"
                          f"{'' if recorded[2] == env.generator else ' from another generator'}"
                          f"; {hint}")
+
+
+RUN_OUTPUTS = ("dataset.npz", "bc", "ppo_run", "ppo", "ppo_scratch_run", "ppo_scratch",
+               "report.json")
+"""What :func:`train.pipeline.run_training` writes in its folder besides ``config.json``."""
+
+
+def forget_earlier_run(out: Path) -> None:
+    """Delete an earlier run's :data:`RUN_OUTPUTS` in ``out``: a run without ``--resume``.
+
+    Else an interrupted new run, resumed, would go on from the earlier run's BC and PPO
+    checkpoints, made with other settings, under the new ``config.json``.
+    """
+    for name in RUN_OUTPUTS:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()

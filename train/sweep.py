@@ -46,13 +46,18 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Every combination of the values, the first parameter varying slowest.
 
     Raises:
-        ValueError: for an empty grid or a parameter without values.
+        ValueError: for an empty grid, a parameter without values, or a value given twice
+            (1500 and 1500.0 are one value: the same point twice, in two rows).
     """
     if not grid:
         raise ValueError("grid: no parameter given (--grid PATH=V1,V2,...)")
     for path, values in grid.items():
         if not values:
             raise ValueError(f"grid: {path} has no values")
+        twice = next((b for i, b in enumerate(values) if any(a == b for a in values[:i])),
+                     None)
+        if twice is not None:
+            raise ValueError(f"grid: {path} has the value {twice!r} twice (list each once)")
     return [dict(zip(grid, combo, strict=True))
             for combo in itertools.product(*grid.values())]
 
