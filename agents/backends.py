@@ -125,9 +125,29 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
     ``_processes`` is private to concurrent.futures (CPython 3.8-3.13); without it the
     exit waits.
     """
+    threading.excepthook = _quiet_resource_sharer(threading.excepthook)
     for proc in list((getattr(pool, "_processes", None) or {}).values()):
         with contextlib.suppress(OSError, ValueError):
             proc.terminate()
+
+
+def _quiet_resource_sharer(previous: Callable[[Any], object]) -> Callable[[Any], None]:
+    """``threading.excepthook`` that drops the errors of multiprocessing's fd-sharing thread.
+
+    A worker killed by :func:`_terminate` may be mid-handshake with the parent's
+    ``multiprocessing.resource_sharer`` thread, whose ``ConnectionResetError`` then printed
+    a traceback under the interruption's one line (2 of 45 Ctrl-C's on ``regen evaluate
+    --workers 2``). Every other thread's error goes to ``previous``.
+    """
+    def hook(args: Any) -> None:
+        tb = args.exc_traceback
+        while tb is not None:
+            if tb.tb_frame.f_code.co_filename.endswith(
+                    os.path.join("multiprocessing", "resource_sharer.py")):
+                return
+            tb = tb.tb_next
+        previous(args)
+    return hook
 
 
 def one_thread() -> None:

@@ -178,3 +178,29 @@ def test_a_learned_agent_from_a_relative_models_dir_scores_the_same_on_ray(
                  figures=False, log=lambda _: None, **kw)
         written.append(_results_bytes(out))
     assert written[0] == written[1] and b'"bc"' in written[0][0]
+
+
+def test_an_interrupted_pool_drops_only_the_fd_sharing_threads_errors() -> None:
+    # A worker killed mid-handshake made multiprocessing's resource_sharer thread print a
+    # ConnectionResetError traceback under "interrupted" (2 of 45 Ctrl-C's); errors of any
+    # other thread still reach the hook that was there.
+    import multiprocessing.resource_sharer as sharer
+    from types import SimpleNamespace
+
+    from agents.backends import _quiet_resource_sharer
+
+    def raised_in(filename: str) -> SimpleNamespace:
+        try:
+            exec(compile("raise ConnectionResetError(104, 'reset')", filename, "exec"))
+        except ConnectionResetError as exc:
+            return SimpleNamespace(exc_type=type(exc), exc_value=exc,
+                                   exc_traceback=exc.__traceback__, thread=None)
+        raise AssertionError("not raised")
+
+    seen: list[BaseException] = []
+    hook = _quiet_resource_sharer(lambda args: seen.append(args.exc_value))
+    hook(raised_in(sharer.__file__))
+    assert seen == []
+    other = raised_in(__file__)
+    hook(other)
+    assert seen == [other.exc_value]
