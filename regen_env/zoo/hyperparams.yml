@@ -1,6 +1,8 @@
 # RL Zoo (rl_zoo3) hyperparameters for regen_env/RegenBraking-v0, one entry per algorithm
-# file. Use: rl_zoo3 train --algo ppo --env regen_env/RegenBraking-v0 \
-#   --gym-packages regen_env --conf-file "$(python -c 'import regen_env.zoo as z; print(z.PPO)')"
+# file. Use: python -m rl_zoo3.train --algo ppo --env regen_env/RegenBraking-v0 \
+#   --gym-packages regen_env --conf-file "$(python -c 'import regen_env.zoo as z; print(z.PPO)')" \
+#   --eval-env-kwargs profile:"'random'" reward_scale:0.01
+# (RL Zoo's evaluation env takes --eval-env-kwargs only, not env_kwargs below.)
 # Random profiles, rewards scaled to ~0.2 per step (the value loss of RL Zoo's defaults is
 # ~2e4 on raw kJ), discrete levels (plain PPO: no action masks; the env applies its rate
 # limit to whatever level is asked).
