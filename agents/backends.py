@@ -125,7 +125,8 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
     ``_processes`` is private to concurrent.futures (CPython 3.8-3.13); without it the
     exit waits.
     """
-    threading.excepthook = _quiet_resource_sharer(threading.excepthook)
+    if not getattr(threading.excepthook, "quiets_resource_sharer", False):  # once only
+        threading.excepthook = _quiet_resource_sharer(threading.excepthook)
     for proc in list((getattr(pool, "_processes", None) or {}).values()):
         with contextlib.suppress(OSError, ValueError):
             proc.terminate()
@@ -147,6 +148,7 @@ def _quiet_resource_sharer(previous: Callable[[Any], object]) -> Callable[[Any],
                 return
             tb = tb.tb_next
         previous(args)
+    hook.quiets_resource_sharer = True  # type: ignore[attr-defined]
     return hook
 
 

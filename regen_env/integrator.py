@@ -201,14 +201,17 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
             wr1, fxr, tbr = solve_spin(prm, wr, tbr if abs_r else tbr_cmd, hstep, urm, 0.5,
                                        ta_r, mu * fzr, prm[P_CXR], prm[P_CAR], wr1)
     # A wheel that comes to rest within the substep gives its spin energy J w^2 / 2 to its
-    # brake (the torque J w / h over the substep, EM up to its own torque, friction the
-    # rest); at rest, its tire acts on the body alone, as a damper on the contact point's
-    # speed, and the brake holds it without work.
+    # brake (the torque J |w| / h over the substep, EM up to its own torque, friction the
+    # rest), or, with no brake torque, to its tire, which stopped it; at rest, its tire acts
+    # on the body alone, as a damper on the contact point's speed, and the brake holds it
+    # without work.
     j = prm[P_JAXLE]
     if lock_f:
-        tbf = j * abs(wf) / hstep
+        tbf = j * abs(wf) / hstep if tbf_cmd > 0.0 else 0.0
+        st[L_SLIP_F] += 0.0 if tbf_cmd > 0.0 else 0.5 * j * wf * wf
     if lock_r:
-        tbr = j * abs(wr) / hstep
+        tbr = j * abs(wr) / hstep if tbr_cmd > 0.0 else 0.0
+        st[L_SLIP_R] += 0.0 if tbr_cmd > 0.0 else 0.5 * j * wr * wr
     # The brake torque each wheel took: the ABS or a lock released friction first.
     bf, br = max(tbf, 0.0), max(tbr, 0.0)
     wfm, wrm = 0.5 * (wf + wf1), 0.5 * (wr + wr1)

@@ -70,16 +70,22 @@ def _check_scale(path: str, value: Any, reference: Any) -> None:
     if not (isinstance(reference, float) and reference > 0.0 and isinstance(value, float)
             and value > 0.0):
         return  # zero-default, signed and non-float fields: their dataclass's rules only
-    # the bounds as the message states them, so a value at a stated bound is inside (a
-    # ratio of 1e-6 / 0.01 is 9.999999999999999e-05, below 1 / PLAUSIBLE_FACTOR)
-    if not reference / PLAUSIBLE_FACTOR <= value <= reference * PLAUSIBLE_FACTOR:
+    # a value at a stated bound is inside: the bounds are products that round either way
+    # (1e-6 / 0.01 is 9.999999999999999e-05; 1.07 / 1e4 is 0.00010700000000000001)
+    if not _within(value, reference, PLAUSIBLE_FACTOR):
         raise ValueError(f"params: {path}={value:g} is outside the plausible range "
                          f"[{reference / PLAUSIBLE_FACTOR:g}, {reference * PLAUSIBLE_FACTOR:g}]"
                          f" ({PLAUSIBLE_FACTOR:g} times the preset's {reference:g} either way)")
-    if not reference / TESTED_FACTOR <= value <= reference * TESTED_FACTOR:
+    if not _within(value, reference, TESTED_FACTOR):
         warnings.warn(f"params: {path}={value:g} is more than {TESTED_FACTOR:g} times from the "
                       f"preset's {reference:g}: outside the tested range",
                       OutsideTestedRangeWarning, stacklevel=4)
+
+
+def _within(value: float, reference: float, factor: float) -> bool:
+    """Whether ``value`` is within ``factor`` of ``reference`` either way, to rounding."""
+    slack = 1.0 + 1e-12
+    return reference / factor / slack <= value <= reference * factor * slack
 
 
 def _coerce(section_obj: Any, path: str, value: Any) -> Any:

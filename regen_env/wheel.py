@@ -142,17 +142,20 @@ def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: floa
     residual, so it always converges. A brake never drives the wheel: if the residual at
     0 is >= 0, the ground would turn the wheel backwards against its brake. The brake
     holds it at rest (locked, taking another torque) where it can, i.e. where the residual
-    at 0 with the brake torque reversed is <= 0, or, braked, while the ground moves
-    backwards slower than the slip floor speed; else the wheel turns backwards with the
-    brake opposing that (a car spun past 90 degrees, sliding backwards: until 2026-12-25
-    every such wheel was held at rest, with no brake torque too). A braked wheel does not
-    pass through rest within one substep: turning forwards it stops at rest first, turning
-    backwards likewise, so the brake's work keeps one sign.
+    at 0 with the brake torque reversed is <= 0, or, turning forwards or at rest, while
+    the ground moves backwards slower than the slip floor speed; else the wheel turns
+    backwards with the brake opposing that (a car spun past 90 degrees, sliding
+    backwards: until 2026-12-25 every such wheel was held at rest, with no brake torque
+    too). A braked wheel does not pass through rest within one substep: turning forwards
+    it stops at rest first, turning backwards likewise, so the brake's work keeps one
+    sign.
     """
     j, r = prm[P_JAXLE], prm[P_RW]
     tol = 1e-9 * (j * abs(w) + hstep * tb) + 1e-12  # residual [N m s]: F_x error ~ tol/(h r)
-    # g(hi) > 0: there the evaluated wheel speed exceeds the ground speed, so F_x >= 0
-    hi = max(w, (2.0 * max(v_eval, 0.0) + 1.0) / (theta * r))
+    # g(hi) > 0: there the evaluated wheel speed w + theta (hi - w) exceeds the ground
+    # speed, so F_x >= 0 (the last term: a wheel turning backwards at the start, theta < 1)
+    hi = max(w, (2.0 * max(v_eval, 0.0) + 1.0) / (theta * r)
+             + (1.0 - theta) / theta * max(-w, 0.0))
     x = min(max(w_guess, 0.0), hi) if w > 0.0 else 0.0
     g, dg, fx = _spin_residual(prm, x, w, tb, hstep, v_eval, theta, tan_a, mu_fz, cx, ca)
     if x == 0.0 and (g >= 0.0 or (w < 0.0 and tb > 0.0)):  # g is g(0) already
@@ -163,10 +166,12 @@ def newton_spin(prm: np.ndarray, w: float, tb: float, hstep: float, v_eval: floa
     if g0 < 0.0:
         return x, (j * (w - x) / hstep - tb) / r, tb
     # held at rest, by the torque that does: where the brake can; a braked wheel that
-    # turned forwards; and a braked wheel while the ground moves backwards slower than the
-    # slip floor speed (a stopping car's predicted end speed dips below 0 in its last
-    # substep). A wheel without brake torque is free: nothing holds it.
-    if g0 - 2.0 * hstep * tb <= tol or (tb > 0.0 and (w > 0.0 or v_eval > -prm[P_V_FLOOR])):
+    # turned forwards; and a wheel that turned forwards or rested while the ground moves
+    # backwards slower than the slip floor speed (a stopping car's predicted end speed
+    # dips below 0 in its last substep; the mid-point rule would swing a wheel there to
+    # minus its speed)
+    if g0 - 2.0 * hstep * tb <= tol or (tb > 0.0 and w > 0.0) or (
+            w >= 0.0 and v_eval > -prm[P_V_FLOOR]):
         return 0.0, fx, j * w / hstep - r * fx
     # turned backwards, the brake torque reversed: g(lo) < 0, as the evaluated wheel speed
     # w + theta (lo - w) is below -|v| / r there (theta >= 1/2)
@@ -236,7 +241,7 @@ def spin_update(prm: np.ndarray, w: float, tb: float, hstep: float, v_wheel: flo
         (omega', F_x, brake torque applied, ABS released torque) [rad/s, N, N m, -].
     """
     x, fx, tb_eff = solve_spin(prm, w, tb, hstep, v_wheel, 1.0, tan_a, mu_fz, cx, ca, w_guess)
-    if mu_fz <= 0.0:
+    if mu_fz <= 0.0 or w < 0.0:  # turning backwards: it stops at rest before the ABS acts
         return x, fx, tb_eff, False
     s_abs = 1.0 / (1.0 + 4.0 * cx * (1.0 - prm[P_ABS_USE]) / mu_fz)
     j, r = prm[P_JAXLE], prm[P_RW]

@@ -278,19 +278,23 @@ def test_a_new_run_forgets_an_earlier_runs_outputs_before_it_starts(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # A new run into a finished run's folder, interrupted and resumed, went on from the
     # earlier run's BC and PPO checkpoints (made with other settings) under its config.json.
-    out = tmp_path / "run"
-    for name in ("bc/policy.json", "ppo_run/checkpoints/ppo_2048_steps.zip", "ppo/policy.pt",
-                 "ppo_scratch_run/settings.json", "report.json", "dataset.npz"):
-        (out / name).parent.mkdir(parents=True, exist_ok=True)
-        (out / name).write_text("the earlier run's")
-    (out / "notes.txt").write_text("the user's")
-
+    # A folder no run wrote a config.json into (--out .) keeps everything.
     def killed(*args: Any, **kwargs: Any) -> None:
         raise KeyboardInterrupt
     monkeypatch.setattr("train.pipeline.record_demonstrations", killed)
-    with pytest.raises(KeyboardInterrupt):
-        run_training(out, load_config("configs/tiny.yaml"))
-    assert sorted(p.name for p in out.iterdir()) == ["config.json", "notes.txt"]
+    outputs = ("bc/policy.json", "ppo_run/checkpoints/ppo_2048_steps.zip", "ppo/policy.pt",
+               "ppo_scratch_run/settings.json", "report.json", "dataset.npz")
+    for earlier_run in (True, False):
+        out = tmp_path / f"run_{earlier_run}"
+        for name in outputs + (("config.json",) if earlier_run else ()):
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            (out / name).write_text("the earlier run's")
+        (out / "notes.txt").write_text("the user's")
+        with pytest.raises(KeyboardInterrupt):
+            run_training(out, load_config("configs/tiny.yaml"))
+        left = sorted(p.name for p in out.iterdir())
+        assert left == (["config.json", "notes.txt"] if earlier_run else sorted(
+            ["config.json", "notes.txt", *{n.split("/")[0] for n in outputs}]))
 
 
 def test_a_new_ppo_run_forgets_an_earlier_runs_checkpoints(

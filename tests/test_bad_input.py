@@ -254,18 +254,25 @@ def test_implausible_parameters_are_refused(kwargs: dict, names: str) -> None:
         EnvConfig(**kwargs)
 
 
-@pytest.mark.parametrize(("at", "past"), [(1e-6, 0.99999e-6), (100.0, 100.001)])
-def test_a_value_at_a_stated_plausible_bound_is_accepted(at: float, past: float) -> None:
-    # the preset's 0.01 gives the range [1e-06, 100]; 1e-6 was refused, as the ratio
-    # 1e-6 / 0.01 rounds to 9.999999999999999e-05, below 1 / PLAUSIBLE_FACTOR
+@pytest.mark.parametrize(("path", "preset", "at", "past", "shown"), [
+    ("vehicle.rolling_resistance_coeff", 0.01, 1e-6, 0.99999e-6, "[1e-06, 100]"),
+    ("vehicle.rolling_resistance_coeff", 0.01, 100.0, 100.001, "[1e-06, 100]"),
+    ("vehicle.cg_to_rear_axle_m", 1.07, 0.000107, 0.0001069, "[0.000107, 10700]"),
+    ("vehicle.wheel_inertia_kg_m2", 0.563, 5630.0, 5630.1, "[5.63e-05, 5630]"),
+])
+def test_a_value_at_a_stated_plausible_bound_is_accepted(path: str, preset: float, at: float,
+                                                         past: float, shown: str) -> None:
+    # The stated bounds were refused where the product rounds past them: 1e-6 for the
+    # preset's 0.01 (1e-6 / 0.01 is 9.999999999999999e-05), 0.000107 for 1.07.
     from regen_env.overrides import OutsideTestedRangeWarning
 
-    assert EnvConfig().resolved_preset.vehicle.rolling_resistance_coeff == 0.01
+    section, name = path.split(".")
+    assert getattr(getattr(EnvConfig().resolved_preset, section), name) == preset
     with pytest.warns(OutsideTestedRangeWarning):
-        config = EnvConfig(params={"vehicle.rolling_resistance_coeff": at})
-    assert config.resolved_preset.vehicle.rolling_resistance_coeff == at
-    with pytest.raises(ValueError, match=_re("is outside the plausible range [1e-06, 100]")):
-        EnvConfig(params={"vehicle.rolling_resistance_coeff": past})
+        config = EnvConfig(params={path: at})
+    assert getattr(getattr(config.resolved_preset, section), name) == at
+    with pytest.raises(ValueError, match=_re(f"is outside the plausible range {shown}")):
+        EnvConfig(params={path: past})
 
 
 def test_parameters_far_from_the_preset_warn_by_name_once() -> None:

@@ -328,3 +328,36 @@ def test_the_named_state_view_reads_the_kernel_row() -> None:
         model.step(b)
     assert state_view(b.state[0]).speed_mps == b.out[0, K.O_SPEED]
     assert state_view(b.state[0]) == state_view(replay(model, prof, np.full(6, 100))[0][4])
+
+
+def test_a_wheel_turning_backwards_solves_to_its_root_and_keeps_the_ledger_closed() -> None:
+    # Edges of the backward-turning wheel (a review, 2026-12-25): a light brake does not
+    # stop a wheel turning backwards at once; the mid-point rule's upper bracket holds for
+    # a wheel that starts backwards; a braked wheel the ground turns forwards again stops
+    # at rest first, with no ABS in between (the ABS had lifted it forwards there, the
+    # brake's work changed sign and the ledger opened by 0.8 kJ in a step).
+    from regen_env.wheel import _spin_residual, newton_spin, solve_spin
+
+    model = model_for(max_level_step=None)
+    prm = model.base_row.copy()
+    cx, ca = prm[K.P_CXF], prm[K.P_CAF]
+    for v in (0.0, 0.05, -0.5):  # a 1 N m brake on a wheel at -20 rad/s: it turns on
+        x, _, tb = solve_spin(prm, -20.0, 1.0, 1e-3, v, 1.0, 0.0, 4500.0, cx, ca, -20.0)
+        assert -20.0 < x < -18.0 and tb == 1.0
+    x, fx, _ = newton_spin(prm, -20.0, 0.0, 0.05, 0.1, 0.5, 0.0, 4500.0, cx, ca, -20.0)
+    g = _spin_residual(prm, x, -20.0, 0.0, 0.05, 0.1, 0.5, 0.0, 4500.0, cx, ca)[0]
+    assert x > 0.0 and abs(g) < 1e-6  # the root, not the bracket's edge
+    for w0 in (-20.0, -10.0, 0.0):
+        prof = Profile("back", np.array([0.0, 10.0]), np.array([30.0, 30.0]), v0_mps=5.0)
+        b = model.new_batch(1, 2)
+        model.load(b, 0, prof)
+        model.observe(b)
+        b.state[0, [K.S_WF, K.S_WR]] = w0
+        before = np.zeros((1, K.N_LEDGER))
+        K.ledgers(b.state, b.params, before)
+        b.command[0] = 0
+        model.step(b)
+        after = b.out[:, K.O_LEDGER:]
+        closure = ledger_dict(after[0])["detail"]["closure_error_kj"]
+        assert abs(closure - ledger_dict(before[0])["detail"]["closure_error_kj"]) < 1e-9
+        assert ledger_dict(after[0])["friction_kj"] >= 0.0

@@ -70,8 +70,12 @@ def forget_earlier_run(out: Path) -> None:
     """Delete an earlier run's :data:`RUN_OUTPUTS` in ``out``: a run without ``--resume``.
 
     Else an interrupted new run, resumed, would go on from the earlier run's BC and PPO
-    checkpoints, made with other settings, under the new ``config.json``.
+    checkpoints, made with other settings, under the new ``config.json``. An earlier run
+    is one that wrote its ``config.json`` there (its first write): a folder without one
+    (``--out .``) is not a run's, and nothing in it is deleted.
     """
+    if not (out / "config.json").is_file():
+        return
     for name in RUN_OUTPUTS:
         path = out / name
         if path.is_dir():
