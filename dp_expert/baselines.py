@@ -102,7 +102,13 @@ class IdealBeta:
 
 def best_fixed_beta(model: VehicleModel, profile: Profile,
                     betas: Sequence[float] = BETA_SWEEP) -> tuple[float, np.ndarray]:
-    """The fixed beta with the most battery energy on this profile (hindsight), and its plan."""
+    """The fixed beta with the most battery energy on this profile (hindsight), and its plan.
+
+    Raises:
+        ValueError: for no betas (it returned a beta it never tried and an empty plan).
+    """
+    if len(betas) == 0:
+        raise ValueError("betas: none given")
     best = (-math.inf, 0.0, np.zeros(0, np.int64))
     for beta in betas:
         plan = controller_plan(model, profile, FixedBeta(model, float(beta)))

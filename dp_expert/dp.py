@@ -19,8 +19,9 @@ prediction is again its own replayed energy.
 Where the DP is exact, and where not. The recursion treats the trajectory as given while
 it ranks the levels; the fixed point makes that exact for the plan it returns, but it
 cannot see a plan whose *own* trajectory is much better. In straight-line braking the split
-moves the car by a fraction of a percent and the fixed point is the optimum (tests compare
-it with brute force). With steering it is not: braking the rear axle in a curve can make
+moves the car by a fraction of a percent and the fixed point is the optimum to within 2e-4
+of the energy (brute force on tiny grids, docs/dp.md: a level also sets the state the next
+stages start from). With steering it is not: braking the rear axle in a curve can make
 the car slide, which changes every later stage. So after the iteration the solver replays
 rival plans in one batched call: the constant front levels 0, N/2 and N - 1 (ramped to
 under a rate limit). If one stores more, the iteration is restarted from its trajectory
@@ -41,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dp_expert.greedy import greedy_plan
-from dp_expert.rollout import n_stages, plan_energies, replay, replay_outputs_many
+from dp_expert.rollout import check_plans, n_stages, plan_energies, replay, replay_outputs_many
 from regen_env import kernel as K
 from regen_env.jit import njit
 from regen_env.levels import feasible_range, kernel_max_step, reachable_levels
@@ -176,10 +177,11 @@ class DPSolver:
         initial_level = self.model.check_level(initial_level, "initial_level")
         n_stages_ = n_stages(self.model, profile)
         reach = reachable(n_stages_, n, self.model.max_level_step, initial_level)
-        plan = np.array(self.initial_guess(n_stages_, initial_level) if initial_plan is None
-                        else initial_plan, np.int64)  # a copy: the result owns its plan
+        plan = np.asarray(self.initial_guess(n_stages_, initial_level) if initial_plan is None
+                          else initial_plan)
         if plan.shape != (n_stages_,):
             raise ValueError(f"initial_plan: needs {n_stages_} levels, got shape {plan.shape}")
+        plan = check_plans(self.model, profile, plan[None])[0].copy()  # the result owns it
         # the rivals and the first plan in one batched replay (the default first plan, the
         # fastest ramp up, is the top rival itself)
         rivals = self.rival_plans(n_stages_, initial_level)

@@ -228,3 +228,37 @@ def test_predictive_equals_greedy_on_a_held_pedal(max_step: int | None) -> None:
                         v0_mps=25.0)
         assert predictive_plan(model, press)[0] == N_PAPER - 1
         assert greedy_plan(model, press, prefer_high=True)[0] < N_PAPER - 1
+
+
+def test_plans_and_controller_levels_the_env_would_refuse_are_refused() -> None:
+    # From a user's probe: a plan of 99s was clipped to the grid, -5 to 0, 2.6 truncated to
+    # 2, a plan longer than the profile cut, a controller's 99 or 2.5 applied, an
+    # initial_plan of floats truncated, and a controller of a 7-level model drove an
+    # 11-level one to level 6 of 10 at most.
+    from dp_expert.rollout import controller_plan, replay
+    from regen_env.model import VehicleModel
+    from regen_env.params import get_preset
+
+    model = VehicleModel(get_preset("paper"), 11, 2)
+    prof = paper_profile(2)
+    n_k = 20
+    for plan, message in ((np.full(n_k, 99), r"plans: level 99 \(plan 0, stage 0\) outside "
+                                             r"\[0, 10\]"),
+                          (np.full(n_k, -5), r"plans: level -5 \(plan 0, stage 0\)"),
+                          (np.full(n_k, 2.6), "plans: must be integer levels, got dtype "
+                                              "float64"),
+                          (np.full(50, 3), r"plans: need shape \(P, L\), a level for each of "
+                                           r"the first L <= 20")):
+        with pytest.raises(ValueError, match=message):
+            replay(model, prof, plan)
+    assert replay(model, prof, np.full(5, 3))[1].shape == (5,)  # a prefix: its stages
+    for level, message in ((99, "level 99 outside"), (2.5, "must be an integer level")):
+        with pytest.raises(ValueError, match=f"controller at t = 0.00 s of 'paper_2': "
+                                             f"{message}"):
+            controller_plan(model, prof, lambda obs, level=level: level)
+    with pytest.raises(ValueError, match="plans: must be integer levels"):
+        DPSolver(model).solve(prof, initial_plan=np.full(n_k, 2.6))
+    with pytest.raises(ValueError, match=r"controller: built for another model \(7 levels"):
+        controller_plan(model, prof, FixedBeta(VehicleModel(get_preset("paper"), 7, 2), 1.0))
+    with pytest.raises(ValueError, match="betas: none given"):
+        best_fixed_beta(model, prof, betas=[])

@@ -205,6 +205,28 @@ def test_dp_matches_enumeration_in_env(profile: Profile, max_step: int | None) -
     assert dp_energy <= best * (1 + 1e-12)
 
 
+def test_the_fixed_point_is_within_its_documented_gap_of_every_sequence() -> None:
+    # docs/dp.md: the DP over levels takes each stage's state from the plan's own
+    # trajectory, so where a level changes the next stages' wheel and body state, a
+    # sequence it does not rank can store a little more. Brute force over every level
+    # sequence on 48 short presses (N = 3, 5 stages; a user's probe found the first):
+    # 12 gaps above 1e-6, the largest 1.5e-4 (7.6 J of 49.4 kJ, flagged converged).
+    import itertools
+
+    gaps = []
+    for max_step in (None, 1):
+        model = _model(3, max_step)
+        seqs = _feasible_sequences(3, 5, max_step)
+        for v0, mu, peak, t_peak in itertools.product((15.0, 28.0), (0.3, 0.6, 0.9),
+                                                      (10.0, 30.0), (0.5, 1.5)):
+            prof = Profile("press", np.array([0.0, t_peak, 2.5]), np.array([0.0, peak, 0.0]),
+                           v0_mps=v0, mu=mu)
+            best = _simulate_sequences(model, prof, seqs).max()
+            gaps.append((best - DPSolver(model).solve(prof).predicted_j) / best)
+    assert max(gaps) <= 2e-4  # the bound docs/dp.md states
+    assert min(gaps) >= -1e-12  # and the DP's plan is one of the sequences
+
+
 # --- 4. replay parity ---------------------------------------------------------------------
 
 
