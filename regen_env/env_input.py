@@ -7,6 +7,7 @@ vector env check them with these same functions.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -63,6 +64,8 @@ def box_action_level(action: Any, n_levels: int) -> int:
         ValueError: for anything but one real number (a string, None, a bool, two values),
             and for NaN.
     """
+    if isinstance(action, numbers.Real) and not isinstance(action, bool | np.bool_):
+        return box_to_level(float(action), n_levels)  # also a Fraction
     arr = np.asarray(action)
     if arr.dtype.kind not in "iuf":
         raise ValueError(f"action: a Box action must be a number in [-1, 1], got {action!r}")

@@ -295,6 +295,17 @@ def test_a_new_run_forgets_an_earlier_runs_outputs_before_it_starts(
         left = sorted(p.name for p in out.iterdir())
         assert left == (["config.json", "notes.txt"] if earlier_run else sorted(
             ["config.json", "notes.txt", *{n.split("/")[0] for n in outputs}]))
+    # a link among the outputs goes, not what it points to (rmtree refused a link)
+    kept = tmp_path / "elsewhere"
+    (kept / "bc").mkdir(parents=True)
+    (kept / "bc" / "policy.json").write_text("not the run's")
+    out = tmp_path / "linked"
+    out.mkdir()
+    (out / "config.json").write_text("the earlier run's")
+    (out / "bc").symlink_to(kept / "bc")
+    with pytest.raises(KeyboardInterrupt):
+        run_training(out, load_config("configs/tiny.yaml"))
+    assert not (out / "bc").exists() and (kept / "bc" / "policy.json").exists()
 
 
 def test_a_new_ppo_run_forgets_an_earlier_runs_checkpoints(

@@ -243,6 +243,15 @@ def test_box_action_that_is_not_a_number_is_named(action: object) -> None:
         env.step(action)
 
 
+def test_a_box_action_may_be_any_real_number() -> None:
+    from fractions import Fraction
+
+    env = gym.make(regen_env.ENV_ID, action_type="box")
+    env.reset(seed=0)
+    env.step(Fraction(1, 2))  # a Real that NumPy keeps as an object: it was refused
+    assert env.unwrapped._batch.applied[0] == 3  # the rate limit's 3 towards level 168
+
+
 @pytest.mark.parametrize(("kwargs", "names"), [
     ({"params": {"vehicle.mass_kg": 1e30}}, "vehicle.mass_kg=1e+30 is outside the plausible"),
     ({"params": {"tire.long_stiffness_front_n": 1e-9}},

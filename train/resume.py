@@ -78,7 +78,7 @@ def forget_earlier_run(out: Path) -> None:
         return
     for name in RUN_OUTPUTS:
         path = out / name
-        if path.is_dir():
+        if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)
-        elif path.exists():
+        elif path.exists() or path.is_symlink():  # a link goes, not what it points to
             path.unlink()
