@@ -208,10 +208,12 @@ def substep(st: np.ndarray, prm: np.ndarray, profile: np.ndarray, tables: np.nda
     j = prm[P_JAXLE]
     if lock_f:
         tbf = j * abs(wf) / hstep if tbf_cmd > 0.0 else 0.0
-        st[L_SLIP_F] += 0.0 if tbf_cmd > 0.0 else 0.5 * j * wf * wf
+        if tbf_cmd <= 0.0:
+            st[L_SLIP_F] += 0.5 * j * wf * wf
     if lock_r:
         tbr = j * abs(wr) / hstep if tbr_cmd > 0.0 else 0.0
-        st[L_SLIP_R] += 0.0 if tbr_cmd > 0.0 else 0.5 * j * wr * wr
+        if tbr_cmd <= 0.0:
+            st[L_SLIP_R] += 0.5 * j * wr * wr
     # The brake torque each wheel took: the ABS or a lock released friction first.
     bf, br = max(tbf, 0.0), max(tbr, 0.0)
     wfm, wrm = 0.5 * (wf + wf1), 0.5 * (wr + wr1)
