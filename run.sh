@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The main job: `bash run.sh` (extra arguments go to the `regen` command line).
+# The main job: `bash run.sh` (extra arguments go to the `regen` command line). Relative
+# paths in them are the caller's: the command runs in the directory it is called from.
 set -euo pipefail
-cd "$(dirname "$0")"
-bash scripts/setup_venv.sh
+root="$(cd "$(dirname "$0")" && pwd)"
+bash "$root/scripts/setup_venv.sh"
 if [ "$#" -eq 0 ]; then set -- reproduce --out results; fi
-exec .venv/bin/regen "$@"
+exec "$root/.venv/bin/regen" "$@"

@@ -28,7 +28,7 @@ from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import explained_variance
-from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env import VecEnvWrapper
 from torch.nn import functional as F
 
 from agents.network import distribution_checks_off, masked_log_probs
@@ -311,9 +311,9 @@ def _finetune(init_state: dict | None, env: EnvConfig, policy_config: PolicyConf
               progress_bar: bool) -> tuple[dict, dict[str, Any]]:
     """:func:`finetune`'s run (its arguments, the output directory as a Path)."""
     coding = coding_for(env, policy_config)
-    # VecMonitor inside the scaling: TensorBoard's rollout/ep_rew_mean is in kJ
-    venv = CodedActions(ScaleReward(VecMonitor(RegenBrakingSB3VecEnv(
-        config.n_envs, seed=config.seed, **env.randomised().to_dict())),
+    # the adapter writes Monitor's episode info, unscaled: TensorBoard's ep_rew_mean is in kJ
+    venv = CodedActions(ScaleReward(RegenBrakingSB3VecEnv(
+        config.n_envs, seed=config.seed, **env.randomised().to_dict()),
         REWARD_SCALE), coding)
     ckpt_dir = out / "checkpoints"
     check_run_settings(out / RUN_SETTINGS, run_settings(env, policy_config, config, validation),

@@ -189,11 +189,16 @@ class EnvConfig:
 
 
 def _plain(value: Any) -> Any:
-    """A parameter value with NumPy scalars and arrays as Python numbers and lists."""
+    """``value`` with NumPy scalars and arrays as Python's, also inside lists and dicts.
+
+    A parameter value, or a profile dict (``to_dict()`` must stay JSON).
+    """
     if isinstance(value, np.generic | np.ndarray):
         return value.tolist()
     if isinstance(value, list | tuple):
         return type(value)(_plain(v) for v in value)
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
     return value
 
 
@@ -212,4 +217,4 @@ def _profile_json(spec: ProfileSpec, source: Profile | RandomProfileConfig) -> A
         return spec.to_dict()
     if isinstance(spec, os.PathLike):
         return str(Path(spec))
-    return spec
+    return _plain(spec)  # a profile dict may hold NumPy arrays and numbers

@@ -87,7 +87,8 @@ class RegenBrakingEnv(gym.Env):
     every controller is subject to it; `action_masks()` lists the levels it allows, for
     sb3-contrib's MaskablePPO). An integer outside [0, N - 1], a non-integer or a bool raises
     `ValueError`. With `action_type="box"`, the action is `Box(-1, 1, (1,))` mapped linearly
-    onto the levels and rounded; values outside [-1, 1] are clipped, NaN raises.
+    onto the levels and rounded; finite values outside [-1, 1] are clipped (as Gymnasium's
+    `ClipAction` would), NaN and ±inf raise. An action array has shape () or (1,).
 
     ## Observation Space
     `Box(14,)`, float32, causal (nothing about the future pedal):
@@ -296,7 +297,7 @@ class RegenBrakingEnv(gym.Env):
             return box_action_level(action, self.n_levels)
         if type(action) in (int, np.int64) and 0 <= action < self.n_levels:  # fast path
             return int(action)
-        if isinstance(action, np.ndarray) and action.size == 1:
+        if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
             action = action.reshape(-1)[0]
         return self.model.check_level(action, "action")
 

@@ -46,29 +46,34 @@ def initial_level(model: VehicleModel, options: dict[str, Any]) -> int:
     return model.check_level(options["initial_level"], "options: initial_level")
 
 
-def box_to_level(value: float, n_levels: int) -> int:
-    """Level of a Box action in [-1, 1]: linear, rounded; values outside are clipped.
+def box_to_level(value: float, n_levels: int, what: str = "action") -> int:
+    """Level of a Box action in [-1, 1]: linear, rounded; finite values outside are clipped.
+
+    Clipping is Gymnasium's ``ClipAction`` convention for a policy's Gaussian samples; a
+    NaN or an infinite value is a policy gone wrong, and is refused.
 
     Raises:
-        ValueError: for NaN.
+        ValueError: for NaN and +-inf, the message led by ``what``.
     """
-    if math.isnan(value):
-        raise ValueError("action: NaN is not a valid Box action")
+    if not math.isfinite(value):
+        raise ValueError(f"{what}: {value} is not a valid Box action (a finite number, "
+                         f"clipped to [-1, 1])")
     return int(round((min(max(value, -1.0), 1.0) + 1.0) * 0.5 * (n_levels - 1)))
 
 
 def box_action_level(action: Any, n_levels: int) -> int:
-    """Level of one Box action: a number, or an array holding one, in [-1, 1] (clipped).
+    """Level of one Box action: a number, or an array of shape () or (1,), in [-1, 1].
 
     Raises:
-        ValueError: for anything but one real number (a string, None, a bool, two values),
-            and for NaN.
+        ValueError: for anything but one real number (a string, None, a bool, two values,
+            an array of another shape), and for NaN and +-inf.
     """
     if isinstance(action, numbers.Real) and not isinstance(action, bool | np.bool_):
         return box_to_level(float(action), n_levels)  # also a Fraction
     arr = np.asarray(action)
     if arr.dtype.kind not in "iuf":
         raise ValueError(f"action: a Box action must be a number in [-1, 1], got {action!r}")
-    if arr.size != 1:
-        raise ValueError(f"action: Box action must have one value, got {action!r}")
+    if arr.shape not in ((), (1,)):
+        raise ValueError(f"action: a Box action is one value, of shape () or (1,), got "
+                         f"shape {arr.shape}")
     return box_to_level(float(arr.reshape(-1)[0]), n_levels)

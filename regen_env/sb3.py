@@ -14,8 +14,9 @@ step::
 Per-env infos stay empty dicts except for finished envs, which carry
 ``terminal_observation``, ``TimeLimit.truncated``, ``episode_battery_kj``, ``ledger`` and
 ``episode`` (``{"r": return, "l": steps, "t": seconds since the env was built}``, as
-SB3's ``Monitor`` writes it), so SB3 logs ``rollout/ep_rew_mean`` and ``evaluate_policy``
-works without a ``VecMonitor`` (one on top changes nothing: it writes the same values).
+SB3's ``Monitor`` writes it, and ``env_is_wrapped(Monitor)`` says so), so SB3 logs
+``rollout/ep_rew_mean`` and ``evaluate_policy`` works without a ``VecMonitor`` (one on top
+writes the same values, and SB3 warns that a Monitor is there already).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from regen_env import kernel as K
@@ -153,8 +155,12 @@ class RegenBrakingSB3VecEnv(VecEnv):
         return [result for _ in idx]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        """No sub-env is wrapped."""
-        return [False for _ in self._indices(indices)]
+        """True for SB3's ``Monitor`` only: each sub-env writes the ``episode`` info it would.
+
+        So ``evaluate_policy`` reads the episodes' returns from it (unchanged by a
+        ``VecNormalize`` on top) and does not warn that no Monitor is there.
+        """
+        return [wrapper_class is Monitor for _ in self._indices(indices)]
 
     def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:

@@ -54,6 +54,23 @@ def _is_int(value: Any, minimum: int) -> bool:
             and int(value) >= minimum)
 
 
+def _autoreset_mode(value: AutoresetMode | str) -> AutoresetMode:
+    """The mode: the enum, its value (``"NextStep"``) or its name in any case (``"next_step"``).
+
+    Raises:
+        ValueError: for anything else, and for ``DISABLED`` (not supported).
+    """
+    modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+    if isinstance(value, AutoresetMode) and value in modes:
+        return value
+    if isinstance(value, str):
+        for mode in modes:
+            if value == mode.value or value.lower() == mode.name.lower():
+                return mode
+    raise ValueError(f"autoreset_mode: must be AutoresetMode.NEXT_STEP or SAME_STEP (or "
+                     f"'next_step', 'same_step', 'NextStep', 'SameStep'), got {value!r}")
+
+
 def _check_max_steps(value: int | None) -> int | None:
     """``max_episode_steps``: None or an integer >= 1."""
     if value is not None and not _is_int(value, 1):
@@ -124,22 +141,16 @@ class RegenBrakingVectorEnv(VectorEnv):
         ``max_episode_steps`` and ``render_mode`` are the ones ``gymnasium.make_vec`` passes
         on (module doc).
         """
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        if not _is_int(num_envs, 1):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
+        num_envs = int(num_envs)
         if render_mode is not None:
             raise ValueError(f"render_mode: the native vector env does not render, got "
                              f"{render_mode!r}; gymnasium.make_vec(..., vectorization_mode="
                              f"'sync') renders every sub-env")
         self.render_mode = None
         self.max_episode_steps = _check_max_steps(max_episode_steps)
-        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
-        by_name = {m.name.lower(): m for m in modes} | {m.value: m for m in modes}
-        mode = autoreset_mode if isinstance(autoreset_mode, AutoresetMode) else by_name.get(
-            str(autoreset_mode).lower() if isinstance(autoreset_mode, str) else "")
-        if mode not in modes:
-            raise ValueError(f"autoreset_mode: must be AutoresetMode.NEXT_STEP or SAME_STEP "
-                             f"(or 'next_step', 'same_step'), got {autoreset_mode!r}")
-        self.autoreset_mode = mode
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
                                 action_type, reward_scale)
@@ -158,17 +169,41 @@ class RegenBrakingVectorEnv(VectorEnv):
         width = self._source.t_s.size if isinstance(self._source, Profile) else \
             MIN_PROFILE_POINTS
         self._batch = self.model.new_batch(num_envs, width)
-        self._seed_rows([np.random.default_rng() for _ in range(num_envs)])
+        self._rngs: list[np.random.Generator] = []
+        self._row_seeds: list[int] = []
+        self._seed_rows([None] * num_envs)
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._elapsed = np.zeros(num_envs, dtype=np.int64)  # steps since each car's reset
         self._started = False
         self.profiles = RowProfiles(num_envs)
         """Each sub-env's current profile (None before the first reset)."""
 
-    def _seed_rows(self, rngs: list[np.random.Generator]) -> None:
-        """Give each sub-env its generator (and the compiled draw their addresses)."""
-        self._rngs = rngs
-        self._pointers = np.stack([generator_pointers(rng) for rng in rngs])
+    def _seed_rows(self, seeds: Sequence[int | None], rows: np.ndarray | None = None) -> None:
+        """Seed the sub-envs ``rows`` (all by default), one seed each, as Gymnasium does.
+
+        A seed gives ``np.random.default_rng(seed)``; None a fresh generator the first time
+        and the row's own generator after that (``env.reset(seed=None)`` goes on drawing).
+        :attr:`np_random_seed` is each row's seed, the entropy drawn for an unseeded one,
+        as ``gymnasium.utils.seeding.np_random`` reports it.
+        """
+        rows = np.arange(self.num_envs) if rows is None else rows
+        for i, seed in zip(rows.tolist(), seeds, strict=True):
+            if seed is None and i < len(self._rngs):
+                continue
+            sequence = np.random.SeedSequence(seed)
+            rng, entropy = np.random.default_rng(sequence), sequence.entropy
+            assert isinstance(entropy, int)  # an int seed's, or the one drawn for None
+            if i < len(self._rngs):
+                self._rngs[i], self._row_seeds[i] = rng, entropy
+            else:
+                self._rngs.append(rng)
+                self._row_seeds.append(entropy)
+        self._pointers = np.stack([generator_pointers(rng) for rng in self._rngs])
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]  # as SyncVectorEnv's
+        """Each sub-env's seed, as ``SyncVectorEnv`` reports its sub-envs'."""
+        return tuple(self._row_seeds)
 
     def __getstate__(self) -> dict[str, Any]:
         """The env without its generators' addresses (``copy``, ``pickle``)."""
@@ -179,7 +214,7 @@ class RegenBrakingVectorEnv(VectorEnv):
     def __setstate__(self, state: dict[str, Any]) -> None:
         """The env again, its generators' addresses read from the copied generators."""
         self.__dict__.update(state)
-        self._seed_rows(self._rngs)
+        self._pointers = np.stack([generator_pointers(rng) for rng in self._rngs])
 
     def _fit(self, n_points: int) -> None:
         """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
@@ -215,17 +250,21 @@ class RegenBrakingVectorEnv(VectorEnv):
     def levels(self, actions: Any) -> np.ndarray:
         """Validated levels of a batch of actions. Shape: (num_envs,).
 
+        Box actions may also come as shape (num_envs,), one value per sub-env.
+
         Raises:
-            ValueError: for a wrong shape, non-integer or out-of-range levels, NaN.
+            ValueError: for a wrong shape, non-integer or out-of-range levels, a Box value
+                that is NaN or infinite (naming the sub-env).
         """
         arr = np.asarray(actions)
         if self.action_type == "box":
-            arr = arr.reshape(self.num_envs, -1) if arr.size == self.num_envs else arr
-            if arr.shape != (self.num_envs, 1):
-                raise ValueError(f"actions: expected shape ({self.num_envs}, 1), got {arr.shape}")
+            if arr.shape not in ((self.num_envs,), (self.num_envs, 1)):
+                raise ValueError(f"actions: expected shape ({self.num_envs}, 1) or "
+                                 f"({self.num_envs},), got {arr.shape}")
             if arr.dtype.kind not in "iuf":
                 raise ValueError(f"actions: Box actions must be numbers, got dtype {arr.dtype}")
-            return np.array([box_to_level(float(a), self.n_levels) for a in arr[:, 0]])
+            return np.array([box_to_level(float(a), self.n_levels, f"actions: sub-env {i}")
+                             for i, a in enumerate(arr.reshape(-1))])
         if arr.shape != (self.num_envs,) or arr.dtype.kind not in "iu":
             raise ValueError(f"actions: expected {self.num_envs} integer levels, got "
                              f"shape {arr.shape} dtype {arr.dtype}")
@@ -283,25 +322,45 @@ class RegenBrakingVectorEnv(VectorEnv):
 
         ``options["profile"]`` switches the profile of all; ``options["initial_level"]``
         starts all at that level (autoresets start at 0, as ``SyncVectorEnv``'s do).
+        ``options["reset_mask"]`` (a bool array, one per sub-env) resets only those, with
+        their entries of ``seed``, as ``SyncVectorEnv`` does; the info holds only theirs.
 
         Raises:
             ValueError: for a seed that is not None, an integer >= 0 or a sequence of
-                ``num_envs`` of them (or None), or an unknown or invalid option.
+                ``num_envs`` of them (or None), an unknown or invalid option, and for a
+                ``reset_mask`` with ``profile`` (the sub-envs share one profile source).
         """
-        options = check_options(options, RESET_OPTIONS)
+        options = check_options(options, (*RESET_OPTIONS, "reset_mask"))
         level = initial_level(self.model, options)
+        mask = self._reset_mask(options)
+        rows = np.flatnonzero(mask)
         if seed is not None:
-            self._seed_rows([np.random.default_rng(s) for s in self._seeds(seed)])
+            seeds = self._seeds(seed)
+            self._seed_rows([seeds[i] for i in rows], rows)
         if "profile" in options:
             self._source = profile_source(options["profile"])
             self.model.check_source(self._source)
-        self.load_rows(range(self.num_envs))
-        self._batch.applied[:] = level
-        self._autoreset[:] = False
+        self.load_rows(rows)
+        self._batch.applied[rows] = level
+        self._autoreset[rows] = False
         self._started = True
         self.model.observe(self._batch)
-        every = np.ones(self.num_envs, dtype=bool)
-        return self.observations, masked(self.batch_info(every), every)
+        return self.observations, masked(self.batch_info(mask), mask)
+
+    def _reset_mask(self, options: dict[str, Any]) -> np.ndarray:
+        """The sub-envs a reset resets: ``options["reset_mask"]``, checked, else all."""
+        if "reset_mask" not in options:
+            return np.ones(self.num_envs, dtype=bool)
+        mask = options["reset_mask"]
+        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
+                and mask.shape == (self.num_envs,) and mask.any()):
+            raise ValueError(f"options: reset_mask must be a NumPy bool array of shape "
+                             f"({self.num_envs},) with at least one True, got {mask!r}")
+        if "profile" in options:
+            raise ValueError("options: reset_mask with profile: the native vector env's "
+                             "sub-envs share one profile source; reset them all to switch "
+                             "it, or use vectorization_mode='sync'")
+        return mask.copy()
 
     def _seeds(self, seed: Any) -> list[int | None]:
         """One seed per sub-env: ``seed + i`` for an integer, else the sequence's entries."""

@@ -41,6 +41,20 @@ def test_round_trip_json_config_env_spec_config(config: EnvConfig) -> None:
     assert json.dumps(EnvConfig.from_dict(env.spec.kwargs).to_dict()) == text
 
 
+@pytest.mark.parametrize("spec, plain", [
+    (np.int64(2), 2),
+    ({"name": "a", "t_s": np.array([0.0, 5.0]), "pedal_mm": np.array([0.0, 30.0]),
+      "mu": np.float32(0.5)}, {"name": "a", "t_s": [0.0, 5.0], "pedal_mm": [0.0, 30.0],
+                               "mu": 0.5}),
+], ids=["int64", "arrays"])
+def test_numpy_profile_specs_have_a_json_form(spec: object, plain: object) -> None:
+    # the config accepts NumPy values in a profile spec; what it writes (config.json, the
+    # dataset's header, Minari's spec) must still be JSON, and read back as the same config
+    data = EnvConfig(profile=spec).to_dict()  # type: ignore[arg-type]
+    assert data["profile"] == plain and json.loads(json.dumps(data)) == data
+    assert EnvConfig.from_dict(data) == EnvConfig(profile=plain)  # type: ignore[arg-type]
+
+
 def test_the_env_signatures_read_their_defaults_from_the_config() -> None:
     for env in (RegenBrakingEnv(), RegenBrakingVectorEnv(2)):
         assert env.config == EnvConfig()

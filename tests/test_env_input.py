@@ -30,11 +30,51 @@ def test_bad_discrete_action_raises(action):
     assert info["time_s"] == pytest.approx(0.5)
 
 
-def test_box_nan_raises_and_out_of_range_is_clipped():
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_box_non_finite_raises_naming_the_sub_env(bad):
     env = RegenBrakingEnv(action_type="box")
     env.reset()
-    with pytest.raises(ValueError, match="NaN"):
-        env.step(np.array([np.nan], np.float32))
+    with pytest.raises(ValueError, match=r"action: -?(nan|inf) is not a valid Box action"):
+        env.step(np.array([bad], np.float32))
+    venv = RegenBrakingVectorEnv(2, action_type="box")
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions: sub-env 1: -?(nan|inf) is not a valid"):
+        venv.step(np.array([[0.0], [bad]]))
+
+
+@pytest.mark.parametrize("action", [np.array([[3]]), np.zeros((1, 1, 1), np.int64)],
+                         ids=["1x1", "1x1x1"])
+def test_discrete_action_of_another_shape_raises(action):
+    env = RegenBrakingEnv()
+    env.reset()
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
+    assert env.step(np.array([3]))[4]["applied_level"] == 3  # shape (1,) is one level
+    assert env.step(np.array(3))[4]["applied_level"] == 3
+
+
+@pytest.mark.parametrize("action", [[[0.5]], np.zeros((1, 1))], ids=["list", "array"])
+def test_box_action_of_another_shape_raises(action):
+    env = RegenBrakingEnv(action_type="box")
+    env.reset()
+    with pytest.raises(ValueError, match=r"shape \(\) or \(1,\), got shape \(1, 1\)"):
+        env.step(action)
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (2, 1, 1), (2, 2)])
+def test_vector_box_actions_of_another_shape_raise(shape):
+    venv = RegenBrakingVectorEnv(2, action_type="box", max_level_step=None)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions: expected shape \(2, 1\) or \(2,\)"):
+        venv.step(np.zeros(shape))
+    flat = venv.step(np.array([1.0, -1.0]))[4]["applied_level"]  # (n,): one value each
+    venv.reset(seed=0)
+    np.testing.assert_array_equal(venv.step(np.array([[1.0], [-1.0]]))[4]["applied_level"],
+                                  flat)
+    np.testing.assert_array_equal(flat, [TOP, 0])
+
+
+def test_box_out_of_range_is_clipped():
     runs = {}
     for value in (5.0, 1.0, -7.0, -1.0, 0.0):
         env = RegenBrakingEnv(action_type="box", max_level_step=None)

@@ -71,7 +71,8 @@ def test_maskable_ppo_respects_masks_from_env_method():
 def test_vec_monitor_wraps_the_adapter():
     from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = VecMonitor(RegenBrakingSB3VecEnv(2, seed=0, profile=EMERGENCY))
+    with pytest.warns(UserWarning, match="already wrapped with a `Monitor`"):
+        venv = VecMonitor(RegenBrakingSB3VecEnv(2, seed=0, profile=EMERGENCY))
     venv.reset()
     lengths = np.zeros(2, int)
     episodes = []
@@ -86,6 +87,32 @@ def test_vec_monitor_wraps_the_adapter():
             episodes.append(ep)
             lengths[i] = 0
     assert len(episodes) >= 4
+
+
+def test_evaluate_policy_reads_the_adapters_monitor_episodes():
+    # the adapter writes Monitor's `episode` info and says so: evaluate_policy then takes
+    # each episode's return from it (not from the rewards a VecNormalize on top scales) and
+    # does not warn that no Monitor is there
+    import warnings
+
+    import gymnasium as gym
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    class Top:
+        def predict(self, obs: np.ndarray, **_: Any) -> tuple[np.ndarray, None]:
+            return np.full(obs.shape[0], TOP), None
+
+    venv = RegenBrakingSB3VecEnv(2, seed=0, profile=EMERGENCY)
+    assert venv.env_is_wrapped(Monitor) == [True, True]
+    assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plain, _ = evaluate_policy(Top(), venv, n_eval_episodes=2)
+        scaled, _ = evaluate_policy(Top(), VecNormalize(RegenBrakingSB3VecEnv(
+            2, seed=0, profile=EMERGENCY), norm_obs=False, gamma=0.5), n_eval_episodes=2)
+    assert plain == scaled > 1.0  # kJ of the episode, not normalised rewards
 
 
 def test_the_adapter_refuses_actions_that_are_not_one_level_per_car():

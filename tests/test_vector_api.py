@@ -172,3 +172,86 @@ def test_bad_actions_are_refused_naming_the_sub_env(actions: np.ndarray, message
     venv.reset(seed=0)
     with pytest.raises(ValueError, match=message):
         venv.step(actions)
+
+
+def _sync(n: int = 3) -> SyncVectorEnv:
+    return SyncVectorEnv([lambda: RegenBrakingEnv(profile="random") for _ in range(n)])
+
+
+def _same_steps(ours: RegenBrakingVectorEnv, theirs: SyncVectorEnv, actions: np.ndarray,
+                where: str) -> None:
+    for step, act in enumerate(actions):
+        r1, r2 = ours.step(act), theirs.step(act)
+        for a, b in zip(r1[:4], r2[:4], strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=f"{where}, step {step}")
+        same_vector_infos(r1[4], r2[4], f"{where}, step {step}")
+
+
+def test_reset_mask_resets_only_those_sub_envs_as_sync_vector_env() -> None:
+    # SyncVectorEnv resets the masked sub-envs only, with their entries of the seed list,
+    # and its info holds only theirs; the others go on mid-episode
+    ours, theirs = _native(3), _sync(3)
+    ours.reset(seed=4)
+    theirs.reset(seed=4)
+    actions = np.random.default_rng(1).integers(0, 4, (30, 3))
+    _same_steps(ours, theirs, actions[:5], "before")
+    for seed, mask in ((None, [True, False, True]), ([7, 8, 9], [False, True, False])):
+        mask_arr = np.array(mask)
+        o1, i1 = ours.reset(seed=seed, options={"reset_mask": mask_arr})
+        o2, i2 = theirs.reset(seed=seed, options={"reset_mask": mask_arr.copy()})
+        np.testing.assert_array_equal(o1, o2)
+        same_vector_infos(i1, i2, f"reset {mask}")
+        np.testing.assert_array_equal(i1["_time_s"], mask)
+        assert (o1[mask_arr, 0] != 0).all() and i1["time_s"][mask_arr].max() == 0.0
+        _same_steps(ours, theirs, actions[5:15], f"after {mask}")
+
+
+@pytest.mark.parametrize(("mask", "message"), [
+    ([True, False, True], "a NumPy bool array"), (np.array([1, 0, 1]), "bool array"),
+    (np.array([True, False]), r"of shape \(3,\)"), (np.zeros(3, bool), "at least one True")])
+def test_bad_reset_masks_are_refused(mask: object, message: str) -> None:
+    venv = _native(3)
+    with pytest.raises(ValueError, match=f"options: reset_mask must be .*{message}"):
+        venv.reset(options={"reset_mask": mask})
+    with pytest.raises(ValueError, match="reset_mask with profile: .*vectorization_mode='sync'"):
+        venv.reset(options={"reset_mask": np.ones(3, bool), "profile": 2})
+
+
+def test_np_random_seed_is_each_sub_envs_seed() -> None:
+    venv = _native(3)
+    venv.reset(seed=5)
+    theirs = _sync(3)
+    theirs.reset(seed=5)
+    assert venv.np_random_seed == theirs.np_random_seed == (5, 6, 7)
+    # an unseeded sub-env reports the entropy its generator was drawn from: seeding another
+    # env with it draws the same profiles
+    unseeded = _native(3)
+    drawn = [_first_speeds(unseeded, seed=[1, None, 3]), _first_speeds(unseeded)]
+    seeds = unseeded.np_random_seed
+    assert seeds[0] == 1 and seeds[2] == 3 and seeds[1] > 2**64
+    replayed = _native(3)
+    np.testing.assert_array_equal(_first_speeds(replayed, seed=list(seeds)), drawn[0])
+    np.testing.assert_array_equal(_first_speeds(replayed), drawn[1])
+
+
+@pytest.mark.parametrize("mode", ["SameStep", "NextStep", "same_step", "NEXT_STEP",
+                                  AutoresetMode.SAME_STEP])
+def test_autoreset_mode_by_gymnasium_value_name_or_enum(mode: object) -> None:
+    venv = RegenBrakingVectorEnv(2, autoreset_mode=mode)  # type: ignore[arg-type]
+    assert venv.autoreset_mode is AutoresetMode(venv.metadata["autoreset_mode"])
+    assert venv.autoreset_mode.value in str(mode) or venv.autoreset_mode.name in str(
+        mode).upper()
+
+
+@pytest.mark.parametrize("mode", ["Disabled", AutoresetMode.DISABLED, "same", 1])
+def test_other_autoreset_modes_are_refused(mode: object) -> None:
+    with pytest.raises(ValueError, match="autoreset_mode: must be AutoresetMode.NEXT_STEP"):
+        RegenBrakingVectorEnv(2, autoreset_mode=mode)  # type: ignore[arg-type]
+
+
+def test_num_envs_may_be_a_numpy_integer() -> None:
+    venv = gym.make_vec(ENV_ID, num_envs=np.int64(2), vectorization_mode="vector_entry_point")
+    assert type(venv.num_envs) is int and venv.reset(seed=0)[0].shape[0] == 2
+    for bad in (np.float64(2.0), np.int64(0), np.bool_(True)):
+        with pytest.raises(ValueError, match="num_envs: must be an integer >= 1"):
+            RegenBrakingVectorEnv(bad)  # type: ignore[arg-type]
