@@ -40,15 +40,28 @@ from dp_expert.greedy import (
 from dp_expert.rollout import controller_plan, n_stages, replay
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
+from regen_env.params import VehicleParams
 from regen_env.profiles import Profile
-
-DEFAULT_FIXED_BETA = 0.6
-"""Front share of the fixed-beta baseline [-]: the smallest round value that meets eq. 9 on
-level ground up to z = 0.35 (beta_min = (l_r + z h) / L = 0.597 there), so the allocator
-rarely has to correct it in the paper's scenarios."""
 
 BETA_SWEEP = tuple(np.round(np.linspace(0.0, 1.0, 21), 2))
 """Betas tried by :func:`best_fixed_beta`."""
+
+FIXED_BETA_UP_TO_Z = 0.35
+"""The deceleration [g] up to which the fixed-beta baseline's share meets eq. 9."""
+
+
+def fixed_beta_for(vehicle: VehicleParams) -> float:
+    """The fixed-beta baseline's front share for a car [-].
+
+    The smallest value of :data:`BETA_SWEEP` that meets eq. 9 on level ground up to
+    z = :data:`FIXED_BETA_UP_TO_Z`, beta_min = (l_r + z h) / L, so the allocator rarely has
+    to correct it with front friction: 0.6 for the paper's car (beta_min = 0.597). A fixed
+    0.6 on a car whose weight sits further forward would sit below its ECE band, and the
+    baseline would throw energy away to friction (2026-12-25, a user's probe).
+    """
+    need = (vehicle.cg_to_rear_axle_m + FIXED_BETA_UP_TO_Z * vehicle.cg_height_m) / (
+        vehicle.wheelbase_m)
+    return float(next((b for b in BETA_SWEEP if b >= need - 1e-12), BETA_SWEEP[-1]))
 
 
 
@@ -66,11 +79,15 @@ class FixedBeta:
 
     model: VehicleModel
     """The model whose levels are commanded."""
-    beta: float = DEFAULT_FIXED_BETA
-    """Front share of the demanded brake torque [-]."""
+    beta: float | None = None
+    """Front share of the demanded brake torque [-]; None: the car's
+    (:func:`fixed_beta_for`)."""
 
     def __post_init__(self) -> None:
         """Validate; raise ValueError naming the field."""
+        if self.beta is None:
+            object.__setattr__(self, "beta", fixed_beta_for(self.model.preset.vehicle))
+        assert self.beta is not None
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta: must be in [0, 1], got {self.beta!r}")
 
@@ -80,6 +97,7 @@ class FixedBeta:
 
     def levels(self, obs: np.ndarray) -> np.ndarray:
         """Commanded levels for a batch of observations, shape (B, N_OBS) -> (B,)."""
+        assert self.beta is not None  # set by __post_init__
         return _levels_for_share(self.beta, obs[:, K.OBS_DEMAND], self.model)
 
 
@@ -118,7 +136,7 @@ def best_fixed_beta(model: VehicleModel, profile: Profile,
     return best[1], best[2]
 
 
-__all__ = ["BETA_SWEEP", "DEFAULT_FIXED_BETA", "FixedBeta", "Forecast", "IdealBeta",
+__all__ = ["BETA_SWEEP", "FIXED_BETA_UP_TO_Z", "FixedBeta", "Forecast", "IdealBeta",
            "best_fixed_beta", "controller_plan", "greedy_plan", "held_at", "hold_forecast",
            "interval_energies", "n_stages", "predictive_plan", "ramp_energies", "ramp_to",
            "rate_forecast", "replay"]

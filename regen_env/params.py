@@ -201,7 +201,8 @@ class BatteryParams:
     capacity_kwh: float = 60.0
     """Usable energy content [kWh]."""
     nominal_voltage_v: float = 360.0
-    """Nominal voltage, used to turn capacity into charge [V]."""
+    """Nominal voltage, used to turn capacity into charge [V]: within the open-circuit
+    voltage table's range (a nominal voltage alone changes the charge, not the voltages)."""
     charge_resistance_ohm: float = 0.1
     """Internal resistance R_chg while charging [ohm]."""
     soc_points: tuple[float, ...] = (0.0, 0.2, 0.8, 1.0)
@@ -231,6 +232,10 @@ class BatteryParams:
             _fail(owner, "open_circuit_voltage_v", "must not decrease as soc_points increase")
         if not 0.0 <= self.initial_soc < 1.0:
             _fail(owner, "initial_soc", f"must be in [0, 1), got {self.initial_soc!r}")
+        if not min(volts) <= self.nominal_voltage_v <= max(volts):
+            _fail(owner, "nominal_voltage_v", f"must lie within open_circuit_voltage_v "
+                  f"({min(volts)}-{max(volts)} V), got {self.nominal_voltage_v!r}: scale "
+                  f"the table with it (it sets the charge a kWh holds, not the voltages)")
 
     @property
     def capacity_as(self) -> float:
@@ -266,6 +271,19 @@ class ScenarioParams:
             _fail("scenario", "grade_rad", f"must satisfy |grade| <= {MAX_GRADE_RAD} rad")
 
 
+MAX_SUBSTEP_S = 0.1
+"""Longest substep accepted [s]: twice the default, the longest the substep study ran on
+generated profiles (whose 0.1 s knots end every substep). At 0.25 s a 2 m/s stop took 0.75 s
+instead of 0.43 s, and at 0.5 s the car sped up again with the tire-slip sink falling by
+kJ (2026-12-25, a user's probe; docs/model.md)."""
+
+MIN_SLIP_SPEED_FLOOR_MPS = 0.2
+"""Smallest slip-speed floor accepted [m/s]: with 0.1 m/s and a stop speed of 0.02 m/s, or
+0.05 and 0.05, an 80 mm stop from 30 m/s sped up again at 0.03-0.06 m/s (the slip's
+denominator too small for the substep) with the tire-slip sink falling by 20-380 J; from
+0.2 m/s it stopped at every stop speed from 0.01 to 0.3 m/s (2026-12-25, a user's probe)."""
+
+
 @dataclass(frozen=True)
 class SimParams:
     """Integration and episode-end settings."""
@@ -273,8 +291,8 @@ class SimParams:
     control_interval_s: float = 0.5
     """Time between two actions [s] (the paper's DP stage)."""
     substep_s: float = 0.05
-    """Longest physics substep [s]. The implicit wheel update is stable at any value and
-    substeps end at every pedal kink; halving this one changes an episode's battery energy
+    """Longest physics substep [s], at most :data:`MAX_SUBSTEP_S`. Substeps end at every
+    pedal kink; halving this one changes an episode's battery energy
     by under 0.1 % in 11 of the generator's 15 families, and in the other four by up to
     0.21 % (taps; emergency stops 0.19 %; without a rate limit press_release and ice_patch
     0.12-0.13 %; scripts/physics_checks.py halving-families), 0.245 % for one taps profile
@@ -283,13 +301,24 @@ class SimParams:
     stop_speed_mps: float = 0.3
     """Below this speed the car counts as stopped and the episode terminates [m/s]."""
     slip_speed_floor_mps: float = 1.0
-    """Floor of the slip and slip-angle denominators [m/s] (as CommonRoad's drift model)."""
+    """Floor of the slip and slip-angle denominators [m/s] (as CommonRoad's drift model), at
+    least :data:`MIN_SLIP_SPEED_FLOOR_MPS`."""
 
     def __post_init__(self) -> None:
         """Validate every field; raise ValueError naming the field."""
         _validate(self, "sim", positive=tuple(f.name for f in dataclasses.fields(self)))
         if self.substep_s > self.control_interval_s:
             _fail("sim", "substep_s", "must not exceed control_interval_s")
+        if self.substep_s > MAX_SUBSTEP_S:
+            _fail("sim", "substep_s", f"must be at most {MAX_SUBSTEP_S} s, got "
+                  f"{self.substep_s!r}: longer substeps are not verified, and at 0.5 s a "
+                  f"slow stop gains energy (docs/model.md, \"Integration and the energy "
+                  f"ledger\")")
+        if self.slip_speed_floor_mps < MIN_SLIP_SPEED_FLOOR_MPS:
+            _fail("sim", "slip_speed_floor_mps", f"must be at least "
+                  f"{MIN_SLIP_SPEED_FLOOR_MPS} m/s, got {self.slip_speed_floor_mps!r}: "
+                  f"below it a stop at a low stop_speed_mps re-accelerates the car "
+                  f"(docs/model.md, \"Integration and the energy ledger\")")
 
 
 @dataclass(frozen=True)

@@ -22,12 +22,14 @@ from dp_expert.baselines import (
     IdealBeta,
     best_fixed_beta,
     controller_plan,
+    fixed_beta_for,
     greedy_plan,
     n_stages,
     predictive_plan,
     rate_forecast,
 )
 from dp_expert.dp import DPSolver
+from dp_expert.rollout import replay_outputs
 from regen_env import kernel as K
 from regen_env.profiles import FAMILIES, Profile, paper_profile, random_profile
 
@@ -262,3 +264,35 @@ def test_plans_and_controller_levels_the_env_would_refuse_are_refused() -> None:
         controller_plan(model, prof, FixedBeta(VehicleModel(get_preset("paper"), 7, 2), 1.0))
     with pytest.raises(ValueError, match="betas: none given"):
         best_fixed_beta(model, prof, betas=[])
+
+
+FRONT_HEAVY = (("vehicle.cg_to_front_axle_m", 1.0), ("vehicle.cg_to_rear_axle_m", 1.6))
+"""Weight forward: beta_min at z = 0.35 is (1.6 + 0.35 h) / 2.6, above the paper's 0.6."""
+
+
+@pytest.mark.parametrize(("overrides", "expected"), [
+    ((), 0.6),  # (l_r + 0.35 h) / L = 0.597 for the paper's car
+    (FRONT_HEAVY, 0.7),
+    ((("vehicle.cg_to_front_axle_m", 1.6), ("vehicle.cg_to_rear_axle_m", 1.0)), 0.5),
+])
+def test_the_fixed_beta_is_the_cars_smallest_sweep_value_meeting_eq_9(overrides, expected):
+    vehicle = _model(N_PAPER, 3, overrides).preset.vehicle
+    need = (vehicle.cg_to_rear_axle_m + 0.35 * vehicle.cg_height_m) / vehicle.wheelbase_m
+    assert fixed_beta_for(vehicle) == expected
+    assert expected - 0.05 < need <= expected  # by hand: the next step down misses it
+    assert FixedBeta(_model(N_PAPER, 3, overrides)).beta == expected
+
+
+def test_the_cars_fixed_beta_spares_the_friction_a_fixed_0_6_spends():
+    # on a front-heavy car 0.6 sits below eq. 9's band: the allocator tops the front up
+    # with friction, and the baseline throws energy away that the car's own beta stores
+    model = _model(N_PAPER, None, FRONT_HEAVY)
+    prof = paper_profile(1)
+    friction = K.O_LEDGER + K.LEDGER_KEYS.index("friction_kj")
+    battery, spent = {}, {}
+    for beta in (None, 0.6):
+        plan = controller_plan(model, prof, FixedBeta(model, beta))
+        battery[beta] = _replayed_j(model, prof, plan)
+        spent[beta] = replay_outputs(model, prof, plan)[1][-1, friction]  # cumulative [kJ]
+    assert spent[None] < 0.2 * spent[0.6]
+    assert battery[None] > 1.01 * battery[0.6]

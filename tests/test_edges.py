@@ -6,6 +6,7 @@ that fills up mid-stop, a car braked past its tipping point (docs/model.md, "Bat
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -110,6 +111,46 @@ def test_the_steady_sideslip_does_not_depend_on_the_substep(substep_s: float) ->
     lf, lr, vx, r = prm[K.P_LF], prm[K.P_LR], st[K.S_VX], st[K.S_R]
     bicycle = lr * r - prm[K.P_MASS] * vx * vx * r * lf / ((lf + lr) * prm[K.P_CAR])
     assert st[K.S_VY] == pytest.approx(bicycle, rel=0.01)
+
+
+HARD_80MM = {"name": "hard", "t_s": [0.0, 0.3, 6.0], "pedal_mm": [0.0, 80.0, 80.0],
+             "v0_mps": 30.0, "mu": 0.9}
+
+
+@pytest.mark.parametrize(("params", "prof", "level"), [
+    ({"sim.substep_s": 0.1}, {"name": "slow2", "t_s": [0.0, 3.0], "pedal_mm": [30.0, 30.0],
+                              "v0_mps": 2.0, "mu": 0.9}, 0),
+    ({"sim.substep_s": 0.1}, {"name": "slow5", "t_s": [0.0, 3.0], "pedal_mm": [30.0, 30.0],
+                              "v0_mps": 5.0, "mu": 0.9}, TOP),
+    ({"sim.slip_speed_floor_mps": 0.2, "sim.stop_speed_mps": 0.01}, HARD_80MM, 112),
+    ({"sim.slip_speed_floor_mps": 0.2, "sim.stop_speed_mps": 0.02}, HARD_80MM, 112),
+], ids=["substep-0.1-2mps", "substep-0.1-5mps", "floor-0.2-stop-0.01", "floor-0.2-stop-0.02"])
+def test_at_the_numerical_bounds_a_stop_stops_and_no_sink_falls(params, prof, level):
+    # sim.substep_s and sim.slip_speed_floor_mps are refused past these bounds, where these
+    # stops sped up again with the tire-slip sink falling (regen_env.params.MAX_SUBSTEP_S,
+    # MIN_SLIP_SPEED_FLOOR_MPS); at the bounds the car slows monotonically and stops
+    env = RegenBrakingEnv(profile=prof, params=params, max_level_step=None)
+    env.reset()
+    last, speeds = np.zeros(len(SINKS)), [prof["v0_mps"]]
+    while True:
+        *_, terminated, truncated, info = env.step(level)
+        sinks = np.array([info[f"ledger_{k}"] for k in SINKS])
+        assert np.all(sinks >= last - 1e-12), f"a sink fell at {info['time_s']} s"
+        last = sinks
+        speeds.append(info["speed_mps"])
+        if terminated or truncated:
+            break
+    assert terminated and np.all(np.diff(speeds) <= 0.0)
+
+
+@pytest.mark.parametrize(("path", "value", "message"), [
+    ("sim.substep_s", 0.11, "must be at most 0.1 s"),
+    ("sim.slip_speed_floor_mps", 0.19, "must be at least 0.2 m/s"),
+    ("battery.nominal_voltage_v", 800.0, r"must lie within open_circuit_voltage_v \(320.0-395.0"),
+    ("battery.nominal_voltage_v", 36.0, ".*scale the table with it")])
+def test_numerical_settings_past_their_verified_bounds_are_refused(path, value, message):
+    with pytest.raises(ValueError, match=f"{re.escape(path)}: {message}"):
+        RegenBrakingEnv(params={path: value})
 
 
 LIFT = {"vehicle.cg_to_front_axle_m": 0.75, "vehicle.cg_to_rear_axle_m": 1.41}

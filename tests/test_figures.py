@@ -79,7 +79,7 @@ def test_level_traces_draw_every_agent_run(drawn: dict) -> None:
     traces = {a: series for a in ("max_front", "dp", "mine", "fixed_beta", "bc")}
     figures.level_traces("p", traces, Path("p_levels.png"))
     labels = [t.get_text() for t in drawn["p_levels.png"].axes[0].get_legend().get_texts()]
-    assert labels == ["DP", "fixed β = 0.6", "max front (ramp)", "mine", "BC"]
+    assert labels == ["DP", "fixed β", "max front (ramp)", "mine", "BC"]
 
 
 def test_no_two_agents_share_a_colour() -> None:

@@ -15,7 +15,6 @@ from typing import Any
 import matplotlib
 import numpy as np
 
-from dp_expert.baselines import DEFAULT_FIXED_BETA
 from regen_env import kernel as K
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.render import TORQUE_COLOURS
@@ -33,7 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 # The agents of every default run in Okabe and Ito's colour-blind-safe palette (and line
 # styles where lines cross); the variants after them in other colours of their own.
 AGENT_STYLE = {"dp": ("DP", "#0072B2", "-"),
-               "fixed_beta": (f"fixed β = {DEFAULT_FIXED_BETA}", "#E69F00", "--"),
+               "fixed_beta": ("fixed β", "#E69F00", "--"),
                "fixed_beta_free": ("fixed β, no rate limit", "#56B4E9", ":"),
                "greedy": ("greedy", "#D55E00", "-."),
                "best_fixed_beta": ("best fixed β", "#CC79A7", "--"),

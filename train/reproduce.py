@@ -17,7 +17,7 @@ import numpy as np
 
 from agents.backends import map_chunks
 from agents.base import make_agent
-from dp_expert.baselines import FixedBeta
+from dp_expert.baselines import FixedBeta, fixed_beta_for
 from dp_expert.dp import DPSolver
 from dp_expert.rollout import controller_plan, replay
 from regen_env.config import EnvConfig
@@ -120,14 +120,19 @@ def reproduce(out_dir: str | os.PathLike, env: EnvConfig | None = None, figures:
         from train.figures import reproduction_figures
 
         reproduction_figures(results, traces, out, figure_format=figure_format)
-    log(table2(entries, max_level_step))
+    log(table2(entries, max_level_step, env))
     log(sensitivity_table(sens))
     log(ledger_table(entries))
     return results
 
 
-def table2(profiles: list[dict[str, Any]], max_level_step: int | None) -> str:
-    """The paper's Table 2 beside ours (kJ, kWh, DP gain over fixed beta), then the rest."""
+def table2(profiles: list[dict[str, Any]], max_level_step: int | None,
+           env: EnvConfig | None = None) -> str:
+    """The paper's Table 2 beside ours (kJ, kWh, DP gain over fixed beta), then the rest.
+
+    ``env``: the car, to state its fixed beta and any ``params`` overrides (the paper's
+    columns are for the paper's car).
+    """
     rows = [["scenario", "DP kJ", "paper DP kJ", "fixed-β kJ", "paper fixed-β kJ", "gain %",
              "paper gain %", "DP kWh", "paper DP kWh"]]
     rest = [["scenario", "greedy kJ", "fixed-β free kJ", "best β", "best-β kJ",
@@ -144,8 +149,13 @@ def table2(profiles: list[dict[str, Any]], max_level_step: int | None) -> str:
                      f"{a['best_fixed_beta']['beta']:.2f}",
                      f"{a['best_fixed_beta']['battery_kj']:.1f}",
                      f"{a['ideal_beta']['battery_kj']:.1f}"])
-    head = (f"Table 2: ours (D = {max_level_step}) beside the paper's (its kJ from the text, "
-            "kWh and gain from its Table 2)")
+    env = env or EnvConfig()
+    head = (f"Table 2: ours (D = {max_level_step}, fixed β = "
+            f"{fixed_beta_for(env.model.preset.vehicle)}) beside the paper's (its kJ from the "
+            "text, kWh and gain from its Table 2)")
+    if env.params:
+        head += ("\nOurs with params " + ", ".join(f"{k}={v}" for k, v in env.params.items())
+                 + ": the paper's columns are for the paper's car")
     return head + "\n" + format_table(rows) + "\nThe other baselines (ours)\n" + format_table(rest)
 
 
