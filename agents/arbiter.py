@@ -31,10 +31,16 @@ the pedal:
    demand; :func:`base_rules`) for the rest of the horizon, on each scenario, all in one
    batched kernel run (:meth:`regen_env.model.VehicleModel.fork`). Its *share* in a
    scenario is its battery energy over the horizon over the best of any candidate and
-   rule in that scenario; its score under a rule is the mean share over the scenarios,
-   and its score is the best over the rules. Shares, not joules: a press scenario stores
-   ten times what a release does, and averaged joules let it outvote every other future
-   (on the drive cycles' 1 s events that alone cost 4 points of the DP).
+   rule in that scenario, or over the held scenario's best where that is larger; its
+   score under a rule is the mean share over the scenarios, and its score is the best
+   over the rules. Shares, not joules: a press scenario stores ten times what a release
+   does, and averaged joules let it outvote every other future (on the drive cycles' 1 s
+   events that alone cost 4 points of the DP). But a future storing less than the held
+   pedal counts in the held pedal's joules: with shares of its own best a release, which
+   stores almost nothing, outvoted the press at a foot resting lightly on the pedal, and
+   under D = 3 the arbiter held level 0 for seconds while the DP ramped for the press to
+   come (the ``wander`` family: 97.96 % of the DP, 4 of 5 below fixed beta; with the
+   floor 99.71 %, none; docs/generalisation.md, eighteenth round).
 4. The candidate of highest score is applied; among scores within :data:`TIE_SHARE` of
    the best, the one nearest the policy's own choice, capped at the level with which the
    front alone carries the present demand (:func:`all_front`): the policy decides where
@@ -52,10 +58,11 @@ scores at least as well as the level each base rule would apply, continued by th
 is the one the planner's held profiles rate best instead. The real pedal follows none of
 the scenarios and the episode goes on past the horizon, so against real profiles "at least
 as good as the rules" is *measured*, not guaranteed (docs/generalisation.md): under D = 3
-it lifts BC to ``max_front`` on the held-out families and above ``predictive`` on the UDDS
-cycle, and the hold planner lifts it above fixed beta on the light holds where
-``max_front`` falls below (twelfth round); without a rate limit it is worse than BC (the
-scenarios are a cruder forecast than BC's).
+it lifts BC to ``max_front`` or above on the held-out families, and the hold planner lifts
+it above fixed beta on the light holds where ``max_front`` falls below (twelfth round); on
+the drive cycles it is above BC and ``max_front`` per event but 2 points below
+``predictive``, whose one-interval greed suits their 1 s light events (eighteenth round);
+without a rate limit it is worse than BC (the scenarios are a cruder forecast than BC's).
 """
 
 from __future__ import annotations
@@ -91,8 +98,9 @@ PRESS_S = 1.0
 """Time the press scenario takes to reach its stroke [s]."""
 
 TIE_J = 1.0
-"""A scenario in which no candidate stores more than this [J] tells them nothing apart
-(e.g. the held pedal at rest): all candidates score 1 there. The forecast refiner's
+"""A scenario in which no candidate stores more than this [J], nor any in the held
+scenario, tells them nothing apart (e.g. the held pedal at rest): all candidates score 1
+there. The forecast refiner's
 forecasts use the same rule (:mod:`agents.refiner`)."""
 
 TIE_SHARE = 1e-5
@@ -105,6 +113,9 @@ rules' and policy's own choices."""
 
 N_SCENARIOS = 4
 """held, rate, release, press (:func:`scenario_strokes`)."""
+HELD = 0
+"""The held scenario's index (:func:`scenario_strokes`): its best energy floors every
+scenario's share scale (module doc, step 3)."""
 
 
 def scenario_strokes(obs: np.ndarray, t_s: np.ndarray, peak_mm: float = 0.0) -> np.ndarray:
@@ -254,4 +265,5 @@ def _shares(model: VehicleModel, profile: Profile, car: Batch, levels: np.ndarra
         energy += fork.out[:, K.O_BATT]
     per = energy.reshape(N_SCENARIOS, n_cont, n_lev)
     best = per.max(axis=(1, 2), keepdims=True)
-    return np.where(best > TIE_J, per / np.maximum(best, TIE_J), 1.0)
+    scale = np.maximum(best, best[HELD])  # (module doc, step 3)
+    return np.where(scale > TIE_J, per / np.maximum(scale, TIE_J), 1.0)

@@ -13,7 +13,7 @@ from agents.arbiter import (
     arbitrated_plan,
     scenario_strokes,
 )
-from dp_expert.baselines import controller_plan, predictive_plan
+from dp_expert.baselines import FixedBeta, controller_plan, predictive_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
 from regen_env.params import get_preset
@@ -83,14 +83,41 @@ def test_arbiter_lifts_a_policy_that_never_ramps_to_max_front() -> None:
     assert np.all(np.diff(plan[:8]) > 0)  # it ramps
 
 
-def test_arbiter_keeps_max_front_from_ramping_into_a_short_light_brake() -> None:
+def test_on_a_short_light_brake_the_arbiter_ramps_only_behind_a_policy_that_does() -> None:
     # On a 1 s light brake the front motor at a few levels works at a poor efficiency:
-    # predictive (greedy on the forecast pedal) keeps level 0; max_front does not.
+    # predictive (greedy on the forecast pedal) keeps level 0; max_front does not. Behind
+    # a policy that keeps 0 the arbiter keeps it too; behind one that ramps it ramps, as
+    # under a light foot that drifts deeper (next test), where it must: at the first
+    # observation the two look alike. That is the price the drive cycles' shortest events
+    # pay (docs/generalisation.md, eighteenth round); until then the arbiter kept 0 here.
     ramp = plan_kj(D3, SHORT_LIGHT, controller_plan(D3, SHORT_LIGHT, lambda obs: D3.n_levels - 1))
     pred = plan_kj(D3, SHORT_LIGHT, predictive_plan(D3, SHORT_LIGHT))
-    arbitrated = plan_kj(D3, SHORT_LIGHT, arbitrated_plan(D3, SHORT_LIGHT, const_policy(224)))
-    assert ramp < pred  # the premise
-    assert arbitrated >= pred - 1e-6
+    assert ramp < 0.8 * pred  # the premise
+    assert plan_kj(D3, SHORT_LIGHT, arbitrated_plan(D3, SHORT_LIGHT, const_policy(0))) >= (
+        pred - 1e-6)
+    behind_ramp = arbitrated_plan(D3, SHORT_LIGHT, const_policy(D3.n_levels - 1))
+    assert plan_kj(D3, SHORT_LIGHT, behind_ramp) == pytest.approx(ramp, abs=1e-9)
+
+
+# A foot resting lightly on the pedal from the start and drifting deeper, 2 mm every
+# 0.75 s, as the held-out `wander` family draws it (docs/generalisation.md, eighteenth round)
+_MOVES = np.arange(1, 15)  # each reached in 0.1 s
+WANDER = Profile("wander", np.r_[0.0, np.c_[0.75 * _MOVES, 0.75 * _MOVES + 0.1].ravel()],
+                 np.r_[2.5, np.c_[2.5 + 2.0 * (_MOVES - 1), 2.5 + 2.0 * _MOVES].ravel()],
+                 v0_mps=30.0)
+
+
+def test_arbiter_ramps_under_a_light_foot_that_drifts_deeper() -> None:
+    # At 2.5 mm level 0 stores most in the coming interval, and the release scenario, which
+    # stores almost nothing, rated it best in its own joules: the arbiter held level 0
+    # while the DP ramped for the press to come, and under D = 3 it never caught up
+    # (below fixed beta). Counted in the held pedal's joules, the release no longer outvotes
+    # the press, and the arbiter ramps from the first interval.
+    profile = WANDER
+    fixed = plan_kj(D3, profile, controller_plan(D3, profile, FixedBeta(D3)))
+    plan = arbitrated_plan(D3, profile, const_policy(D3.n_levels - 1))  # BC ramps here
+    assert plan[0] == 3 and np.all(np.diff(plan[:8]) == 3)
+    assert plan_kj(D3, profile, plan) >= fixed - 1e-6  # (412 kJ against 443 before)
 
 
 @pytest.mark.parametrize("model", [D3, FREE], ids=["D3", "free"])
