@@ -58,7 +58,8 @@ scores at least as well as the level each base rule would apply, continued by th
 is the one the planner's held profiles rate best instead. The real pedal follows none of
 the scenarios and the episode goes on past the horizon, so against real profiles "at least
 as good as the rules" is *measured*, not guaranteed (docs/generalisation.md): under D = 3
-it lifts BC to ``max_front`` or above on the held-out families, and the hold planner lifts
+it lifts BC to ``max_front`` or above on the shipped held-out families (not on every draw
+of ``wander``, eighteenth round), and the hold planner lifts
 it above fixed beta on the light holds where ``max_front`` falls below (twelfth round); on
 the drive cycles it is above BC and ``max_front`` per event but 2 points below
 ``predictive``, whose one-interval greed suits their 1 s light events (eighteenth round);
@@ -100,8 +101,8 @@ PRESS_S = 1.0
 TIE_J = 1.0
 """A scenario in which no candidate stores more than this [J], nor any in the held
 scenario, tells them nothing apart (e.g. the held pedal at rest): all candidates score 1
-there. The forecast refiner's
-forecasts use the same rule (:mod:`agents.refiner`)."""
+there. The forecast refiner's forecasts use the same threshold on their own best
+(:mod:`agents.refiner`; they have no held scenario to floor it)."""
 
 TIE_SHARE = 1e-5
 """Scores closer than this to the best are a tie [-] (a share of each scenario's best):

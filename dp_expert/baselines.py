@@ -39,6 +39,7 @@ from dp_expert.greedy import (
 )
 from dp_expert.rollout import controller_plan, n_stages, replay
 from regen_env import kernel as K
+from regen_env.components import ece_band
 from regen_env.model import VehicleModel
 from regen_env.params import VehicleParams
 from regen_env.profiles import Profile
@@ -53,14 +54,16 @@ FIXED_BETA_UP_TO_Z = 0.35
 def fixed_beta_for(vehicle: VehicleParams) -> float:
     """The fixed-beta baseline's front share for a car [-].
 
-    The smallest value of :data:`BETA_SWEEP` that meets eq. 9 on level ground up to
-    z = :data:`FIXED_BETA_UP_TO_Z`, beta_min = (l_r + z h) / L, so the allocator rarely has
-    to correct it with front friction: 0.6 for the paper's car (beta_min = 0.597). A fixed
-    0.6 on a car whose weight sits further forward would sit below its ECE band, and the
-    baseline would throw energy away to friction (2026-12-25, a user's probe).
+    The smallest value of :data:`BETA_SWEEP` at or above the lower bound of the ECE band
+    (:func:`regen_env.components.ece_band`) on a dry, level road up to
+    z = :data:`FIXED_BETA_UP_TO_Z`, so the allocator rarely has to correct it with front
+    friction: 0.6 for the paper's car, where eq. 9's beta_min = (l_r + z h) / L = 0.597 is
+    the bound. A fixed 0.6 on a car whose weight sits further forward would sit below its
+    band, and the baseline would throw energy away to friction (2026-12-25, a user's probe).
     """
-    need = (vehicle.cg_to_rear_axle_m + FIXED_BETA_UP_TO_Z * vehicle.cg_height_m) / (
-        vehicle.wheelbase_m)
+    need = max(ece_band(float(z), 1.0, 1.0, vehicle.cg_to_front_axle_m,
+                        vehicle.cg_to_rear_axle_m, vehicle.cg_height_m)[0]
+               for z in np.linspace(0.1, FIXED_BETA_UP_TO_Z, 26))
     return float(next((b for b in BETA_SWEEP if b >= need - 1e-12), BETA_SWEEP[-1]))
 
 

@@ -272,16 +272,11 @@ class ScenarioParams:
 
 
 MAX_SUBSTEP_S = 0.1
-"""Longest substep accepted [s]: twice the default, the longest the substep study ran on
-generated profiles (whose 0.1 s knots end every substep). At 0.25 s a 2 m/s stop took 0.75 s
-instead of 0.43 s, and at 0.5 s the car sped up again with the tire-slip sink falling by
-kJ (2026-12-25, a user's probe; docs/model.md)."""
-
-MIN_SLIP_SPEED_FLOOR_MPS = 0.2
-"""Smallest slip-speed floor accepted [m/s]: with 0.1 m/s and a stop speed of 0.02 m/s, or
-0.05 and 0.05, an 80 mm stop from 30 m/s sped up again at 0.03-0.06 m/s (the slip's
-denominator too small for the substep) with the tire-slip sink falling by 20-380 J; from
-0.2 m/s it stopped at every stop speed from 0.01 to 0.3 m/s (2026-12-25, a user's probe)."""
+"""Longest substep accepted [s]: twice the default. The substep study asked for up to 250 ms,
+but on generated profiles, whose 0.1 s knots end every substep, so no substep it ran was
+longer than 0.1 s. On a paper-like profile at 0.25 s a 2 m/s stop took 0.75 s instead of
+0.43 s, and at 0.5 s the car sped up again with the tire-slip sink falling by kJ
+(2026-12-25, a user's probe; docs/model.md)."""
 
 
 @dataclass(frozen=True)
@@ -302,7 +297,8 @@ class SimParams:
     """Below this speed the car counts as stopped and the episode terminates [m/s]."""
     slip_speed_floor_mps: float = 1.0
     """Floor of the slip and slip-angle denominators [m/s] (as CommonRoad's drift model), at
-    least :data:`MIN_SLIP_SPEED_FLOOR_MPS`."""
+    least the speed a 1 g stop sheds in one substep, ``vehicle.gravity_mps2 * substep_s``
+    (checked by :class:`Preset`)."""
 
     def __post_init__(self) -> None:
         """Validate every field; raise ValueError naming the field."""
@@ -314,11 +310,6 @@ class SimParams:
                   f"{self.substep_s!r}: longer substeps are not verified, and at 0.5 s a "
                   f"slow stop gains energy (docs/model.md, \"Integration and the energy "
                   f"ledger\")")
-        if self.slip_speed_floor_mps < MIN_SLIP_SPEED_FLOOR_MPS:
-            _fail("sim", "slip_speed_floor_mps", f"must be at least "
-                  f"{MIN_SLIP_SPEED_FLOOR_MPS} m/s, got {self.slip_speed_floor_mps!r}: "
-                  f"below it a stop at a low stop_speed_mps re-accelerates the car "
-                  f"(docs/model.md, \"Integration and the energy ledger\")")
 
 
 @dataclass(frozen=True)
@@ -333,6 +324,23 @@ class Preset:
     battery: BatteryParams = field(default_factory=BatteryParams)
     scenario: ScenarioParams = field(default_factory=ScenarioParams)
     sim: SimParams = field(default_factory=SimParams)
+
+    def __post_init__(self) -> None:
+        """Check the rules across sections; raise ValueError naming the field.
+
+        The slip-speed floor must be at least the speed a 1 g stop sheds in one substep:
+        below it the slip's denominator changes by more than itself within a substep, and
+        near a stop the car sped up again with the tire-slip sink falling (0.2 m/s with
+        0.1 s substeps, or 0.1 with 0.05 s, at stop speeds of 0.01-0.05 m/s; clean from
+        g times the substep on a grid of substeps 0.01-0.1 s, stop speeds 0.01-0.3 m/s,
+        five stops and three levels; docs/model.md, "Integration and the energy ledger").
+        """
+        least = self.vehicle.gravity_mps2 * self.sim.substep_s
+        if self.sim.slip_speed_floor_mps < least - 1e-12:
+            _fail("sim", "slip_speed_floor_mps", f"must be at least vehicle.gravity_mps2 * "
+                  f"sim.substep_s = {least:.4g} m/s (the speed a 1 g stop sheds in a "
+                  f"substep), got {self.sim.slip_speed_floor_mps!r}: lower the substep "
+                  f"with it")
 
 
 PRESETS: dict[str, Preset] = {

@@ -65,13 +65,16 @@ class RegenBrakingSB3VecEnv(VecEnv):
 
         Raises:
             ValueError: for options that differ between cars (the batched env resets all
-                cars with one options dict), or that the env refuses.
+                cars with one options dict), a ``reset_mask`` (SB3's reset resets every
+                car), or options that the env refuses.
         """
         seed = self._seeds[0] if any(s is not None for s in self._seeds) else self._seed
         options = [dict(o) for o in self._options]
         if any(o != options[0] for o in options):
             raise ValueError("set_options: the batched env takes one options dict for every "
                              "car; got different ones")
+        if "reset_mask" in options[0]:
+            raise ValueError("set_options: reset_mask: SB3's reset() resets every car")
         obs, _ = self.venv.reset(seed=seed, options=options[0] or None)
         self._seed = None
         self._started = True
@@ -155,12 +158,15 @@ class RegenBrakingSB3VecEnv(VecEnv):
         return [result for _ in idx]
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
-        """True for SB3's ``Monitor`` only: each sub-env writes the ``episode`` info it would.
+        """Whether each car is wrapped in ``wrapper_class``, as if by SB3's ``Monitor``.
 
-        So ``evaluate_policy`` reads the episodes' returns from it (unchanged by a
-        ``VecNormalize`` on top) and does not warn that no Monitor is there.
+        Each car writes the ``episode`` info a Monitor would, so it counts as wrapped in
+        Monitor and in its bases (``gym.Wrapper``), as ``DummyVecEnv`` answers for a
+        Monitor-wrapped env: ``evaluate_policy`` then reads the episodes' returns from it
+        (unchanged by a ``VecNormalize`` on top) and does not warn that no Monitor is there.
         """
-        return [wrapper_class is Monitor for _ in self._indices(indices)]
+        wrapped = isinstance(wrapper_class, type) and issubclass(Monitor, wrapper_class)
+        return [wrapped for _ in self._indices(indices)]
 
     def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
         if indices is None:

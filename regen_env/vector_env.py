@@ -187,6 +187,8 @@ class RegenBrakingVectorEnv(VectorEnv):
         as ``gymnasium.utils.seeding.np_random`` reports it.
         """
         rows = np.arange(self.num_envs) if rows is None else rows
+        # new lists: a shallow copy of the env (copy.copy) keeps the old ones and its seeds
+        self._rngs, self._row_seeds = list(self._rngs), list(self._row_seeds)
         for i, seed in zip(rows.tolist(), seeds, strict=True):
             if seed is None and i < len(self._rngs):
                 continue
@@ -360,6 +362,9 @@ class RegenBrakingVectorEnv(VectorEnv):
             raise ValueError("options: reset_mask with profile: the native vector env's "
                              "sub-envs share one profile source; reset them all to switch "
                              "it, or use vectorization_mode='sync'")
+        if not (self._started or mask.all()):
+            raise ValueError("options: reset_mask: the first reset must reset every sub-env "
+                             "(a sub-env never reset has no episode to step)")
         return mask.copy()
 
     def _seeds(self, seed: Any) -> list[int | None]:

@@ -122,13 +122,18 @@ HARD_80MM = {"name": "hard", "t_s": [0.0, 0.3, 6.0], "pedal_mm": [0.0, 80.0, 80.
                               "v0_mps": 2.0, "mu": 0.9}, 0),
     ({"sim.substep_s": 0.1}, {"name": "slow5", "t_s": [0.0, 3.0], "pedal_mm": [30.0, 30.0],
                               "v0_mps": 5.0, "mu": 0.9}, TOP),
-    ({"sim.slip_speed_floor_mps": 0.2, "sim.stop_speed_mps": 0.01}, HARD_80MM, 112),
-    ({"sim.slip_speed_floor_mps": 0.2, "sim.stop_speed_mps": 0.02}, HARD_80MM, 112),
-], ids=["substep-0.1-2mps", "substep-0.1-5mps", "floor-0.2-stop-0.01", "floor-0.2-stop-0.02"])
+    ({"sim.substep_s": 0.1, "sim.slip_speed_floor_mps": 0.981, "sim.stop_speed_mps": 0.05},
+     HARD_80MM, 112),
+    ({"sim.substep_s": 0.05, "sim.slip_speed_floor_mps": 0.4905, "sim.stop_speed_mps": 0.01},
+     HARD_80MM, 112),
+    ({"sim.substep_s": 0.02, "sim.slip_speed_floor_mps": 0.1962, "sim.stop_speed_mps": 0.02},
+     HARD_80MM, 112),
+], ids=["substep-0.1-2mps", "substep-0.1-5mps", "both-0.1", "both-0.05", "both-0.02"])
 def test_at_the_numerical_bounds_a_stop_stops_and_no_sink_falls(params, prof, level):
     # sim.substep_s and sim.slip_speed_floor_mps are refused past these bounds, where these
     # stops sped up again with the tire-slip sink falling (regen_env.params.MAX_SUBSTEP_S,
-    # MIN_SLIP_SPEED_FLOOR_MPS); at the bounds the car slows monotonically and stops
+    # Preset: the floor at least g times the substep); at the bounds the car slows
+    # monotonically and stops, also with both at their bounds and a low stop speed
     env = RegenBrakingEnv(profile=prof, params=params, max_level_step=None)
     env.reset()
     last, speeds = np.zeros(len(SINKS)), [prof["v0_mps"]]
@@ -145,7 +150,8 @@ def test_at_the_numerical_bounds_a_stop_stops_and_no_sink_falls(params, prof, le
 
 @pytest.mark.parametrize(("path", "value", "message"), [
     ("sim.substep_s", 0.11, "must be at most 0.1 s"),
-    ("sim.slip_speed_floor_mps", 0.19, "must be at least 0.2 m/s"),
+    ("sim.slip_speed_floor_mps", 0.48, r"must be at least vehicle.gravity_mps2 \* "
+                                      r"sim.substep_s = 0.4905 m/s"),
     ("battery.nominal_voltage_v", 800.0, r"must lie within open_circuit_voltage_v \(320.0-395.0"),
     ("battery.nominal_voltage_v", 36.0, ".*scale the table with it")])
 def test_numerical_settings_past_their_verified_bounds_are_refused(path, value, message):

@@ -78,6 +78,23 @@ def test_tables_and_figures_are_written(reproduction: Path) -> None:
         assert (reproduction / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_table_2_names_the_cars_fixed_beta_and_its_overrides(reproduction: Path) -> None:
+    from regen_env.config import EnvConfig
+    from train.reproduce import table2
+
+    data = json.loads((reproduction / "results.json").read_text())
+    assert "fixed β = 0.6) beside the paper's" in table2(data["profiles"], 3)
+    assert "Ours with" not in table2(data["profiles"], 3)
+    heavy = EnvConfig(params={"vehicle.cg_to_front_axle_m": 1.0,
+                              "vehicle.cg_to_rear_axle_m": 1.6})
+    head = table2(data["profiles"], 3, heavy).splitlines()[:2]
+    assert "fixed β = 0.7)" in head[0]
+    assert head[1] == ("Ours with vehicle.cg_to_front_axle_m=1.0, vehicle.cg_to_rear_axle_m="
+                       "1.6: the paper's columns are for the paper's car")
+    assert "preset paper_uncapped" in table2(data["profiles"], 3,
+                                             EnvConfig(preset="paper_uncapped"))
+
+
 def test_schema_rejects_broken_results() -> None:
     good = {"profiles": [{"name": "p", "agents": {"dp": {
         "battery_kj": 1.0, "friction_kj": 0.0, "levels": [1, 2],

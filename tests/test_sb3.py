@@ -106,7 +106,8 @@ def test_evaluate_policy_reads_the_adapters_monitor_episodes():
 
     venv = RegenBrakingSB3VecEnv(2, seed=0, profile=EMERGENCY)
     assert venv.env_is_wrapped(Monitor) == [True, True]
-    assert venv.env_is_wrapped(gym.Wrapper) == [False, False]
+    assert venv.env_is_wrapped(gym.Wrapper) == [True, True]  # as DummyVecEnv([Monitor])
+    assert venv.env_is_wrapped(gym.wrappers.TimeLimit) == [False, False]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         plain, _ = evaluate_policy(Top(), venv, n_eval_episodes=2)

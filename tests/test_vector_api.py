@@ -151,6 +151,14 @@ def test_initial_level_option_as_sync_vector_env() -> None:
         ours.reset(options={"initial_level": 225})
 
 
+def test_sb3_adapter_refuses_a_reset_mask() -> None:
+    # SB3's reset() resets every car, and the adapter's episode counters with them
+    venv = RegenBrakingSB3VecEnv(num_envs=2, seed=0, profile=1)
+    venv.set_options({"reset_mask": np.array([True, False])})
+    with pytest.raises(ValueError, match="set_options: reset_mask: SB3's reset"):
+        venv.reset()
+
+
 def test_sb3_adapter_passes_its_options_once() -> None:
     venv = RegenBrakingSB3VecEnv(num_envs=2, seed=0, profile=1)
     venv.set_options({"profile": 2})
@@ -187,10 +195,13 @@ def _same_steps(ours: RegenBrakingVectorEnv, theirs: SyncVectorEnv, actions: np.
         same_vector_infos(r1[4], r2[4], f"{where}, step {step}")
 
 
-def test_reset_mask_resets_only_those_sub_envs_as_sync_vector_env() -> None:
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_reset_mask_resets_only_those_sub_envs_as_sync_vector_env(mode: str) -> None:
     # SyncVectorEnv resets the masked sub-envs only, with their entries of the seed list,
     # and its info holds only theirs; the others go on mid-episode
-    ours, theirs = _native(3), _sync(3)
+    ours = _native(3, autoreset_mode=mode)
+    theirs = SyncVectorEnv([lambda: RegenBrakingEnv(profile="random") for _ in range(3)],
+                           autoreset_mode=AutoresetMode[mode.upper()])
     ours.reset(seed=4)
     theirs.reset(seed=4)
     actions = np.random.default_rng(1).integers(0, 4, (30, 3))
@@ -204,6 +215,27 @@ def test_reset_mask_resets_only_those_sub_envs_as_sync_vector_env() -> None:
         np.testing.assert_array_equal(i1["_time_s"], mask)
         assert (o1[mask_arr, 0] != 0).all() and i1["time_s"][mask_arr].max() == 0.0
         _same_steps(ours, theirs, actions[5:15], f"after {mask}")
+
+
+def test_the_first_reset_must_reset_every_sub_env() -> None:
+    # SyncVectorEnv's never-reset sub-envs raise ResetNeeded on step; ours would step
+    # made-up transitions of an empty batch row
+    venv = _native(3)
+    with pytest.raises(ValueError, match="reset_mask: the first reset must reset every"):
+        venv.reset(seed=1, options={"reset_mask": np.array([True, False, False])})
+    venv.reset(seed=1, options={"reset_mask": np.ones(3, bool)})
+    venv.step(np.zeros(3, np.int64))
+    venv.reset(options={"reset_mask": np.array([True, False, False])})  # now it may
+
+
+def test_reseeding_a_shallow_copy_leaves_the_original_alone() -> None:
+    a = _native(2)
+    a.reset(seed=1)
+    expected = _first_speeds(copy.deepcopy(a))
+    b = copy.copy(a)
+    b.reset(seed=5)
+    assert a.np_random_seed == (1, 2) and b.np_random_seed == (5, 6)
+    np.testing.assert_array_equal(_first_speeds(a), expected)
 
 
 @pytest.mark.parametrize(("mask", "message"), [
