@@ -20,7 +20,9 @@ rear alone cannot carry. Each first level the rate limit allows is scored in eac
 by the DP's value, its stage reward plus the optimal value after it (eq. 27-29). The
 planner keeps the arbiter's level where both profiles rate it best within a tie. Else it
 moves to the nearest level that both rate best. Where they disagree on every level, it
-moves to the nearest level of the best worst share, its value over each profile's best.
+moves to the nearest level of the best worst share, its value over each profile's best. A
+move below the arbiter's level waits until the hold has lasted :data:`LOWER_AFTER_S` past
+its detection.
 
 *Guaranteed*: the planner reads the pedal only up to the present, the held profiles being
 built from observed strokes, speed and μ and from the car's grade, load and present steer
@@ -63,6 +65,12 @@ PUMP_MM = 5.0
 episode's deepest stroke so far that trough must be, for the driver to be pumping the pedal
 [mm] (:attr:`EpisodeMemory.pumped`): above the default tremor (0.6 mm std, clipped at 3
 std); the ``noisy`` family's (3 mm std) can reach it."""
+LOWER_AFTER_S = 1.0
+"""How long a hold must have lasted past its detection before the planner may lower the
+arbiter's level [s] (raising it may start at once): under a rate limit a lower level costs
+the ramp if the foot presses on, and a light foot that drifts deeper (``wander``) sat in
+3 s holds it then left; 2 and 3 s read the same or worse (docs/generalisation.md,
+eighteenth round)."""
 MIN_SPEED_MPS = 1.0
 """Below this speed [m/s] the planner stands aside: a held profile must start above the
 stop speed, and the car stops within about a second anyway."""
@@ -205,6 +213,8 @@ class HoldPlanner:
         self.model, self.profile, self.tie_share = model, profile, tie_share
         self._solver = DPSolver(model)
         self._in_hold = HoldDetector(model.preset.sim.control_interval_s)
+        self._hold_since_s: float | None = None  # when the present hold was detected
+        self._t_last = -np.inf
 
     def __call__(self, car: Batch, proposal: int, seen: EpisodeMemory) -> int:
         """The level for car 0 of ``car``: ``proposal`` (the arbiter's) unless in a hold.
@@ -213,7 +223,13 @@ class HoldPlanner:
         (whether μ is below an earlier one).
         """
         obs = car.obs[0]
-        held = self._in_hold(float(obs[K.OBS_T]), float(obs[K.OBS_PEDAL]))
+        t = float(obs[K.OBS_T])
+        held = self._in_hold(t, float(obs[K.OBS_PEDAL]))
+        if not held or starts_episode(t, self._t_last):
+            self._hold_since_s = None
+        if held and self._hold_since_s is None:
+            self._hold_since_s = t
+        self._t_last = t
         if (not held or seen.earlier_grip is not None
                 or not MIN_SPEED_MPS <= float(obs[K.OBS_V]) <= MAX_SPEED_MPS):
             return proposal
@@ -223,7 +239,11 @@ class HoldPlanner:
         window = self._in_hold.window_mm
         values = np.stack([self._values(obs, float(stroke), applied, levels)
                            for stroke in (window.mean(), window.max())])
-        return hold_choice(levels, values, proposal, self.tie_share)
+        level = hold_choice(levels, values, proposal, self.tie_share)
+        assert self._hold_since_s is not None
+        if level < proposal and t - self._hold_since_s < LOWER_AFTER_S - 1e-9:
+            return proposal  # (LOWER_AFTER_S)
+        return level
 
     def _values(self, obs: np.ndarray, stroke_mm: float, applied: int,
                 levels: np.ndarray) -> np.ndarray:

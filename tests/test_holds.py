@@ -86,6 +86,41 @@ def test_the_planner_stands_aside_outside_steady_holds() -> None:
     assert any(p != level for p, level in _planner_calls(same))  # the premise: it acts
 
 
+def test_the_planner_lowers_a_level_only_once_the_hold_has_lasted(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # A light hold on mu 0.5 driven from level 60, above what the hold wants: the
+    # planner would lower it as soon as it sees the hold, but waits LOWER_AFTER_S (a foot
+    # drifting deeper sat in such holds, then pressed on), then lowers as it would have
+    hold = Profile("hold", np.array([0.0, 1.0, 20.0]), np.array([0.0, 14.0, 14.0]),
+                   v0_mps=25.0, mu=0.5)
+
+    def calls() -> list[tuple[float, float | None, int, int]]:
+        planner, seen, out = HoldPlanner(D3, hold, TIE_SHARE), EpisodeMemory(), []
+
+        def decide(car):  # noqa: ANN001, ANN202
+            seen(car.obs[0])
+            proposal = int(car.applied[0])  # the arbiter keeps the level
+            level = planner(car, proposal, seen)
+            out.append((float(car.obs[0, K.OBS_T]), planner._hold_since_s, proposal, level))
+            return level
+
+        decider_plan(D3, hold, decide, initial_level=60)
+        return out
+
+    monkeypatch.setattr(holds, "LOWER_AFTER_S", 0.0)
+    at_once = calls()
+    monkeypatch.undo()
+    waited = calls()
+    first = next(k for k, (_, _, p, level) in enumerate(at_once) if level < p)
+    t, since, *_ = at_once[first]
+    assert t == since  # the premise: it lowers as soon as it sees the hold
+    assert waited[:first] == at_once[:first]
+    for t, since, p, level in waited:
+        assert level >= p or t - since >= holds.LOWER_AFTER_S - 1e-9
+    lag = round(holds.LOWER_AFTER_S / D3.preset.sim.control_interval_s)
+    assert waited[first + lag][3] == at_once[first][3] < waited[first + lag][2]
+
+
 ROAD_T = np.array([0.0, 1.0, 2.0, 2.5, 10.0, 10.5, 20.0])
 
 
