@@ -14,7 +14,9 @@ File formats (both describe the same three arrays):
   is ``omega_i,eta(omega_i,T_0),eta(omega_i,T_1),...``.
 
 Axes must be finite, non-negative and strictly increasing with at least two points; every
-efficiency must lie in (0, 1]. Anything else raises ``ValueError`` naming the file.
+efficiency must lie in (0, 1]. Anything else raises ``ValueError`` naming the file. A map
+whose axes end below the motor's top speed or peak torque is accepted with a
+:class:`MapCoverageWarning`: past its edges the kernel holds the edge's losses.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +32,11 @@ import numpy as np
 
 from regen_env.atomic import atomic_write, atomic_write_text
 from regen_env.params import MotorParams
+
+
+class MapCoverageWarning(UserWarning):
+    """A motor's efficiency map ends below the speeds or torques the motor reaches."""
+
 
 CSV_CORNER = "speed_rad_s\\torque_nm"
 """Top-left cell of a CSV map."""
@@ -135,9 +143,18 @@ def loss_model_map(motor: MotorParams, n_speed: int = 49, n_torque: int = 41) ->
 
 def motor_efficiency_map(motor: MotorParams) -> EfficiencyMap:
     """The motor's map: its file if one is named, else the loss model."""
-    if motor.efficiency_map_file:
-        return load_efficiency_map(motor.efficiency_map_file)
-    return loss_model_map(motor)
+    if not motor.efficiency_map_file:
+        return loss_model_map(motor)
+    emap = load_efficiency_map(motor.efficiency_map_file)
+    top_speed, top_torque = float(emap.speed_rad_s[-1]), float(emap.torque_nm[-1])
+    if top_speed < motor.max_speed_rad_s * (1 - 1e-9) or top_torque < motor.peak_torque_nm * (
+            1 - 1e-9):
+        warnings.warn(f"efficiency map {emap.source}: covers speeds up to {top_speed:g} rad/s "
+                      f"and torques up to {top_torque:g} N m, but the motor reaches "
+                      f"{motor.max_speed_rad_s:g} rad/s and {motor.peak_torque_nm:g} N m; "
+                      f"beyond the map its edge's losses are used", MapCoverageWarning,
+                      stacklevel=2)
+    return emap
 
 
 def load_efficiency_map(path: str | os.PathLike) -> EfficiencyMap:

@@ -143,6 +143,27 @@ def test_efficiency_map_round_trip(tmp_path: Path, suffix: str) -> None:
     np.testing.assert_array_equal(back.efficiency, emap.efficiency)
 
 
+@pytest.mark.parametrize("motor", ["front_motor", "rear_motor"])
+def test_a_map_narrower_than_its_motor_warns_naming_the_file(tmp_path: Path, motor: str) -> None:
+    # a map of 0-50 N m and 0-200 rad/s on a 250 N m motor that runs to 1257 rad/s: the
+    # kernel holds the map's edge beyond it (module doc), which the user should be told
+    import warnings
+
+    from regen_env.motor_map import MapCoverageWarning, motor_efficiency_map
+
+    full = loss_model_map(MotorParams(), n_speed=7, n_torque=5)
+    narrow = EfficiencyMap(np.array([0.0, 100.0, 200.0]), np.array([0.0, 25.0, 50.0]),
+                           np.full((3, 3), 0.9))
+    for name, emap in (("full", full), ("narrow", narrow)):
+        save_efficiency_map(emap, tmp_path / f"{name}.csv")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the full map: no warning
+        motor_efficiency_map(MotorParams(efficiency_map_file=str(tmp_path / "full.csv")))
+    with pytest.warns(MapCoverageWarning, match=r"narrow\.csv: covers speeds up to 200 "
+                      r"rad/s and torques up to 50 N m, but the motor reaches 1256\.6"):
+        model_for({f"{motor}.efficiency_map_file": str(tmp_path / "narrow.csv")})
+
+
 def _csv(rows: list[list]) -> str:
     return "\n".join(",".join(str(c) for c in r) for r in rows) + "\n"
 
