@@ -31,6 +31,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from regen_env import kernel as K
+from regen_env.env_input import RESET_MASK
 from regen_env.info import ledger_dict
 from regen_env.vector_env import RegenBrakingVectorEnv
 
@@ -73,7 +74,7 @@ class RegenBrakingSB3VecEnv(VecEnv):
         if any(o != options[0] for o in options):
             raise ValueError("set_options: the batched env takes one options dict for every "
                              "car; got different ones")
-        if "reset_mask" in options[0]:
+        if RESET_MASK in options[0]:
             raise ValueError("set_options: reset_mask: SB3's reset() resets every car")
         obs, _ = self.venv.reset(seed=seed, options=options[0] or None)
         self._seed = None

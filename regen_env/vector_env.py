@@ -30,7 +30,18 @@ from gymnasium.vector.utils import batch_space
 from regen_env import kernel as K
 from regen_env.config import EnvConfig
 from regen_env.env import observation_bounds
-from regen_env.env_input import RESET_OPTIONS, box_to_level, check_options, initial_level
+from regen_env.env_input import (
+    RESET_MASK,
+    RESET_OPTIONS,
+    box_to_level,
+    check_autoreset_mode,
+    check_max_steps,
+    check_options,
+    initial_level,
+    is_int,
+    reset_mask,
+    seeds_per_env,
+)
 from regen_env.info import empty_interval, info_dict
 from regen_env.levels import check_level_array, feasible_levels
 from regen_env.profiles import DrawnRows, Profile, draw_rows, profile_source
@@ -43,39 +54,6 @@ draws widen it to what they need (``_fit``). A fixed profile's buffer is as wide
 profile. Each car's rows are only as wide as its profiles, so the cars' profiles stay in
 cache (a buffer of 512 points made a step on paper profile 1, 2 points, 10 % slower, and
 its reset bursts copied 4 MB)."""
-
-
-def _is_int(value: Any, minimum: int) -> bool:
-    """An integer (Python's or NumPy's; not a bool) >= ``minimum``.
-
-    A seed of ``np.random.default_rng`` is one >= 0, a step count one >= 1.
-    """
-    return (isinstance(value, int | np.integer) and not isinstance(value, bool)
-            and int(value) >= minimum)
-
-
-def _autoreset_mode(value: AutoresetMode | str) -> AutoresetMode:
-    """The mode: the enum, its value (``"NextStep"``) or its name in any case (``"next_step"``).
-
-    Raises:
-        ValueError: for anything else, and for ``DISABLED`` (not supported).
-    """
-    modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
-    if isinstance(value, AutoresetMode) and value in modes:
-        return value
-    if isinstance(value, str):
-        for mode in modes:
-            if value == mode.value or value.lower() == mode.name.lower():
-                return mode
-    raise ValueError(f"autoreset_mode: must be AutoresetMode.NEXT_STEP or SAME_STEP (or "
-                     f"'next_step', 'same_step', 'NextStep', 'SameStep'), got {value!r}")
-
-
-def _check_max_steps(value: int | None) -> int | None:
-    """``max_episode_steps``: None or an integer >= 1."""
-    if value is not None and not _is_int(value, 1):
-        raise ValueError(f"max_episode_steps: must be None or an integer >= 1, got {value!r}")
-    return None if value is None else int(value)
 
 
 class RowProfiles(Sequence[Profile | None]):
@@ -141,7 +119,7 @@ class RegenBrakingVectorEnv(VectorEnv):
         ``max_episode_steps`` and ``render_mode`` are the ones ``gymnasium.make_vec`` passes
         on (module doc).
         """
-        if not _is_int(num_envs, 1):
+        if not is_int(num_envs, 1):
             raise ValueError(f"num_envs: must be an integer >= 1, got {num_envs!r}")
         num_envs = int(num_envs)
         if render_mode is not None:
@@ -149,8 +127,8 @@ class RegenBrakingVectorEnv(VectorEnv):
                              f"{render_mode!r}; gymnasium.make_vec(..., vectorization_mode="
                              f"'sync') renders every sub-env")
         self.render_mode = None
-        self.max_episode_steps = _check_max_steps(max_episode_steps)
-        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.max_episode_steps = check_max_steps(max_episode_steps)
+        self.autoreset_mode = check_autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.config = EnvConfig(preset, profile, n_levels, max_level_step, params or {},
                                 action_type, reward_scale)
@@ -200,6 +178,10 @@ class RegenBrakingVectorEnv(VectorEnv):
             else:
                 self._rngs.append(rng)
                 self._row_seeds.append(entropy)
+        self._point_at_generators()
+
+    def _point_at_generators(self) -> None:
+        """The compiled draw's addresses of the sub-envs' generators (after any change)."""
         self._pointers = np.stack([generator_pointers(rng) for rng in self._rngs])
 
     @property
@@ -216,7 +198,7 @@ class RegenBrakingVectorEnv(VectorEnv):
     def __setstate__(self, state: dict[str, Any]) -> None:
         """The env again, its generators' addresses read from the copied generators."""
         self.__dict__.update(state)
-        self._pointers = np.stack([generator_pointers(rng) for rng in self._rngs])
+        self._point_at_generators()
 
     def _fit(self, n_points: int) -> None:
         """Widen the batch's profile buffer to ``n_points`` breakpoints, keeping every car."""
@@ -332,12 +314,12 @@ class RegenBrakingVectorEnv(VectorEnv):
                 ``num_envs`` of them (or None), an unknown or invalid option, and for a
                 ``reset_mask`` with ``profile`` (the sub-envs share one profile source).
         """
-        options = check_options(options, (*RESET_OPTIONS, "reset_mask"))
+        options = check_options(options, (*RESET_OPTIONS, RESET_MASK))
         level = initial_level(self.model, options)
-        mask = self._reset_mask(options)
+        mask = reset_mask(options, self.num_envs, self._started)
         rows = np.flatnonzero(mask)
         if seed is not None:
-            seeds = self._seeds(seed)
+            seeds = seeds_per_env(seed, self.num_envs)
             self._seed_rows([seeds[i] for i in rows], rows)
         if "profile" in options:
             self._source = profile_source(options["profile"])
@@ -348,40 +330,6 @@ class RegenBrakingVectorEnv(VectorEnv):
         self._started = True
         self.model.observe(self._batch)
         return self.observations, masked(self.batch_info(mask), mask)
-
-    def _reset_mask(self, options: dict[str, Any]) -> np.ndarray:
-        """The sub-envs a reset resets: ``options["reset_mask"]``, checked, else all."""
-        if "reset_mask" not in options:
-            return np.ones(self.num_envs, dtype=bool)
-        mask = options["reset_mask"]
-        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_
-                and mask.shape == (self.num_envs,) and mask.any()):
-            raise ValueError(f"options: reset_mask must be a NumPy bool array of shape "
-                             f"({self.num_envs},) with at least one True, got {mask!r}")
-        if "profile" in options:
-            raise ValueError("options: reset_mask with profile: the native vector env's "
-                             "sub-envs share one profile source; reset them all to switch "
-                             "it, or use vectorization_mode='sync'")
-        if not (self._started or mask.all()):
-            raise ValueError("options: reset_mask: the first reset must reset every sub-env "
-                             "(a sub-env never reset has no episode to step)")
-        return mask.copy()
-
-    def _seeds(self, seed: Any) -> list[int | None]:
-        """One seed per sub-env: ``seed + i`` for an integer, else the sequence's entries."""
-        if _is_int(seed, 0):
-            return [int(seed) + i for i in range(self.num_envs)]
-        if isinstance(seed, str | bytes) or not isinstance(seed, Sequence | np.ndarray):
-            raise ValueError(f"seed: must be None, an integer >= 0 or a sequence of "
-                             f"{self.num_envs} of them, got {seed!r}")
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"seed: a sequence of {self.num_envs} seeds (one per sub-env), "
-                             f"got {len(seeds)}")
-        bad = [s for s in seeds if s is not None and not _is_int(s, 0)]
-        if bad:
-            raise ValueError(f"seed: each entry must be None or an integer >= 0, got {bad[0]!r}")
-        return [None if s is None else int(s) for s in seeds]
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance all sub-envs one control interval (``autoreset_mode``, module doc).
