@@ -151,11 +151,12 @@ def table2(profiles: list[dict[str, Any]], max_level_step: int | None,
                      f"{a['ideal_beta']['battery_kj']:.1f}"])
     env = env or EnvConfig()
     head = (f"Table 2: ours (D = {max_level_step}, fixed β = "
-            f"{fixed_beta_for(env.model.preset.vehicle)}) beside the paper's (its kJ from the "
-            "text, kWh and gain from its Table 2)")
-    if env.params or env.preset != EnvConfig.preset:
-        changes = [f"preset {env.preset}"] * (env.preset != EnvConfig.preset) + [
-            f"{k}={v}" for k, v in env.params.items()]
+            f"{fixed_beta_for(env.resolved_preset.vehicle)}) beside the paper's (its kJ from "
+            "the text, kWh and gain from its Table 2)")
+    changes = [f"{k}={v}" for k, v in env.params.items()]
+    if env.preset != EnvConfig.preset:
+        changes.insert(0, f"preset {env.preset}")
+    if changes:
         head += ("\nOurs with " + ", ".join(changes)
                  + ": the paper's columns are for the paper's car")
     return head + "\n" + format_table(rows) + "\nThe other baselines (ours)\n" + format_table(rest)
