@@ -46,6 +46,18 @@ def save_policy(policy: MaskableActorCriticPolicy, directory: str | os.PathLike,
     return d
 
 
+def forget_policy(directory: str | os.PathLike) -> None:
+    """Delete the ``policy.json`` and ``policy.pt`` an earlier run left in ``directory``.
+
+    A fresh ``regen ppo`` calls it before it trains, so that a run killed before its own
+    :func:`save_policy` leaves a folder that does not load, never the earlier run's weights
+    read as its own. The metadata goes first, as in :func:`save_policy`.
+    """
+    d = Path(directory)
+    (d / "policy.json").unlink(missing_ok=True)
+    (d / "policy.pt").unlink(missing_ok=True)
+
+
 def policy_config(meta: dict[str, Any], source: str = "policy") -> PolicyConfig:
     """The PolicyConfig stored in a checkpoint's metadata.
 

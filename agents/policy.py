@@ -22,6 +22,7 @@ from agents.bc_targets import (
 from agents.checkpoints import (
     POLICY_FORMAT_VERSION,
     checkpoint_env,
+    forget_policy,
     load_policy,
     policy_config,
     save_policy,
@@ -39,6 +40,6 @@ from agents.network import (
 __all__ = ["OPTIMAL_TOL_KJ", "POLICY_FORMAT_VERSION", "REWARD_SCALE", "TARGET_LOSSES",
            "ActionCoding", "BCConfig", "BoundsScaler", "PolicyConfig", "bc_accuracy",
            "bc_regret_kj", "checkpoint_env", "coded_action_values", "coding_for",
-           "dp_best_levels", "load_policy", "log_soft_targets", "make_policy",
+           "dp_best_levels", "forget_policy", "load_policy", "log_soft_targets", "make_policy",
            "policy_config", "policy_kwargs", "save_policy", "soft_targets", "train_bc",
            "visited_states"]

@@ -126,6 +126,7 @@ def _ppo(args: argparse.Namespace) -> None:
 
     from agents.policy import (
         checkpoint_env,
+        forget_policy,
         load_policy,
         make_policy,
         policy_config,
@@ -139,6 +140,8 @@ def _ppo(args: argparse.Namespace) -> None:
 
     check_out_dir(args.out)
     init, meta = load_policy(args.init)
+    if not args.resume and Path(args.out).resolve() != Path(args.init).resolve():
+        forget_policy(args.out)  # a killed fresh run must not leave the earlier one's
     pconf = policy_config(meta)
     config = dataclasses.replace(PPOConfig(), **given(
         total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef,
