@@ -122,7 +122,7 @@ class EpisodeMemory:
     """What one car has observed so far this episode: μ, the deepest stroke, a pumping foot.
 
     One observation per interval (``OBS_MU``, ``OBS_PEDAL``); an earlier time than the last
-    starts a new episode. Three things the driver and the road come back to, which the
+    starts a new episode. Four things the driver and the road come back to, which the
     safeguards forecast from observations only, as they do the held pedal:
 
     - when an ice patch ends, the grip comes back: where the present μ is below one observed
@@ -136,6 +136,10 @@ class EpisodeMemory:
       refiner raises the level on each fall of the stroke, and in the interval after it,
       as it does after a reversal (:func:`agents.refiner.pump_peak`;
       docs/generalisation.md, seventeenth round).
+
+    - a driver whose foot has moved will move it as it has: the forecast refiner's move
+      forecasts replay the stroke's changes between consecutive observations
+      (:attr:`moves_mm`; :func:`agents.refiner.move_energy`, nineteenth round).
 
     Attributes:
         highest: the largest μ observed this episode [-] (NaN before the first
@@ -158,6 +162,7 @@ class EpisodeMemory:
         self._stroke_mm = 0.0  # the last observation's
         self._falling = False
         self._trough_mm = np.inf  # the lowest trough that counts so far
+        self._strokes: list[float] = []  # one per observation time, oldest first
 
     def __call__(self, obs: np.ndarray) -> None:
         """Add one car's observation (N_OBS,)."""
@@ -166,6 +171,10 @@ class EpisodeMemory:
             self.highest = mu
             self.peak_mm, self.pumped = 0.0, False
             self._stroke_mm, self._falling, self._trough_mm = x, False, np.inf
+            self._strokes = []
+        elif t == self._t_last:  # the same time again: its stroke replaced
+            self._strokes.pop()
+        self._strokes.append(x)
         self._t_last, self._seen = t, True
         self.highest, self.present = max(self.highest, mu), mu
         self._track_troughs(x)
@@ -184,6 +193,11 @@ class EpisodeMemory:
                 self._trough_mm = min(self._trough_mm, last)
         self.pumped = self.pumped or x > self._trough_mm + PUMP_MM
         self._stroke_mm = x
+
+    @property
+    def moves_mm(self) -> np.ndarray:
+        """The stroke's change from each observation to the next this episode [mm], oldest first."""
+        return np.diff(np.asarray(self._strokes, np.float64))
 
     @property
     def earlier_grip(self) -> float | None:

@@ -44,13 +44,25 @@ in the episode (an ice patch: :class:`~agents.holds.EpisodeMemory`), where every
 brakes alike, the level is chosen among those also within the tolerance on the pedal held
 with that earlier grip, wherever any is: when the patch ends within the interval, a level
 fit for the ice cost up to a fifth of the interval's energy (docs/generalisation.md,
-fourteenth round).
+fourteenth round). Once the stroke has fallen by more than :data:`REVERSAL_MM` in one
+interval this episode (:func:`unsteady`: a foot that does not hold still, as in pumping,
+a noisy trace or a staircase coming down), outside a hold the level is chosen among those
+whose mean energy over the *move forecasts* (:func:`move_energy`: the pedal moving from
+its present stroke by each change observed between consecutive intervals over the last
+:data:`MOVE_WINDOW_S`)
+is within :data:`MOVE_TOLERANCE` of the best level's, where any level the forecasts
+accept is one of them, else among those alone: when a press went on out of a dip, the
+level the held and rate forecasts rated best sent up to a fifth of the interval's energy
+to the front friction brake (docs/generalisation.md, nineteenth round).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
-observation; tested), and on at least one forecast pedal the applied level stores at least
-``1 - TOLERANCE`` of the best level's energy (after a reversal, where it is raised, on the
-pedal held at the stroke before the dip instead, or at the episode's deepest once pumped);
-in a hold, on the mean of the tremor forecasts, and at least fixed beta's level's there.
+observation; tested). Outside a hold, the level the forecasts choose stores at least
+``1 - TOLERANCE`` of the best level's energy on at least one forecast pedal and, once the
+foot is unsteady, at least ``1 - MOVE_TOLERANCE`` of the best on the mean of the move
+forecasts (where no level meets both, the second alone); after a reversal, or on a fall
+once pumped, it may then only be raised, to the lowest level within ``TOLERANCE`` on the
+pedal held at the stroke before the dip, or at the episode's deepest. In a hold, within
+``TOLERANCE`` on the mean of the tremor forecasts, and at least fixed beta's level's there.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -87,6 +99,24 @@ held-out families, but the second forecast was added after the held-out ``noisy`
 had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
 round)."""
 
+MOVE_TOLERANCE = 0.0025
+"""Share of the move forecasts' best mean energy a level may give up once the foot is
+:func:`unsteady` [-] (:func:`move_energy`). On a rising press a level too low sends the
+front axle's share to its friction brake, up to a fifth of the interval's energy, while one
+too high gives up 1-2 %: the mean over the moves the driver has just made weighs the two.
+With every move of the episode forecast (nineteenth round), 1 % lifted the ``pumping``
+draws' worst profile least (96.07 -> 96.49 %) and 0.1 % gave up most on the trained
+``easing`` (99.84 -> 99.70 %); with the 2 s window 0.25 and 0.1 % read alike on the
+draws (worst 97.54 / 97.17 and 97.78 / 97.00 %)."""
+
+MOVE_WINDOW_S = 2.0
+"""How far back the move forecasts look [s]: the changes of the stroke over the last 2 s
+(4 intervals of 0.5 s). With every change of the episode, an easing press kept forecasting
+the press it eased from (the trained ``easing``, 0.1 point of its mean)."""
+
+MOVE_STEP_MM = 0.25
+"""Resolution of the move forecasts [mm]: changes rounded to it are one forecast."""
+
 REVERSAL_MM = 2.0
 """A fall of the stroke over the last interval, right after a rise, larger than this [mm] is
 a reversal (:func:`reversal_peak`): above the default tremor (0.6 mm std), so on the
@@ -119,6 +149,7 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
     fixed = FixedBeta(model)
     in_hold = HoldDetector(model.preset.sim.control_interval_s)
+    n_moves = max(round(MOVE_WINDOW_S / model.preset.sim.control_interval_s), 1)
     seen = EpisodeMemory()
 
     def decide(car: Batch) -> int:
@@ -139,7 +170,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
             return refine(levels, energy, wanted, tolerance, floor, prefer)
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
-        level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer)
+        level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer,
+                       guard=move_guard(model, profile, car, seen.moves_mm, n_moves))
         peak = pump_peak(window, seen)
         if peak is None:
             peak = reversal_peak(window)
@@ -153,7 +185,7 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
 
 def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
            tolerance: float = TOLERANCE, floor_j: np.ndarray | None = None,
-           prefer: np.ndarray | None = None) -> int:
+           prefer: np.ndarray | None = None, guard: np.ndarray | None = None) -> int:
     """The level nearest ``wanted`` among those within ``tolerance`` in some forecast.
 
     Args:
@@ -165,11 +197,16 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
             [J] (fixed beta's level's). Shape: (F,); None = no floor.
         prefer: levels to choose among first, where any of them is accepted (those within
             the tolerance if the grip comes back). Shape: (L,) bool; None = no preference.
+        guard: levels the move forecasts accept (:func:`move_energy`): chosen among,
+            where any level a forecast accepts is one of them, else the guard's alone.
+            Shape: (L,) bool; None = no guard.
     """
     within = _accepted(energy, tolerance)
     if floor_j is not None:
         within &= (energy >= np.asarray(floor_j)[:, None]) | _at_rest(energy)
     accepted = within.any(axis=0)
+    if guard is not None:
+        accepted = accepted & guard if (accepted & guard).any() else guard
     if prefer is not None and (accepted & prefer).any():
         accepted &= prefer
     near = levels[accepted]
@@ -186,7 +223,49 @@ def tremor_energy(model: VehicleModel, profile: Profile, car: Batch,
     often it was observed, i.e. the plain mean over the window's entries. On a pedal held
     still every forecast is the held one. Shapes: (L,), (L,) [J].
     """
-    strokes, count = np.unique(np.asarray(window_mm, np.float64), return_counts=True)
+    return _mean_ramp_energy(model, profile, car, np.asarray(window_mm, np.float64))
+
+
+def move_energy(model: VehicleModel, profile: Profile, car: Batch,
+                moves_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Car 0's rate-feasible levels and their mean energy over the episode's move forecasts.
+
+    One forecast per change of the stroke between consecutive observations given (the
+    refiner passes those of the last :data:`MOVE_WINDOW_S` of
+    :attr:`agents.holds.EpisodeMemory.moves_mm`): the pedal moving from its present stroke
+    by that change over the interval (:func:`~dp_expert.baselines.ramp_to`, within
+    [0, 80] mm), the changes rounded to :data:`MOVE_STEP_MM` and weighted by how often
+    they were observed. The mean is the interval's energy if the driver moves the pedal
+    as they have moved it. Shapes: (L,), (L,) [J].
+    """
+    moves = np.round(np.asarray(moves_mm, np.float64) / MOVE_STEP_MM) * MOVE_STEP_MM
+    present = float(car.obs[0, K.OBS_PEDAL])
+    return _mean_ramp_energy(model, profile, car, np.clip(present + moves, 0.0, 80.0))
+
+
+def move_guard(model: VehicleModel, profile: Profile, car: Batch, moves_mm: np.ndarray,
+               n_moves: int) -> np.ndarray | None:
+    """The levels within :data:`MOVE_TOLERANCE` on the move forecasts of the last moves.
+
+    ``moves_mm``: the episode's moves so far, oldest first; their last ``n_moves`` are
+    the forecasts. None (no guard) unless the episode's moves are :func:`unsteady`.
+    Shape: (L,) bool.
+    """
+    if not unsteady(moves_mm):
+        return None
+    _, moved = move_energy(model, profile, car, moves_mm[-n_moves:])
+    return _accepted(moved[None], MOVE_TOLERANCE)[0]
+
+
+def unsteady(moves_mm: np.ndarray) -> bool:
+    """Whether the stroke has fallen by more than :data:`REVERSAL_MM` in one interval."""
+    return bool(np.any(np.asarray(moves_mm) < -REVERSAL_MM))
+
+
+def _mean_ramp_energy(model: VehicleModel, profile: Profile, car: Batch,
+                      targets_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Levels and mean energy [J] of the ramps to ``targets_mm``, each as often as given."""
+    strokes, count = np.unique(targets_mm, return_counts=True)
     levels, energy = ramp_energies(model, profile, car, strokes)
     return levels, count @ energy / count.sum()
 

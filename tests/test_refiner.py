@@ -10,13 +10,16 @@ from safeguard_helpers import const_policy, observation, plan_kj
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import (
+    MOVE_TOLERANCE,
     REVERSAL_MM,
     TOLERANCE,
+    move_energy,
     pump_peak,
     refine,
     refined_decider,
     reversal_peak,
     tremor_energy,
+    unsteady,
 )
 from dp_expert.baselines import (
     FixedBeta,
@@ -329,10 +332,16 @@ def test_a_pumping_driver_gets_the_level_for_the_deepest_stroke_on_each_fall() -
     # 2.5 s), on each fall (4.0, 4.5, 6.0, 6.5 s: the first a reversal) and the interval
     # after one (3.0, 5.0 s) the level is at least the lowest within the tolerance on the
     # pedal held at the deepest stroke, 35 mm, not the last peak's 25; at 2.5 s, a fall
-    # before any trough, the plain rule.
-    checked = []
+    # before any trough, the plain rule, among the levels the foot's moves accept (since
+    # its fall at 2.0 s, tests/test_moves.py).
+    checked, strokes = [], []
     for t, car, level in _refined_steps(PUMPING, 30, 14):
-        plain = refine(*_forecasts(car, PUMPING), 30)
+        strokes.append(float(car.obs[0, K.OBS_PEDAL]))
+        guard = None
+        if unsteady(np.diff(strokes)):
+            _, moved = move_energy(FREE, PUMPING, car, np.diff(strokes)[-4:])
+            guard = moved >= (1 - MOVE_TOLERANCE) * moved.max()
+        plain = refine(*_forecasts(car, PUMPING), 30, guard=guard)
         if any(abs(t - s) < 1e-9 for s in (3.0, 4.0, 4.5, 5.0, 6.0, 6.5)):
             deepest = _lowest_accepted(car, PUMPING, 35.0)
             # the premises: the forecasts alone, or the last peak, keep it lower
