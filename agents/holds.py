@@ -119,7 +119,7 @@ class HoldDetector:
 
 
 class EpisodeMemory:
-    """What one car has observed so far this episode: μ, the deepest stroke, a pumping foot.
+    """What one car has observed so far this episode: μ, the deepest stroke, pumping, moves.
 
     One observation per interval (``OBS_MU``, ``OBS_PEDAL``); an earlier time than the last
     starts a new episode. Four things the driver and the road come back to, which the
@@ -135,11 +135,10 @@ class EpisodeMemory:
       again, comes back as deep on the next press: once :attr:`pumped`, the forecast
       refiner raises the level on each fall of the stroke, and in the interval after it,
       as it does after a reversal (:func:`agents.refiner.pump_peak`;
-      docs/generalisation.md, seventeenth round).
-
-    - a driver whose foot has moved will move it as it has: the forecast refiner's move
-      forecasts replay the stroke's changes between consecutive observations
-      (:attr:`moves_mm`; :func:`agents.refiner.move_energy`, nineteenth round).
+      docs/generalisation.md, seventeenth round);
+    - a driver whose foot has just moved will move it as it did: the forecast refiner's
+      move forecasts replay the stroke's recent changes between consecutive observations
+      (:meth:`recent_moves_mm`; :func:`agents.refiner.move_energy`, nineteenth round).
 
     Attributes:
         highest: the largest μ observed this episode [-] (NaN before the first
@@ -194,10 +193,12 @@ class EpisodeMemory:
         self.pumped = self.pumped or x > self._trough_mm + PUMP_MM
         self._stroke_mm = x
 
-    @property
-    def moves_mm(self) -> np.ndarray:
-        """The stroke's change from each observation to the next this episode [mm], oldest first."""
-        return np.diff(np.asarray(self._strokes, np.float64))
+    def recent_moves_mm(self, n: int) -> np.ndarray:
+        """The stroke's last ``n`` changes from one observation to the next [mm], oldest first.
+
+        Fewer early in the episode (none after its first observation).
+        """
+        return np.diff(np.asarray(self._strokes[-(n + 1):], np.float64))
 
     @property
     def earlier_grip(self) -> float | None:

@@ -45,24 +45,26 @@ brakes alike, the level is chosen among those also within the tolerance on the p
 with that earlier grip, wherever any is: when the patch ends within the interval, a level
 fit for the ice cost up to a fifth of the interval's energy (docs/generalisation.md,
 fourteenth round). Once the stroke has fallen by more than :data:`REVERSAL_MM` in one
-interval this episode (:func:`unsteady`: a foot that does not hold still, as in pumping,
-a noisy trace or a staircase coming down), outside a hold the level is chosen among those
-whose mean energy over the *move forecasts* (:func:`move_energy`: the pedal moving from
-its present stroke by each change observed between consecutive intervals over the last
-:data:`MOVE_WINDOW_S`)
-is within :data:`MOVE_TOLERANCE` of the best level's, where any level the forecasts
-accept is one of them, else among those alone: when a press went on out of a dip, the
-level the held and rate forecasts rated best sent up to a fifth of the interval's energy
-to the front friction brake (docs/generalisation.md, nineteenth round).
+interval within the last :data:`MOVE_WINDOW_S` (:func:`unsteady`: a foot that does not
+hold still, as in pumping or a noisy trace, or one that has just released), outside a
+hold the choice is restricted to the levels whose mean energy over the *move forecasts*
+(:func:`move_energy`: the pedal moving from its present stroke by each change of the
+stroke between consecutive observations over that window) is within
+:data:`MOVE_TOLERANCE` of the best level's: the forecasts' accepted levels among them, or
+where there are none, all of them. When a press went on out of a dip, the level the held
+and rate forecasts rated best had sent up to a fifth of the interval's energy to the front
+friction brake (docs/generalisation.md, nineteenth round).
 
 *Guaranteed*: it reads the pedal only up to the present (the forecasts are built from the
 observation; tested). Outside a hold, the level the forecasts choose stores at least
-``1 - TOLERANCE`` of the best level's energy on at least one forecast pedal and, once the
+``1 - TOLERANCE`` of the best level's energy on at least one forecast pedal and, while the
 foot is unsteady, at least ``1 - MOVE_TOLERANCE`` of the best on the mean of the move
-forecasts (where no level meets both, the second alone); after a reversal, or on a fall
-once pumped, it may then only be raised, to the lowest level within ``TOLERANCE`` on the
-pedal held at the stroke before the dip, or at the episode's deepest. In a hold, within
-``TOLERANCE`` on the mean of the tremor forecasts, and at least fixed beta's level's there.
+forecasts (where no level meets both, the second alone); a forecast in which no level
+stores more than :data:`~agents.arbiter.TIE_J` accepts every level. After a reversal, or
+once pumped on a fall and the interval after it, the level may then only be raised, to
+the lowest level within ``TOLERANCE`` on the pedal held at the stroke before the dip, or
+at the episode's deepest. In a hold, within ``TOLERANCE`` on the mean of the tremor
+forecasts, and at least fixed beta's level's there.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -86,7 +88,7 @@ from dp_expert.baselines import (
 from dp_expert.rollout import Decider
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
-from regen_env.profiles import Profile
+from regen_env.profiles import MAX_STROKE_MM, Profile
 from regen_env.state import Batch
 
 TOLERANCE = 0.002
@@ -100,14 +102,15 @@ had shown the rate forecast alone following the noise (docs/generalisation.md, f
 round)."""
 
 MOVE_TOLERANCE = 0.0025
-"""Share of the move forecasts' best mean energy a level may give up once the foot is
+"""Share of the move forecasts' best mean energy a level may give up while the foot is
 :func:`unsteady` [-] (:func:`move_energy`). On a rising press a level too low sends the
 front axle's share to its friction brake, up to a fifth of the interval's energy, while one
 too high gives up 1-2 %: the mean over the moves the driver has just made weighs the two.
 With every move of the episode forecast (nineteenth round), 1 % lifted the ``pumping``
 draws' worst profile least (96.07 -> 96.49 %) and 0.1 % gave up most on the trained
-``easing`` (99.84 -> 99.70 %); with the 2 s window 0.25 and 0.1 % read alike on the
-draws (worst 97.54 / 97.17 and 97.78 / 97.00 %)."""
+``easing`` (99.84 -> 99.70 %). With the window, 0.25 and 0.1 % read alike on the draws'
+``pumping`` (worst 97.54 / 97.17 and 97.78 / 97.00 %): the looser one, which overrides
+the policy less, is kept."""
 
 MOVE_WINDOW_S = 2.0
 """How far back the move forecasts look [s]: the changes of the stroke over the last 2 s
@@ -171,7 +174,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer,
-                       guard=move_guard(model, profile, car, seen.moves_mm, n_moves))
+                       guard=move_guard(model, profile, car,
+                                        seen.recent_moves_mm(n_moves)))
         peak = pump_peak(window, seen)
         if peak is None:
             peak = reversal_peak(window)
@@ -188,6 +192,9 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
            prefer: np.ndarray | None = None, guard: np.ndarray | None = None) -> int:
     """The level nearest ``wanted`` among those within ``tolerance`` in some forecast.
 
+    With a ``guard``, among those the guard also accepts, or where there are none, among
+    the guard's.
+
     Args:
         levels: candidate levels, sorted. Shape: (L,).
         energy: each one's energy [J] on each forecast pedal. Shape: (F, L).
@@ -197,9 +204,8 @@ def refine(levels: np.ndarray, energy: np.ndarray, wanted: int,
             [J] (fixed beta's level's). Shape: (F,); None = no floor.
         prefer: levels to choose among first, where any of them is accepted (those within
             the tolerance if the grip comes back). Shape: (L,) bool; None = no preference.
-        guard: levels the move forecasts accept (:func:`move_energy`): chosen among,
-            where any level a forecast accepts is one of them, else the guard's alone.
-            Shape: (L,) bool; None = no guard.
+        guard: levels the move forecasts accept (:func:`move_guard`); applied before
+            ``prefer``. Shape: (L,) bool; None = no guard.
     """
     within = _accepted(energy, tolerance)
     if floor_j is not None:
@@ -228,37 +234,41 @@ def tremor_energy(model: VehicleModel, profile: Profile, car: Batch,
 
 def move_energy(model: VehicleModel, profile: Profile, car: Batch,
                 moves_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Car 0's rate-feasible levels and their mean energy over the episode's move forecasts.
+    """Car 0's rate-feasible levels and their mean energy over the move forecasts.
 
     One forecast per change of the stroke between consecutive observations given (the
-    refiner passes those of the last :data:`MOVE_WINDOW_S` of
-    :attr:`agents.holds.EpisodeMemory.moves_mm`): the pedal moving from its present stroke
-    by that change over the interval (:func:`~dp_expert.baselines.ramp_to`, within
-    [0, 80] mm), the changes rounded to :data:`MOVE_STEP_MM` and weighted by how often
-    they were observed. The mean is the interval's energy if the driver moves the pedal
-    as they have moved it. Shapes: (L,), (L,) [J].
+    refiner passes those of the last :data:`MOVE_WINDOW_S`,
+    :meth:`agents.holds.EpisodeMemory.recent_moves_mm`): the pedal moving from its present
+    stroke by that change over the interval (:func:`~dp_expert.baselines.ramp_to`, within
+    [0, :data:`~regen_env.profiles.MAX_STROKE_MM`]), the changes rounded to
+    :data:`MOVE_STEP_MM` and weighted by how often they were observed. The mean is the
+    interval's energy if the driver moves the pedal as they just have. Shapes: (L,), (L,)
+    [J].
     """
     moves = np.round(np.asarray(moves_mm, np.float64) / MOVE_STEP_MM) * MOVE_STEP_MM
     present = float(car.obs[0, K.OBS_PEDAL])
-    return _mean_ramp_energy(model, profile, car, np.clip(present + moves, 0.0, 80.0))
+    return _mean_ramp_energy(model, profile, car,
+                             np.clip(present + moves, 0.0, MAX_STROKE_MM))
 
 
-def move_guard(model: VehicleModel, profile: Profile, car: Batch, moves_mm: np.ndarray,
-               n_moves: int) -> np.ndarray | None:
-    """The levels within :data:`MOVE_TOLERANCE` on the move forecasts of the last moves.
+def move_guard(model: VehicleModel, profile: Profile, car: Batch,
+               moves_mm: np.ndarray) -> np.ndarray | None:
+    """The levels within :data:`MOVE_TOLERANCE` on the move forecasts of ``moves_mm``.
 
-    ``moves_mm``: the episode's moves so far, oldest first; their last ``n_moves`` are
-    the forecasts. None (no guard) unless the episode's moves are :func:`unsteady`.
-    Shape: (L,) bool.
+    ``moves_mm``: the stroke's changes over the last :data:`MOVE_WINDOW_S`, oldest first.
+    None (no guard) unless they are :func:`unsteady`. Shape: (L,) bool.
     """
     if not unsteady(moves_mm):
         return None
-    _, moved = move_energy(model, profile, car, moves_mm[-n_moves:])
+    _, moved = move_energy(model, profile, car, moves_mm)
     return _accepted(moved[None], MOVE_TOLERANCE)[0]
 
 
 def unsteady(moves_mm: np.ndarray) -> bool:
-    """Whether the stroke has fallen by more than :data:`REVERSAL_MM` in one interval."""
+    """Whether the stroke fell by more than :data:`REVERSAL_MM` in one of these intervals.
+
+    Per control interval, as the reversal rule's threshold: 4 mm/s at the default 0.5 s.
+    """
     return bool(np.any(np.asarray(moves_mm) < -REVERSAL_MM))
 
 

@@ -16,7 +16,7 @@ ENV = EnvConfig(n_levels=31)
 
 
 class Killed(Exception):
-    """Stands for the signal that stops a run inside its training loop."""
+    """Stands for the signal that stops a run once it trains (raised as ``finetune`` starts)."""
 
 
 def _policy_dir(path: Path, tag: str) -> Path:
@@ -51,5 +51,20 @@ def test_a_killed_resume_or_a_run_in_place_keeps_the_policy_there(
     out = _policy_dir(tmp_path / "ppo", "same run, finished")
     _killed_ppo(monkeypatch, "--init", str(init), "--out", str(out), "--resume")
     assert load_policy(out)[1]["tag"] == "same run, finished"  # the run it resumes wrote it
-    _killed_ppo(monkeypatch, "--init", str(init), "--out", str(tmp_path / "." / "bc"))
-    assert load_policy(init)[1]["tag"] == "init"  # the starting policy itself is kept
+    # the starting policy itself is kept, however its folder is named
+    (tmp_path / "link").symlink_to(init, target_is_directory=True)
+    monkeypatch.chdir(tmp_path)
+    for same in (str(tmp_path / "link"), "bc", "ppo/../bc"):
+        _killed_ppo(monkeypatch, "--init", str(init), "--out", same)
+        assert load_policy(init)[1]["tag"] == "init"
+
+
+def test_a_refused_option_or_a_new_folder_deletes_nothing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    init = _policy_dir(tmp_path / "bc", "init")
+    out = _policy_dir(tmp_path / "ppo", "earlier run")
+    code = main(["ppo", "--init", str(init), "--out", str(out), "--family-weights", "1,2"])
+    assert code != 0  # refused (a clean message), before anything is deleted
+    assert load_policy(out)[1]["tag"] == "earlier run"
+    _killed_ppo(monkeypatch, "--init", str(init), "--out", str(tmp_path / "new" / "ppo"))
+    assert not (tmp_path / "new" / "ppo" / "policy.json").exists()

@@ -11,6 +11,7 @@ from safeguard_helpers import const_policy, observation, plan_kj
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import (
     MOVE_TOLERANCE,
+    MOVE_WINDOW_S,
     REVERSAL_MM,
     TOLERANCE,
     move_energy,
@@ -337,9 +338,9 @@ def test_a_pumping_driver_gets_the_level_for_the_deepest_stroke_on_each_fall() -
     checked, strokes = [], []
     for t, car, level in _refined_steps(PUMPING, 30, 14):
         strokes.append(float(car.obs[0, K.OBS_PEDAL]))
-        guard = None
-        if unsteady(np.diff(strokes)):
-            _, moved = move_energy(FREE, PUMPING, car, np.diff(strokes)[-4:])
+        guard, moves = None, np.diff(strokes)[-round(MOVE_WINDOW_S / 0.5):]
+        if unsteady(moves):
+            _, moved = move_energy(FREE, PUMPING, car, moves)
             guard = moved >= (1 - MOVE_TOLERANCE) * moved.max()
         plain = refine(*_forecasts(car, PUMPING), 30, guard=guard)
         if any(abs(t - s) < 1e-9 for s in (3.0, 4.0, 4.5, 5.0, 6.0, 6.5)):

@@ -140,8 +140,6 @@ def _ppo(args: argparse.Namespace) -> None:
 
     check_out_dir(args.out)
     init, meta = load_policy(args.init)
-    if not args.resume and Path(args.out).resolve() != Path(args.init).resolve():
-        forget_policy(args.out)  # a killed fresh run must not leave the earlier one's
     pconf = policy_config(meta)
     config = dataclasses.replace(PPOConfig(), **given(
         total_timesteps=args.timesteps, seed=args.seed, anchor_coef=args.anchor_coef,
@@ -153,6 +151,9 @@ def _ppo(args: argparse.Namespace) -> None:
     if families:  # PPO's episodes and validation from another mixture, the same car
         env = env.replace(profile={"random": random_settings(env.generator) | families})
     validation = SelectionSplit.draw(env, split.validation_episodes, split.validation_seed)
+    out = Path(args.out)
+    if not args.resume and not (out.exists() and out.samefile(args.init)):
+        forget_policy(out)  # every option checked: a killed fresh run leaves no earlier policy
     state, report = finetune(init.state_dict(), env, pconf, config,
                              validation, Path(args.out) / "run", resume=args.resume, log=print)
     policy = make_policy(env, pconf)
