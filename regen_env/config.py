@@ -188,6 +188,17 @@ class EnvConfig:
                          for k in self.diff(other, fields))
 
 
+def json_kwargs(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """An env's keyword arguments as JSON values, making the same env.
+
+    The profile as :meth:`EnvConfig.to_dict` writes it (a Profile as its dict), every other
+    value with NumPy scalars and arrays as Python's. What the envs' ``spec`` records
+    (:class:`regen_env.env_input.JsonSpec`).
+    """
+    return {key: _profile_json(value, profile_source(value)) if key == "profile"
+            else _plain(value) for key, value in kwargs.items()}
+
+
 def _plain(value: Any) -> Any:
     """``value`` with NumPy scalars and arrays as Python's, also inside lists and dicts.
 

@@ -13,6 +13,7 @@ from regen_env.components import allocation_bounds
 from regen_env.config import ACTION_TYPES, EnvConfig
 from regen_env.env_input import (
     RESET_OPTIONS,
+    JsonSpec,
     box_action_level,
     box_to_level,
     check_options,
@@ -67,7 +68,7 @@ def observation_bounds(model: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
             np.nextafter(np.array(high, np.float32), np.float32(np.inf)))
 
 
-class RegenBrakingEnv(gym.Env):
+class RegenBrakingEnv(JsonSpec, gym.Env):
     """Regenerative brake blending on a dual-motor EV, one control interval per step.
 
     ## Description

@@ -1,25 +1,52 @@
 """What the envs accept beyond the spaces.
 
 Reset options, the level a reset starts at, Box actions as levels: the single env and the
-vector env check them with these same functions. Then what only the native vector env
+vector env check them with these same functions, and record their keyword arguments in
+``spec`` as JSON (:class:`JsonSpec`). Then what only the native vector env
 takes (:class:`regen_env.vector_env.RegenBrakingVectorEnv`): the sub-env count, the
 autoreset mode, ``max_episode_steps``, a seed per sub-env and the reset mask.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode
 
+from regen_env.config import json_kwargs
 from regen_env.model import VehicleModel
 
 RESET_OPTIONS = ("profile", "initial_level")
 """The keys ``reset(options=...)`` knows."""
+
+
+class JsonSpec:
+    """The envs' ``spec``, with the keyword arguments Gymnasium records as JSON values.
+
+    ``gym.make`` and ``gym.make_vec`` store the keyword arguments as given in
+    ``env.spec``: a NumPy number or a Profile there made ``spec.to_json()`` fail, and with
+    it whatever saves the spec. They are recorded in their JSON form
+    (:func:`regen_env.config.json_kwargs`), from which ``gym.make(env.spec)`` makes the
+    same env.
+    """
+
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The registry entry this env was made from, its keyword arguments JSON."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = None if value is None else dataclasses.replace(
+            value, kwargs=json_kwargs(value.kwargs))
 
 
 def check_options(options: dict[str, Any] | None, known: tuple[str, ...]) -> dict[str, Any]:

@@ -33,6 +33,7 @@ from regen_env.env import observation_bounds
 from regen_env.env_input import (
     RESET_MASK,
     RESET_OPTIONS,
+    JsonSpec,
     box_to_level,
     check_autoreset_mode,
     check_max_steps,
@@ -96,7 +97,7 @@ class RowProfiles(Sequence[Profile | None]):
             self._items[i] = (drawn, j)
 
 
-class RegenBrakingVectorEnv(VectorEnv):
+class RegenBrakingVectorEnv(JsonSpec, VectorEnv):
     """``num_envs`` cars simulated together; keyword arguments as ``RegenBrakingEnv``.
 
     With ``profile="random"`` every sub-env draws its own profile at each reset, from its

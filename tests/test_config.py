@@ -55,6 +55,27 @@ def test_numpy_profile_specs_have_a_json_form(spec: object, plain: object) -> No
     assert EnvConfig.from_dict(data) == EnvConfig(profile=plain)  # type: ignore[arg-type]
 
 
+def test_the_spec_gymnasium_records_is_json_and_makes_the_same_env() -> None:
+    # gym.make records its keyword arguments in env.spec as given: NumPy numbers or a
+    # Profile there made spec.to_json() fail (RL Zoo and Minari save the spec)
+    from gymnasium.envs.registration import EnvSpec
+
+    from regen_env.profiles import paper_profile
+
+    for kwargs in ({"profile": np.int64(2), "n_levels": np.int64(31),
+                    "max_level_step": np.int32(5)},
+                   {"profile": paper_profile(1), "params": {"vehicle.mass_kg": np.float64(1900)}}):
+        env = gym.make(regen_env.ENV_ID, **kwargs)  # type: ignore[arg-type]
+        again = gym.make(EnvSpec.from_json(env.spec.to_json()))
+        assert env.unwrapped.config == EnvConfig(**kwargs)  # type: ignore[arg-type]
+        assert again.unwrapped.config.to_dict() == env.unwrapped.config.to_dict()
+    vec = gym.make_vec(regen_env.ENV_ID, num_envs=2, vectorization_mode="vector_entry_point",
+                       profile=np.int64(3), n_levels=np.int64(31))
+    assert vec.spec is not None
+    assert json.loads(vec.spec.to_json())["kwargs"] | {"profile": 3, "n_levels": 31} == (
+        json.loads(vec.spec.to_json())["kwargs"])
+
+
 def test_the_env_signatures_read_their_defaults_from_the_config() -> None:
     for env in (RegenBrakingEnv(), RegenBrakingVectorEnv(2)):
         assert env.config == EnvConfig()
