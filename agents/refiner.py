@@ -26,7 +26,8 @@ present stroke to each stroke observed in the hold, their mean energy), and they
 only levels that also store at least fixed beta's level in their mean: on a long hold they
 are right (the rate forecast extrapolates tremor), and a 0.2 % tolerance per interval is
 more than fixed beta's whole gap to the DP on a light hold (docs/generalisation.md, fifth
-and seventh rounds). On a pedal held still they are the held forecast; with tremor, the
+and seventh rounds). On a pedal held still they are the held forecast, and their best
+level is taken (:data:`STILL_MM`, nineteenth round); with tremor, the
 held pedal alone rated levels that lost a few tenths of a percent an interval once the foot
 moved (sixteenth round). Outside a hold, after a *reversal* (:func:`reversal_peak`: the
 stroke rose over the interval before last and fell by more than :data:`REVERSAL_MM` over
@@ -64,7 +65,8 @@ stores more than :data:`~agents.arbiter.TIE_J` accepts every level. After a reve
 once pumped on a fall and the interval after it, the level may then only be raised, to
 the lowest level within ``TOLERANCE`` on the pedal held at the stroke before the dip, or
 at the episode's deepest. In a hold, within ``TOLERANCE`` on the mean of the tremor
-forecasts, and at least fixed beta's level's there.
+forecasts (on a pedal held still, :data:`STILL_MM`, their best level), and at least fixed
+beta's level's there.
 *Measured only*: everything against real profiles. Under a rate limit the one-interval
 forecast cannot see what a ramp buys later, so the refiner would undo the ramps the DP
 makes; use the rollout arbiter
@@ -100,6 +102,14 @@ payload to 500 kg), where it costs BC 0.02 point of the mean or none. Not tuned 
 held-out families, but the second forecast was added after the held-out ``noisy`` family
 had shown the rate forecast alone following the noise (docs/generalisation.md, fifth
 round)."""
+
+STILL_MM = 0.1
+"""Largest spread of a hold's strokes for the pedal to be held still [mm]: there the
+tremor forecasts are the held pedal, and the refiner takes their best level, without the
+tolerance. Within it, the level nearest the policy's was fixed beta's: on hand-built holds
+at 14 mm (no tremor) 44, where 36 is best, 0.01 point below fixed beta on all 12 (nineteenth
+round: 1 after this rule). No generated profile moved (their tremor spreads over 1-3 mm in
+a hold); 9 of UDDS's 65 events did, by at most 0.01 kJ."""
 
 MOVE_TOLERANCE = 0.0025
 """Share of the move forecasts' best mean energy a level may give up while the foot is
@@ -170,7 +180,8 @@ def refined_decider(model: VehicleModel, profile: Profile, policy: BatchControll
             levels, tremor = tremor_energy(model, profile, car, window)
             energy = tremor[None]
             floor = energy[:, np.searchsorted(levels, fixed.levels(car.obs[:1])[0])]
-            return refine(levels, energy, wanted, tolerance, floor, prefer)
+            still = np.ptp(window) <= STILL_MM  # the held pedal is the forecast: its best
+            return refine(levels, energy, wanted, 0.0 if still else tolerance, floor, prefer)
         levels, held = interval_energies(model, profile, car, hold_forecast)
         _, rate = interval_energies(model, profile, car, rate_forecast)
         level = refine(levels, np.stack([held, rate]), wanted, tolerance, prefer=prefer,
