@@ -1,5 +1,6 @@
-"""Shared pieces of the safeguard tests (arbiter, refiner, grip rule): a constant policy, the
-battery energy of a plan, and a bare observation."""
+"""Shared pieces of the safeguard tests (arbiter, refiner, grip rule, guard, holds): the
+paper's car with and without the rate limit, a constant policy, the battery energy of a
+plan, and a bare observation."""
 
 from __future__ import annotations
 
@@ -10,7 +11,13 @@ import numpy as np
 from dp_expert.baselines import replay
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
+from regen_env.params import get_preset
 from regen_env.profiles import Profile
+
+FREE = VehicleModel(get_preset("paper"), 225, None)
+"""The paper's car and levels, without a rate limit."""
+D3 = VehicleModel(get_preset("paper"), 225, 3)
+"""The same under the paper's rate limit, D = 3."""
 
 
 def const_policy(level: int) -> Callable[[np.ndarray], np.ndarray]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, plan_kj
+from safeguard_helpers import D3, FREE, const_policy, plan_kj
 
 import agents.arbiter as arbiter
 from agents.arbiter import (
@@ -16,12 +16,7 @@ from agents.arbiter import (
 from dp_expert.baselines import FixedBeta, controller_plan, predictive_plan
 from regen_env import kernel as K
 from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import Profile
-
-D3 = VehicleModel(get_preset("paper"), 225, 3)
-FREE = VehicleModel(get_preset("paper"), 225, None)
-
 
 RAMP_HOLD = Profile("ramp_hold", np.array([0.0, 1.0, 6.0]), np.array([0.0, 30.0, 30.0]),
                     v0_mps=25.0)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, observation, plan_kj
+from safeguard_helpers import D3, FREE, const_policy, observation, plan_kj
 
 from agents.arbiter import arbitrated_plan
 from agents.holds import PUMP_MM, EpisodeMemory
@@ -27,12 +27,8 @@ from dp_expert.baselines import (
 )
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import Profile
 
-FREE = VehicleModel(get_preset("paper"), 225, None)
-D3 = VehicleModel(get_preset("paper"), 225, 3)
 T = np.round(np.arange(0.0, 10.51, 0.1), 10)
 DRY, ICE = 0.86, 0.13
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from safeguard_helpers import plan_kj
+from safeguard_helpers import D3, FREE, plan_kj
 
 import agents.guard as guard
 from agents.base import GuardedAgent, make_agent, run_episode
@@ -18,11 +18,8 @@ from regen_env import kernel as K
 from regen_env.config import EnvConfig
 from regen_env.env import RegenBrakingEnv
 from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import Profile, random_profiles, save_profiles
 
-FREE = VehicleModel(get_preset("paper"), 225, None)
-D3 = VehicleModel(get_preset("paper"), 225, 3)
 TOP = FREE.n_levels - 1
 
 # A light hold from rest: under D = 3 the first 3 levels above fixed beta's cost about 330 J

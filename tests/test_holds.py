@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, plan_kj
+from safeguard_helpers import D3, FREE, const_policy, plan_kj
 
 import agents.holds as holds
 from agents.arbiter import TIE_SHARE, arbitrated_plan
@@ -12,11 +12,8 @@ from agents.holds import EpisodeMemory, HoldPlanner, hold_choice
 from dp_expert.baselines import FixedBeta, controller_plan
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import MAX_SPEED_MPS, Profile, load_profiles
 
-D3 = VehicleModel(get_preset("paper"), 225, 3)
 TOP = D3.n_levels - 1
 
 
@@ -46,10 +43,9 @@ def test_the_choice_by_hand() -> None:
 
 
 def test_a_model_without_a_rate_limit_is_refused() -> None:
-    free = VehicleModel(get_preset("paper"), 225, None)
     hold = Profile("hold", np.array([0.0, 1.0, 10.0]), np.array([0.0, 15.0, 15.0]))
     with pytest.raises(ValueError, match="hold planner needs a model with a rate limit"):
-        HoldPlanner(free, hold, TIE_SHARE)
+        HoldPlanner(FREE, hold, TIE_SHARE)
 
 
 def _planner_calls(profile: Profile, mu_seen: list[float] | None = None

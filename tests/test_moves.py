@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, observation, plan_kj
+from safeguard_helpers import FREE, const_policy, observation, plan_kj
 
 import agents.refiner
 from agents.holds import HOLD_S, EpisodeMemory
@@ -24,11 +24,7 @@ from agents.refiner import (
 from dp_expert.baselines import hold_forecast, interval_energies, ramp_to, rate_forecast
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import Profile
-
-FREE = VehicleModel(get_preset("paper"), 225, None)
 
 
 def test_recent_moves_by_hand() -> None:

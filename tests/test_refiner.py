@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from safeguard_helpers import const_policy, observation, plan_kj
+from safeguard_helpers import D3, FREE, const_policy, observation, plan_kj
 
 from agents.holds import HOLD_BAND_MM, HOLD_MIN_MM, HOLD_S, HoldDetector
 from agents.refiner import (
@@ -33,14 +33,9 @@ from dp_expert.baselines import (
 )
 from dp_expert.rollout import decider_plan, n_stages
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import HELDOUT_FAMILIES_FILE, Profile
 from regen_env.profiles.files import load_profiles
 from regen_env.state import Batch
-
-FREE = VehicleModel(get_preset("paper"), 225, None)
-D3 = VehicleModel(get_preset("paper"), 225, 3)
 
 
 def test_refine_by_hand() -> None:

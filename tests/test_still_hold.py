@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-from safeguard_helpers import const_policy, plan_kj
+from safeguard_helpers import FREE, const_policy, plan_kj
 
 from agents.holds import HOLD_S
 from agents.refiner import STILL_MM, refined_decider
 from dp_expert.baselines import FixedBeta, controller_plan, hold_forecast, interval_energies
 from dp_expert.rollout import decider_plan
 from regen_env import kernel as K
-from regen_env.model import VehicleModel
-from regen_env.params import get_preset
 from regen_env.profiles import Profile
 
-FREE = VehicleModel(get_preset("paper"), 225, None)
 # a hand-built hold: pressed to 14 mm in 1 s, then held still, level road, mu 0.6, 15 m/s
 STILL = Profile("still", np.array([0.0, 1.0, 12.0]), np.array([0.0, 14.0, 14.0]),
                 v0_mps=15.0, mu=0.6)

@@ -155,10 +155,10 @@ def _ppo(args: argparse.Namespace) -> None:
     if not args.resume and not (out.exists() and out.samefile(args.init)):
         forget_policy(out)  # every option checked: a killed fresh run leaves no earlier policy
     state, report = finetune(init.state_dict(), env, pconf, config,
-                             validation, Path(args.out) / "run", resume=args.resume, log=print)
+                             validation, out / "run", resume=args.resume, log=print)
     policy = make_policy(env, pconf)
     policy.load_state_dict(state)
-    save_policy(policy, args.out, env, pconf, {"report": report})
+    save_policy(policy, out, env, pconf, {"report": report})
     print(json.dumps({k: v for k, v in report.items() if k != "history"}))
 
 
